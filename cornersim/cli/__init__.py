@@ -1,0 +1,62 @@
+"""The ``cornersim`` command line: one sub-command per pipeline job.
+
+Each sub-command lives in its own module of this package, exposing ``register(subparsers)``
+which adds its parser and sets ``func`` (a callable taking the parsed arguments and returning
+the exit status).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from cornersim import __version__
+from cornersim.errors import CornersimError
+
+#: Sub-command modules, in the order of the pipeline.
+SUBCOMMAND_MODULES = ("render", "sense", "solve", "generate", "validate", "study", "demo")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument parser whose usage errors are one line and exit 2."""
+
+    def error(self, message: str) -> None:  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the top-level parser with every available sub-command."""
+    parser = _Parser(prog="cornersim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"cornersim {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"cornersim.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"cornersim.cli.{name}":
+                continue  # sub-command not implemented yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``cornersim`` command line; return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except CornersimError as exc:
+        print(f"cornersim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"cornersim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

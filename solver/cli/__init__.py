@@ -1,0 +1,62 @@
+"""The ``python -m solver`` command line.
+
+Sub-commands live in modules of this package, each exposing ``register(subparsers)`` that adds
+its parser and sets ``func`` (taking the parsed arguments, returning the exit status).
+Usage errors and bad input give one line on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from solver.errors import SolverError
+
+#: Sub-command modules, in the order they are listed in ``--help``.
+SUBCOMMAND_MODULES = ("forward", "solve")
+
+
+class UsageError(SolverError):
+    """A command-line usage error (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument parser whose errors are one line with exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every available sub-command."""
+    from solver import __version__
+
+    parser = _Parser(prog="python -m solver", description="Cube-corner orientation solver.")
+    parser.add_argument("--version", action="version", version=f"solver {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"solver.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"solver.cli.{name}":
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line and return its exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except SolverError as exc:
+        print(f"solver {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
