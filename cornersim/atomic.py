@@ -1,0 +1,80 @@
+"""Atomic file writes: a file appears whole under its final name, or not at all.
+
+Data go to a temporary file in the destination's directory (same file system), are flushed
+and fsync'ed, then renamed over the final name with :func:`os.replace`. A crash or ``kill -9``
+can leave only a temporary file, whose name starts with :data:`TEMP_PREFIX`, never a partial
+final file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from cornersim.errors import CornersimError
+
+#: Prefix of temporary files; anything so named in an output folder is debris of a crash.
+TEMP_PREFIX = ".tmp-"
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path to write to; on success it is renamed to ``path``.
+
+    The temporary name keeps ``path``'s suffix, so libraries that choose a format by suffix
+    (OpenCV, OpenEXR) work on it. On any exception the temporary file is removed.
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=path.suffix, dir=directory)
+    except OSError as exc:
+        raise CornersimError(f"cannot write {path}: {exc.strerror}") from None
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        with open(tmp_path, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp_path, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp_path.unlink()
+        raise
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write UTF-8 ``text`` to ``path`` atomically."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 2) -> None:
+    """Write ``obj`` as JSON (sorted keys, so equal objects give equal bytes) atomically."""
+    write_text_atomic(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")
+
+
+def write_with_atomic(path: str | Path, writer: Callable[[Path], None]) -> None:
+    """Call ``writer(tmp_path)`` and move its output to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        writer(tmp)
+
+
+def remove_temporaries(directory: str | Path) -> int:
+    """Delete crash debris (files named :data:`TEMP_PREFIX`...) below ``directory``; count them."""
+    count = 0
+    for p in Path(directory).rglob(f"{TEMP_PREFIX}*"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+            count += 1
+    return count

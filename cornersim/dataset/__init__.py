@@ -1,0 +1,1 @@
+"""Labelled datasets: configuration, pose distributions, per-sample tasks, engines, layout."""

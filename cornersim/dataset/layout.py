@@ -1,0 +1,46 @@
+"""The on-disk layout of a dataset folder.
+
+::
+
+    DIR/
+      dataset.json        full config, seed, versions, sample count, run facts (timings live here)
+      config.json         the validated config the samples were made with (checked on --resume)
+      metadata.jsonl      one line per sample; Hugging Face ``imagefolder`` reads it (file_name)
+      labels.parquet      every label column, one row per sample
+      images/000000.png   sensor image (DN)
+      linear/000000.exr   irradiance (float32)
+      labels/000000.json  the sample's full label, written last: its presence marks a finished
+                          sample
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+IMAGES = "images"
+LINEAR = "linear"
+LABELS = "labels"
+DATASET_JSON = "dataset.json"
+CONFIG_JSON = "config.json"
+METADATA_JSONL = "metadata.jsonl"
+LABELS_PARQUET = "labels.parquet"
+
+
+def stem(index: int) -> str:
+    """File stem of sample ``index`` (zero-padded to six digits)."""
+    return f"{index:06d}"
+
+
+def image_path(root: Path, index: int) -> Path:
+    """Sensor image of sample ``index``."""
+    return root / IMAGES / f"{stem(index)}.png"
+
+
+def linear_path(root: Path, index: int) -> Path:
+    """Irradiance EXR of sample ``index``."""
+    return root / LINEAR / f"{stem(index)}.exr"
+
+
+def label_path(root: Path, index: int) -> Path:
+    """Label JSON of sample ``index``; it exists only once the sample is complete."""
+    return root / LABELS / f"{stem(index)}.json"

@@ -1,0 +1,1 @@
+"""Offline studies: accuracy against pixel size, and the seed paper's figures, corrected."""

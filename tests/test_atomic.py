@@ -1,0 +1,32 @@
+"""Atomic writes leave a whole file or none."""
+
+import pytest
+
+from cornersim.atomic import TEMP_PREFIX, atomic_path, remove_temporaries, write_json_atomic
+from cornersim.errors import CornersimError
+
+
+def test_failed_write_leaves_nothing(tmp_path):
+    target = tmp_path / "out.json"
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("crash mid-write")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_success_and_sorted_json(tmp_path):
+    write_json_atomic(tmp_path / "a.json", {"b": 1, "a": 2})
+    assert (tmp_path / "a.json").read_text() == '{\n  "a": 2,\n  "b": 1\n}\n'
+    assert not list(tmp_path.glob(f"{TEMP_PREFIX}*"))
+
+
+def test_unwritable_folder(tmp_path):
+    with pytest.raises(CornersimError, match="cannot write"):
+        write_json_atomic(tmp_path / "missing" / "a.json", {})
+
+
+def test_remove_temporaries(tmp_path):
+    (tmp_path / f"{TEMP_PREFIX}abc.png").write_bytes(b"x")
+    (tmp_path / "keep.png").write_bytes(b"x")
+    assert remove_temporaries(tmp_path) == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.png"]
