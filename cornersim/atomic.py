@@ -27,7 +27,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path to write to; on success it is renamed to ``path``.
 
     The temporary name keeps ``path``'s suffix, so libraries that choose a format by suffix
-    (OpenCV, OpenEXR) work on it. On any exception the temporary file is removed.
+    (OpenCV, OpenEXR) work on it. On any exception the temporary file is removed; an
+    ``OSError`` becomes a one-line :class:`~cornersim.errors.CornersimError`.
     """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
@@ -42,9 +43,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with open(tmp_path, "rb+") as handle:
             os.fsync(handle.fileno())
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
+        if isinstance(exc, OSError):
+            raise CornersimError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 
