@@ -1,0 +1,259 @@
+"""Python batch API: images (files or arrays) or measured line features -> orientation.
+
+Each image gives one record (a dict, the JSON object of ``python -m solver solve``)::
+
+    {"image", "status": "ok" | "error", "error", "method", "phi_deg", "theta_deg",
+     "gamma_deg", "rotation", "normal", "sigma_arcsec": {"phi", "theta", "gamma"},
+     "residual_px", "edges_used"}
+
+Angles in degrees (``gamma`` canonical in [-60, 60)), ``sigma_arcsec`` the propagated
+standard deviations (``null`` for the seed's method), ``residual_px`` the RMS distance in
+pixels between the measured lines and the fitted model's. Nothing raises for a bad image: it
+gets ``status: "error"`` and a one-line message.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.conventions import rotation_matrix
+from solver.cube_corner import CubeCorner
+from solver.errors import SolverError
+from solver.forward import returned_polygon_batch
+from solver.image_io import read_dark_frame, read_image
+from solver.invert import STATUS_TEXT, InversionResult, LineFeatures, invert_lines
+from solver.measure import PolygonMeasurement, measure_polygon
+from solver.pixel_grid import PixelGrid
+
+METHODS = ("lsq", "paper")
+ARCSEC = 180.0 * 3600.0 / np.pi
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """How to solve images.
+
+    Attributes
+    ----------
+    pixel_mm : float
+        Pixel pitch in object space, mm.
+    center_x, center_y : float
+        World point at the image centre, mm.
+    cube : CubeCorner
+    method : str
+        ``"lsq"`` (weighted least squares over all edges, default) or ``"paper"`` (the seed's
+        double bisection on the measured hexagon).
+    free_translation : bool
+        Fit the apex position too (the tilt sign is then ambiguous; see :mod:`solver.invert`).
+        Default: the apex is on the optical axis (t = 0).
+    blur_sigma_px : float
+        Gaussian blur of the optics in the edge model, pixels.
+    dark_frame : str or None
+        Path of a dark frame to subtract.
+    """
+
+    pixel_mm: float
+    center_x: float = 0.0
+    center_y: float = 0.0
+    cube: CubeCorner = CubeCorner()
+    method: str = "lsq"
+    free_translation: bool = False
+    blur_sigma_px: float = 0.0
+    dark_frame: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
+            raise SolverError(f"pixel size must be a positive length in mm, got {self.pixel_mm}")
+        if not (np.isfinite(self.center_x) and np.isfinite(self.center_y)):
+            raise SolverError("image centre must be finite")
+        if self.method not in METHODS:
+            raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
+            raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+
+
+def error_record(name: str, method: str, message: str) -> dict:
+    """The record of an image that could not be solved."""
+    return {
+        "image": name, "status": "error", "error": message, "method": method,
+        "phi_deg": None, "theta_deg": None, "gamma_deg": None, "rotation": None,
+        "normal": None, "sigma_arcsec": {"phi": None, "theta": None, "gamma": None},
+        "residual_px": None, "edges_used": None,
+    }
+
+
+def _num(x: float) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges) -> dict:
+    return {
+        "image": name, "status": "ok", "error": None, "method": method,
+        "phi_deg": float(np.rad2deg(phi)), "theta_deg": float(np.rad2deg(theta)),
+        "gamma_deg": float(np.rad2deg(gamma)),
+        "rotation": np.asarray(R, float).tolist(), "normal": np.asarray(R)[:, 2].tolist(),
+        "sigma_arcsec": {
+            k: (None if sigma is None else _num(sigma[i] * ARCSEC))
+            for i, k in enumerate(("phi", "theta", "gamma"))
+        },
+        "residual_px": _num(residual_px), "edges_used": int(edges),
+    }
+
+
+def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
+    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines)."""
+    N = len(measurements)
+    ang = np.full((N, 6), np.nan)
+    off = np.full((N, 6), np.nan)
+    cov = np.tile(np.eye(2), (N, 6, 1, 1))
+    for i, m in enumerate(measurements):
+        k = m.n_edges
+        ang[i, :k], off[i, :k], cov[i, :k] = m.line_angles, m.line_offsets, m.line_covs
+    return LineFeatures.from_arrays(ang, off, cov)
+
+
+def solve_features(
+    angle: ArrayLike,
+    offset: ArrayLike,
+    cov: ArrayLike | None = None,
+    cube: CubeCorner | None = None,
+    t_xy: ArrayLike | None = (0.0, 0.0),
+    valid: ArrayLike | None = None,
+    **kwargs,
+) -> InversionResult:
+    """Arrays of measured lines -> orientations (vectorised; see :func:`invert_lines`).
+
+    Parameters
+    ----------
+    angle, offset : array_like, shape (N, m)
+        Normal azimuths (radians) and offsets (mm) of the measured lines, m <= 6 (NaN pads).
+    cov : array_like, shape (N, m, 2, 2), optional
+        Their covariances (default independent, 1e-5 rad and 1e-4 mm).
+    cube : CubeCorner, optional
+    t_xy : array_like or None
+        Apex position (mm) or None to fit it.
+    """
+    feats = LineFeatures.from_arrays(angle, offset, cov, valid)
+    return invert_lines(feats, cube, t_xy, **kwargs)
+
+
+def _paper(m: PolygonMeasurement, cube: CubeCorner):
+    from solver.seed_method import solve_paper
+
+    if m.n_edges != 6:
+        raise SolverError("the seed's method needs a hexagon; this polygon is a parallelogram "
+                          "(use --method lsq)")
+    sol = solve_paper(m.line_angles[None], m.line_distances[None], cube, m.centroid[None])
+    if not bool(sol.ok[0]):
+        raise SolverError("the seed's double bisection found no solution in its bracket")
+    phi, theta, gamma = float(sol.phi[0]), float(sol.theta[0]), float(sol.gamma[0])
+    R = rotation_matrix(phi, theta, gamma)
+    return phi, theta, gamma, R
+
+
+def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> float:
+    """RMS offset distance between the measured lines and the nearest model lines, mm."""
+    b = returned_polygon_batch(R, cube.l, cube.n)
+    if not b.valid[0]:
+        return float("nan")
+    d = np.abs(np.angle(np.exp(1j * (m.line_angles[:, None] - b.line_angle[0][None]))))
+    j = np.argmin(d, axis=1)
+    return float(np.sqrt(np.mean((m.line_offsets - b.line_offset[0][j]) ** 2)))
+
+
+def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
+                quantization_step: float | None = None,
+                dark: ArrayLike | None = None) -> dict:
+    """Solve one image given as an array (H, W); returns its record (never raises)."""
+    try:
+        img = np.asarray(image)
+        if img.ndim != 2 or img.size == 0:
+            raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+        if quantization_step is None:
+            quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+        grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                         options.center_y)
+        m = measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
+        return _solve_measurement(m, options, name)
+    except SolverError as exc:
+        return error_record(name, options.method, str(exc))
+    except MemoryError:
+        return error_record(name, options.method, "out of memory (image too large?)")
+    except Exception as exc:  # noqa: BLE001 - the contract: a record, never a traceback
+        return error_record(name, options.method, f"internal error: {type(exc).__name__}: {exc}")
+
+
+def _solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -> dict:
+    cube = options.cube
+    if options.method == "paper":
+        phi, theta, gamma, R = _paper(m, cube)
+        res = _line_residual_mm(m, R, cube) / options.pixel_mm
+        return _ok_record(name, "paper", phi, theta, gamma, R, None, res, m.n_edges)
+    t = None if options.free_translation else (0.0, 0.0)
+    r = invert_lines(features_of([m]), cube, t, scale_mm=options.pixel_mm)
+    if not bool(r.ok[0]):
+        raise SolverError(r.message(0))
+    return _ok_record(name, "lsq", r.phi[0], r.theta[0], r.gamma[0], r.R[0], r.sigma[0],
+                      r.residual_mm[0] / options.pixel_mm, r.edges_used[0])
+
+
+def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
+    """Solve one image file; returns its record (never raises)."""
+    name = os.fspath(path)
+    try:
+        img = read_image(name)
+        dark = None
+        if options.dark_frame is not None:
+            dark = read_dark_frame(options.dark_frame, img.pixels.shape)
+    except SolverError as exc:
+        return error_record(name, options.method, str(exc))
+    except Exception as exc:  # noqa: BLE001
+        return error_record(name, options.method, f"internal error: {type(exc).__name__}: {exc}")
+    return solve_array(img.pixels, options, name, img.quantization_step, dark)
+
+
+def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> list[dict]:
+    """Solve many image files (one record each, in order).
+
+    The measurement runs per image; all lsq inversions of the batch run in one vectorised
+    call when many images are given.
+    """
+    paths = list(paths)
+    if options.method != "lsq" or len(paths) < 8:
+        return [solve_file(p, options) for p in paths]
+    records: list[dict | None] = [None] * len(paths)
+    meas: list[tuple[int, PolygonMeasurement]] = []
+    for i, p in enumerate(paths):
+        name = os.fspath(p)
+        try:
+            img = read_image(name)
+            dark = (read_dark_frame(options.dark_frame, img.pixels.shape)
+                    if options.dark_frame else None)
+            grid = PixelGrid(img.pixels.shape[1], img.pixels.shape[0], options.pixel_mm,
+                             options.center_x, options.center_y)
+            meas.append((i, measure_polygon(img.pixels, grid, dark, options.blur_sigma_px,
+                                            img.quantization_step)))
+        except SolverError as exc:
+            records[i] = error_record(name, options.method, str(exc))
+        except Exception as exc:  # noqa: BLE001
+            records[i] = error_record(name, options.method,
+                                      f"internal error: {type(exc).__name__}: {exc}")
+    if meas:
+        t = None if options.free_translation else (0.0, 0.0)
+        r = invert_lines(features_of([m for _, m in meas]), options.cube, t,
+                         scale_mm=options.pixel_mm)
+        for k, (i, _m) in enumerate(meas):
+            name = os.fspath(paths[i])
+            if bool(r.ok[k]):
+                records[i] = _ok_record(name, "lsq", r.phi[k], r.theta[k], r.gamma[k], r.R[k],
+                                        r.sigma[k], r.residual_mm[k] / options.pixel_mm,
+                                        r.edges_used[k])
+            else:
+                records[i] = error_record(name, "lsq", STATUS_TEXT[int(r.status[k])])
+    return [rec for rec in records if rec is not None]

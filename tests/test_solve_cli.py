@@ -1,0 +1,128 @@
+"""``python -m solver solve``: JSON contract, exit codes, methods; import isolation."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from _solver_images import ideal_image, sensor_image
+
+from solver.cli import main
+from solver.cube_corner import CubeCorner
+from solver.metrics import geodesic_error
+from solver.solve import SolveOptions, solve_array, solve_features
+
+KEYS = {"image", "status", "error", "method", "phi_deg", "theta_deg", "gamma_deg", "rotation",
+        "normal", "sigma_arcsec", "residual_px", "edges_used"}
+SMALL = CubeCorner(l=3.0)
+ARCSEC = np.deg2rad(1.0 / 3600.0)
+
+
+@pytest.fixture(scope="module")
+def images(tmp_path_factory):
+    d = tmp_path_factory.mktemp("img")
+    rng = np.random.default_rng(np.random.SeedSequence(5))
+    cov, grid, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    png = d / "pose.png"
+    cv2.imwrite(str(png), sensor_image(cov, rng))
+    exr = d / "pose.exr"
+    import OpenEXR
+
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                 {"Y": cov.astype(np.float32)}).write(str(exr))
+    bad = d / "bad.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    return {"png": png, "exr": exr, "bad": bad, "grid": grid, "R": R}
+
+
+def _args(images, *files, extra=()):
+    g = images["grid"]
+    return [*map(str, files), "--pixel-size", str(g.pixel_mm), "--center-x", repr(g.center_x),
+            "--center-y", repr(g.center_y), "--l", "3.0", *extra]
+
+
+def _run(capsys, argv):
+    rc = main(["solve", *argv])
+    out = capsys.readouterr()
+    return rc, [json.loads(line) for line in out.out.splitlines()], out.err
+
+
+def test_ok_images_exit_0_and_contract(images, capsys):
+    rc, recs, _ = _run(capsys, _args(images, images["png"], images["exr"]))
+    assert rc == 0
+    for rec in recs:
+        assert set(rec) == KEYS
+        assert rec["status"] == "ok" and rec["error"] is None and rec["method"] == "lsq"
+        assert set(rec["sigma_arcsec"]) == {"phi", "theta", "gamma"}
+        R = np.array(rec["rotation"])
+        assert geodesic_error(images["R"], R) < 4 * ARCSEC
+        np.testing.assert_allclose(rec["normal"], R[:, 2])
+        assert -60.0 <= rec["gamma_deg"] < 60.0 and rec["edges_used"] in (4, 6)
+    assert geodesic_error(images["R"], np.array(recs[1]["rotation"])) < 0.05 * ARCSEC
+
+
+def test_failed_image_exit_1(images, capsys):
+    rc, recs, _ = _run(capsys, _args(images, images["png"], images["bad"], "/no/such.png"))
+    assert rc == 1
+    assert [r["status"] for r in recs] == ["ok", "error", "error"]
+    assert all(set(r) == KEYS for r in recs)
+    assert "not a readable image" in recs[1]["error"]
+    assert "no such file" in recs[2]["error"]
+
+
+def test_paper_method_recovers_the_worked_pose(images, capsys):
+    rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--method", "paper")))
+    assert rc == 0 and recs[0]["method"] == "paper"
+    assert abs(recs[0]["phi_deg"] - 10.0) < 0.01 and abs(recs[0]["theta_deg"] - 20.0) < 0.01
+    assert recs[0]["sigma_arcsec"]["phi"] is None
+
+
+def test_wrong_pixel_size_is_an_error(images, capsys):
+    g = images["grid"]
+    argv = [str(images["exr"]), "--pixel-size", str(g.pixel_mm * 1.05), "--center-x",
+            repr(g.center_x), "--center-y", repr(g.center_y), "--l", "3.0"]
+    rc, recs, _ = _run(capsys, argv)
+    assert rc == 1 and recs[0]["status"] == "error"
+
+
+@pytest.mark.parametrize("argv", [[], ["x.png"], ["x.png", "--pixel-size", "-1"],
+                                  ["x.png", "--pixel-size", "nan"],
+                                  ["x.png", "--pixel-size", "0.02", "--method", "magic"],
+                                  ["x.png", "--pixel-size", "0.02", "--n", "0.5"]])
+def test_usage_errors_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        rc = main(["solve", *argv])
+        raise SystemExit(rc)
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_free_translation_option(images, capsys):
+    rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--free-translation",)))
+    assert rc == 0
+    assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * ARCSEC
+
+
+def test_python_api_arrays(images):
+    g = images["grid"]
+    cov, _, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    rec = solve_array(cov, SolveOptions(g.pixel_mm, g.center_x, g.center_y, SMALL))
+    assert rec["status"] == "ok"
+    from solver.forward import returned_polygon_batch
+
+    b = returned_polygon_batch(np.stack([R, R]), 3.0, 1.51)
+    res = solve_features(b.line_angle, b.line_offset, cube=SMALL)
+    assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+
+
+def test_solver_never_imports_mitsuba_drjit_or_cornersim():
+    code = ("import solver, solver.measure, solver.invert, solver.crb, solver.solve, "
+            "solver.image_io, solver.cli, solver.cli.solve, solver.seed_method; "
+            "from solver.cli import build_parser; build_parser(); import sys; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in {'mitsuba', 'drjit', "
+            "'cornersim'}]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
