@@ -3,6 +3,17 @@
 Run: ``.venv/bin/python benchmarks/bench_solver.py [--repeats N] [--batch N]``. Prints one JSON
 object with the medians. Targets (issue 5): measurement <= 30 ms per 1024^2 image; batch
 inversion >= 1e5 solves/s and >= 100x the seed's double bisection, in the same run.
+
+The inversion (``invert_lines``, default known apex t = 0) solves noisy lines (0.4 arcsec,
+1e-3 px) of random poses, theta in [0.5, 50] deg, hexagons and parallelograms, with
+independent line covariances. The baseline (``seed_solves_per_s``) is
+:func:`solver.seed_method.solve_paper`: the seed's double bisection (two nested bisections to
+1 arcsec over the seed's bracket, on the corrected model), vectorised over the batch with
+numpy, run for the 6 labellings of an unlabelled hexagon, with the centroid disambiguation of
+the tilt sign; it is the method as the CLI's ``--method paper`` uses it, on exact hexagons.
+For transparency the single-labelling solve (:func:`solver.seed_method.solve_seed_features`
+on given x_p, y_p, gamma_p: the seed's bisections alone) is timed too; it is about 7 times
+faster and is not the baseline of the ratio.
 """
 
 from __future__ import annotations
@@ -20,7 +31,7 @@ from solver.invert import LineFeatures, invert_lines
 from solver.measure import measure_polygon
 from solver.pixel_grid import PixelGrid
 from solver.raster import coverage
-from solver.seed_method import solve_paper
+from solver.seed_method import seed_features, solve_paper, solve_seed_features
 
 
 def _image(rng: np.random.Generator) -> tuple[np.ndarray, PixelGrid]:
@@ -74,11 +85,18 @@ def main() -> None:
     ang = b.line_angle[hexa]
     order = np.argsort(ang, axis=1)
     t_seed = []
-    for _ in range(3):
+    for _ in range(max(3, args.repeats // 5)):
         t0 = time.perf_counter()
         solve_paper(np.take_along_axis(ang, order, 1), np.take_along_axis(dist, order, 1),
                     CubeCorner(), b.centroid[hexa])
         t_seed.append(time.perf_counter() - t0)
+    # The seed's bisections alone, edges labelled (one of solve_paper's six labellings).
+    sf = {k: v[hexa] for k, v in seed_features(b).items()}
+    t_single = []
+    for _ in range(max(3, args.repeats // 5)):
+        t0 = time.perf_counter()
+        solve_seed_features(sf["x_p"], sf["y_p"], sf["gamma_p"], CubeCorner())
+        t_single.append(time.perf_counter() - t0)
 
     inv_rate = args.batch / float(np.median(t_inv))
     seed_rate = hexa.size / float(np.median(t_seed))
@@ -88,6 +106,10 @@ def main() -> None:
         "invert_ok_fraction": float(np.mean(res.ok)),
         "seed_solves_per_s_median": seed_rate,
         "invert_over_seed": inv_rate / seed_rate,
+        "seed_single_labelling_solves_per_s_median": hexa.size / float(np.median(t_single)),
+        "baseline": "solver.seed_method.solve_paper: the seed's double bisection (1 arcsec, "
+                    "corrected model), numpy-vectorised, 6 labellings + centroid "
+                    "disambiguation",
         "batch": args.batch, "seed_batch": int(hexa.size), "repeats": args.repeats,
     }, indent=1))
 

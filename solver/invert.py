@@ -41,12 +41,14 @@ the batch.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.conventions import angles_from_rotation, rotation_matrix
+from solver.conventions import THETA_ZERO as CONVENTIONS_THETA_ZERO
+from solver.conventions import angles_from_rotation, canonical_gamma, rotation_matrix
 from solver.cube_corner import SIDE_NORMAL_AZIMUTHS, CubeCorner
 from solver.errors import SolverError
 from solver.forward import LINE_NORMAL_AZIMUTHS, SLAB_OF_LINE
@@ -636,6 +638,466 @@ def _fit(P, sl, l, n, free_t, t, max_iter, tol):  # noqa: E741
     return P2, cost, J, e, iters, good
 
 
+# ---------------------------------------------------------------------------------------------
+# Fast path: known apex position, 6 columns, rows whose matching and convergence are proven.
+# It runs in a (line, row) layout, so that sums over a row's lines are contiguous additions;
+# it takes sin/cos of the measured angles once and of per-row scalars only; each measured line
+# carries the constants of its model line (no scattering into slots); the weights are whitened
+# (W = G^T G per line). Rows it cannot prove are handed to the general path unchanged.
+# ---------------------------------------------------------------------------------------------
+
+#: cos(mu_j + psi) = parity_j cos(beta_j + psi): line j bounds its own side (mu = beta) for
+#: even j, the point-reflected twin (mu = beta + 180 deg) for odd j.
+_PAR6 = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+assert np.allclose(np.cos(_MU), _PAR6 * np.cos(_BETA))
+assert np.allclose(np.sin(_MU), _PAR6 * np.sin(_BETA))
+#: Model line of slot index ``k + 4 - k1`` (k in -3..2 the rounded body sector, k1 in {0, 1}
+#: the 60-degree candidate), and its constants.
+_J7 = np.mod(np.arange(7) - 4, 6)
+_CB7, _SB7, _PAR7 = np.cos(_BETA)[_J7], np.sin(_BETA)[_J7], _PAR6[_J7]
+_P87 = 8.0 ** _J7
+#: sum over the used lines of 8^j: a hexagon, or a parallelogram missing slab (s, s + 3).
+_SLOT_SUMS = tuple([float(np.sum(8.0 ** np.arange(6)))]
+                   + [float(np.sum(8.0 ** np.arange(6)) - 8.0**s - 8.0 ** (s + 3))
+                      for s in range(3)])
+#: A measured line is accepted by the fast path when its body azimuth is within this angle
+#: times cos(theta) of its model line's: its image azimuth is then within half of it, so each
+#: opposite pair is within 25 degrees of opposite (the general path's test) and the cyclic order
+#: of the lines is the model's.
+_FAST_DEV = np.deg2rad(12.5)
+#: Rows per block of the fast path (its work arrays stay in the L2 cache).
+FAST_CHUNK = 4096
+
+
+@functools.lru_cache(maxsize=32)
+def _theta_table(l: float, n: float):  # noqa: E741
+    """theta(r) (the inverse of :func:`centroid_radius`) on a uniform grid of r, with its
+    spacing: linear interpolation is good to ~1e-9 rad, enough for a starting point."""
+    r = np.linspace(0.0, float(centroid_radius(1.5, l, n)), 20001)
+    return theta_from_centroid_radius(r, l, n), r[1]
+
+
+def _theta_lookup(r, l, n):  # noqa: E741
+    """theta with C(theta) = r by linear interpolation in :func:`_theta_table` (clipped to
+    [0, 1.5] rad as :func:`theta_from_centroid_radius`)."""
+    tab, dr = _theta_table(float(l), float(n))
+    u = np.minimum(r * (1.0 / dr), len(tab) - 1.0)
+    u[~(u >= 0.0)] = 0.0  # NaN (rows rejected by the caller)
+    i = np.minimum(u.astype(np.intp), len(tab) - 2)
+    f = u - i
+    return tab[i] * (1.0 - f) + tab[i + 1] * f
+
+
+def _sym3_inverse(h00, h01, h02, h11, h12, h22):
+    """Inverse of symmetric 3x3 matrices given by their (N,) entries, scaled to a unit
+    diagonal first (as :func:`_safe_inverse`); the six entries and the scaled determinant."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0, s1, s2 = 1.0 / np.sqrt(h00), 1.0 / np.sqrt(h11), 1.0 / np.sqrt(h22)
+        b, c, e = h01 * (s0 * s1), h02 * (s0 * s2), h12 * (s1 * s2)
+        a11, a12, a13 = 1.0 - e * e, c * e - b, b * e - c
+        a22, a23, a33 = 1.0 - c * c, b * c - e, 1.0 - b * b
+        det = a11 + b * a12 + c * a13
+        idet = 1.0 / det
+        inv = (a11 * (idet * s0 * s0), a12 * (idet * s0 * s1), a13 * (idet * s0 * s2),
+               a22 * (idet * s1 * s1), a23 * (idet * s1 * s2), a33 * (idet * s2 * s2))
+    return inv, det
+
+
+def _sym3_apply(inv, g0, g1, g2):
+    i00, i01, i02, i11, i12, i22 = inv
+    return (i00 * g0 + i01 * g1 + i02 * g2, i01 * g0 + i11 * g1 + i12 * g2,
+            i02 * g0 + i12 * g1 + i22 * g2)
+
+
+class _FastLines:
+    """Measured lines of a block in (6, N) layout: cos/sin of the angle, offset, whitening
+    factors ``G = [[g11, g12], [0, g22]]`` (zero for unused lines; ``g12`` None when all are
+    zero), the model line's cos/sin(beta_j) and parity."""
+
+    __slots__ = ("cm", "sm", "o", "g11", "g12", "g22", "cb", "sb", "par")
+
+
+def _fast_eval(L, x, y, g, l, n, t, jac):  # noqa: E741
+    """Residuals ``(e_a, e_o)`` (6, N), whitened cost (N,), cos(theta) (N,) and, with ``jac``,
+    the whitened Jacobian ``(J1, J2)`` (3 columns of (6, N) each) w.r.t. ``(x, y, gamma)`` of
+    the lines ``L`` at poses ``(x, y, gamma)``; ``t`` the apex (2, N), None for the origin."""
+    mul = np.multiply
+    th = np.sqrt(x * x + y * y)
+    flat = th <= 0.0
+    rs = np.where(flat, 1.0, th)
+    cphi = np.where(flat, 1.0, x / rs)
+    sphi = y / rs
+    cg, sg = np.cos(g), np.sin(g)
+    cpsi = cg * cphi + sg * sphi
+    spsi = sg * cphi - cg * sphi
+    c, s = np.cos(th), np.sin(th)
+    sn = s / n
+    cn = np.sqrt(1.0 - sn * sn)
+    T = sn / cn
+    C = l * (s - T * c)
+    lT = l * T
+    # Model body azimuths a = beta_j + psi.
+    ca = L.cb * cpsi
+    ca -= mul(L.sb, spsi)
+    sa = L.sb * cpsi
+    sa += mul(L.cb, spsi)
+    csa = sa * c
+    irq = ca * ca
+    irq += mul(csa, csa)
+    np.sqrt(irq, out=irq)
+    np.divide(1.0, irq, out=irq)  # 1 / sqrt(cos^2 a + c^2 sin^2 a)
+    pca = L.par * ca
+    h = pca * lT
+    h += l * _SQRT_HALF
+    # Angle residual: measured direction relative to phi against (cos a, c sin a).
+    cAm = L.cm * cphi
+    cAm += mul(L.sm, sphi)
+    sAm = L.sm * cphi
+    sAm -= mul(L.cm, sphi)
+    num = sAm * ca
+    num -= mul(cAm, csa)
+    cAm *= ca
+    sAm *= csa
+    cAm += sAm
+    ea = np.arctan2(num, cAm, out=num)
+    # Offset residual: o = (C cos a + c h) / sqrt(q) (+ u . t).
+    if t is None:
+        om = C * ca
+    else:
+        p1 = cphi * t[0] + sphi * t[1]
+        p2 = cphi * t[1] - sphi * t[0]
+        om = (C + p1) * ca
+        om += mul(p2, csa)
+    om += mul(h, c)
+    om *= irq
+    eo = np.subtract(L.o, om, out=om)
+    r1 = L.g11 * ea
+    if L.g12 is not None:
+        r1 += mul(L.g12, eo)
+    r2 = L.g22 * eo
+    cost = np.add.reduce(r1 * r1, 0)
+    r2 *= r2
+    cost += np.add.reduce(r2, 0)
+    if not jac:
+        return ea, eo, cost, c, None
+    iq = irq * irq
+    A_a = iq * c  # d A / d psi
+    saca = sa * ca
+    A_t = saca * iq
+    A_t *= -s  # d A / d theta
+    ssa = sa * sa
+    one_minus_c_th = 2.0 * np.sin(0.5 * th) ** 2 / np.maximum(th, 1e-300)
+    da_pg = ssa * (-(1.0 + c))
+    da_pg += 1.0
+    da_pg *= iq
+    da_pg *= one_minus_c_th  # (d A / d phi at fixed gamma) / theta
+    dist_iq = h * c
+    dist_iq *= irq
+    dist_iq *= iq  # dist / q
+    Tp = c / (n * cn**3)
+    Cp = l * (c - Tp * c + T * s)
+    # dist_p = c h_p / sqrt(q) - dist q_a / (2 q), h_p = -lT par sa, q_a = -2 s^2 sa ca
+    dist_p = L.par * sa
+    dist_p *= irq
+    dist_p *= -(c * lT)
+    dist_p += mul(saca * (s * s), dist_iq)
+    # dist_t = (h_t c - h s) / sqrt(q) - dist q_t / (2 q), h_t = l T' par ca, q_t = -2 c s sa^2
+    dist_t = pca * (l * Tp * c)
+    dist_t -= mul(h, s)
+    dist_t *= irq
+    ssa *= c * s
+    ssa *= dist_iq
+    dist_t += ssa
+    CsA = csa * irq
+    CsA *= C  # C sin A
+    cosA = ca * irq
+    inv_th = 1.0 / np.maximum(th, 1e-300)
+    do_pg = CsA * A_a
+    do_pg -= dist_p
+    do_pg *= inv_th
+    if t is None:
+        pc = np.negative(CsA, out=CsA)
+    else:
+        sinA = csa * irq
+        pt = p2 * cosA
+        pt -= mul(p1, sinA)
+        do_pg += mul(pt, da_pg)
+        pc = np.subtract(pt, CsA, out=pt)
+    o_psi = pc * A_a
+    o_psi += dist_p
+    o_th = cosA * Cp
+    o_th += mul(pc, A_t)
+    o_th += dist_t
+    # Columns d/dx = -sin(phi) d_pg + cos(phi) d/dtheta, d/dy likewise, d/dgamma = d/dpsi.
+    ms = -sphi
+    Ja_x = da_pg * ms
+    Ja_x += mul(A_t, cphi)
+    Ja_y = da_pg * cphi
+    Ja_y += mul(A_t, sphi)
+    Jo_x = do_pg * ms
+    Jo_x += mul(o_th, cphi)
+    Jo_y = do_pg * cphi
+    Jo_y += mul(o_th, sphi)
+    J1 = [L.g11 * Ja_x, L.g11 * Ja_y, L.g11 * A_a]
+    if L.g12 is not None:
+        for a_, b_ in zip(J1, (Jo_x, Jo_y, o_psi), strict=True):
+            a_ += mul(L.g12, b_)
+    J2 = [L.g22 * Jo_x, L.g22 * Jo_y, L.g22 * o_psi]
+    Jraw = (Ja_x, Ja_y, A_a, Jo_x, Jo_y, o_psi)
+    return ea, eo, cost, c, (J1, J2, Jraw)
+
+
+def _invert_block_fast(features, cube, t_xy, tol, misfit_check, scale_mm, dest=None):
+    """The fast path of :func:`invert_lines` on one block (known apex, 6 columns).
+
+    Returns the result of every row and a mask of the rows it proved (model lines unique, in
+    opposite pairs, unchanged at the solution; two Gauss-Newton steps converged; covariance
+    regular); the other rows' entries are to be replaced by the general path's. ``dest``
+    (optional) holds the arrays ``R``, ``cov`` and ``normal`` to fill in place.
+    """
+    l, n = float(cube.l), float(cube.n)  # noqa: E741
+    N = features.angle.shape[0]
+    t = np.broadcast_to(np.asarray(t_xy, float), (N, 2))
+    tT = None if not np.any(t) else np.ascontiguousarray(t.T)
+    # Whitened weights of the lines (W = cov^-1 = G^T G) and validity, (6, N).
+    cov = features.cov
+    # (All (6, N) arrays C-contiguous: the sums over a row's lines run over the outer axis.)
+    caa, cao, coo = (cov[:, :, i, k].T.copy() for i, k in ((0, 0), (0, 1), (1, 1)))
+    ang = features.angle.T.copy()  # copies, C order: modified below
+    L = _FastLines()
+    L.o = features.offset.T.copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        det = caa * coo - cao * cao
+        v = np.ascontiguousarray(features.valid.T) & (det > 0) & (caa > 0) & (coo > 0)
+        allv = bool(v.all())
+        if not allv:
+            ang[~v] = 0.0
+            L.o[~v] = 0.0
+            caa, cao, coo = (np.where(v, a_, z) for a_, z in ((caa, 1.0), (cao, 0.0), (coo, 1.0)))
+            det = np.where(v, det, 1.0)
+        # W = [[coo, -cao], [-cao, caa]] / det; g11 = sqrt(W00), g12 = W01 / g11,
+        # g22 = sqrt(W11 - g12^2) = sqrt(1 / coo).
+        g11 = np.sqrt(coo / det)
+        g22 = np.sqrt(1.0 / coo)
+        diag = not np.any(cao)
+        g12 = None if diag else (-cao / det) / g11
+        if not allv:
+            g11 *= v
+            g22 *= v
+            if g12 is not None:
+                g12 *= v
+    L.g11, L.g12, L.g22 = g11, g12, g22
+    vf = v.astype(float)
+    cnt = np.add.reduce(vf, 0)
+    L.cm, L.sm = np.cos(ang), np.sin(ang)
+    # Centroid of a centrally symmetric polygon: sum_i u_i (u_i . c - o_i) = 0, since the
+    # distances of a pair's lines cancel (no pairing needed).
+    wcm = L.cm if allv else vf * L.cm
+    wsm = L.sm if allv else vf * L.sm
+    red = np.add.reduce
+    suu, suv, svv = red(wcm * L.cm, 0), red(wcm * L.sm, 0), red(wsm * L.sm, 0)
+    bu, bv = red(wcm * L.o, 0), red(wsm * L.o, 0)
+    detc = suu * svv - suv * suv
+    okc = detc > 1e-6
+    idc = 1.0 / np.where(okc, detc, 1.0)
+    cx, cy = (svv * bu - suv * bv) * idc, (suu * bv - suv * bu) * idc
+    rx, ry = cx - t[:, 0], cy - t[:, 1]
+    r = np.sqrt(rx * rx + ry * ry)
+    # Below rounding (theta ~ 1e-12 rad) the azimuth is that of noise: take phi = theta = 0,
+    # as the general path does for an exactly centred polygon (the 60-degree candidates then
+    # tie, and the first is kept).
+    rpos = r > 1e-12 * l
+    rr = np.where(rpos, r, 1.0)
+    cphi, sphi = np.where(rpos, rx / rr, 1.0), np.where(rpos, ry / rr, 0.0)
+    theta0 = np.where(rpos, _theta_lookup(r, l, n), 0.0)  # theta = 0 below rounding
+    c0, s0 = np.cos(theta0), np.sin(theta0)
+    # Body azimuths a of the measured lines at (phi0, theta0): (cos A, sin A / c) normalised.
+    cA = L.cm * cphi
+    cA += L.sm * sphi
+    sAc = L.sm * cphi
+    sAc -= L.cm * sphi
+    sAc *= 1.0 / c0
+    bn = cA * cA
+    bn += sAc * sAc
+    np.sqrt(bn, out=bn)
+    cA /= bn
+    sAc /= bn
+    cosa, sina = cA, sAc
+    # psi modulo 60 deg from the mean of exp(6 i a) (the original's angle(z) / 6).
+    c2 = cosa * cosa
+    c2 -= sina * sina
+    s2 = cosa * sina
+    s2 *= 2.0
+    c2s, s2s = c2 * c2, s2 * s2
+    s6 = 3.0 * c2s
+    s6 -= s2s
+    s6 *= s2
+    c6 = 3.0 * s2s
+    np.subtract(c2s, c6, out=c6)
+    c6 *= c2
+    if not allv:
+        s6 *= vf
+        c6 *= vf
+    psi0 = np.arctan2(-red(s6, 0), -red(c6, 0)) / 6.0
+    cp0, sp0 = np.cos(psi0), np.sin(psi0)
+    sb = sina * cp0
+    sb -= cosa * sp0
+    cb = cosa * cp0
+    cb += sina * sp0
+    kf = np.arctan2(sb, cb)
+    kf -= np.pi / 6.0
+    kf *= 3.0 / np.pi
+    k = np.rint(kf)
+    kf -= k
+    np.abs(kf, out=kf)
+    dev_ok = kf < (_FAST_DEV * 3.0 / np.pi) * c0
+    # The candidates psi0 and psi0 + 60 deg by the distances d of the lines from the centroid:
+    # d = (l / sqrt 2 + lT parity cos a) proj, proj = c / sqrt(cos^2 a + c^2 sin^2 a) = c bn;
+    # the parity (-1)^k of the sector is sin(3 b), b = a - psi0 (nearly +-1).
+    sn = s0 / n
+    lT0 = l * sn / np.sqrt(1.0 - sn * sn)
+    bn *= c0  # proj
+    D = L.cm * cx
+    D += L.sm * cy
+    np.subtract(L.o, D, out=D)
+    D -= (l * _SQRT_HALF) * bn
+    E = sb * sb
+    E *= -4.0
+    E += 3.0
+    E *= sb
+    E *= cosa
+    E *= bn
+    E *= lT0
+    if not allv:
+        E *= vf
+    sde = red(D * E, 0)
+    k1 = sde < 0.0
+    ki = (k + 4.0 - k1).astype(np.intp)
+    acc = okc & np.isfinite(sde) & np.isfinite(r) & np.all(dev_ok if allv else dev_ok | ~v, axis=0)
+    S = red(_P87[ki] if allv else vf * _P87[ki], 0)
+    acc &= (S == _SLOT_SUMS[0]) | (S == _SLOT_SUMS[1]) | (S == _SLOT_SUMS[2]) | (
+        S == _SLOT_SUMS[3])
+    L.cb, L.sb, L.par = _CB7[ki], _SB7[ki], _PAR7[ki]
+    th0 = np.maximum(theta0, 1e-9)
+    x0, y0 = th0 * cphi, th0 * sphi
+    g0 = psi0 + np.where(k1, np.pi / 3.0, 0.0) + np.arctan2(sphi, cphi)
+
+    # Two Gauss-Newton steps sharing one Jacobian (as _gauss_newton2).
+    ea, eo, cost0, _, (J1, J2, Jr) = _fast_eval(L, x0, y0, g0, l, n, tT, True)
+    H = {}
+    for p in range(3):
+        for q in range(p, 3):
+            a_ = J1[p] * J1[q]
+            a_ += J2[p] * J2[q]
+            H[p, q] = red(a_, 0)
+    inv, detn = _sym3_inverse(H[0, 0], H[0, 1], H[0, 2], H[1, 1], H[1, 2], H[2, 2])
+
+    def gradient(ea, eo):
+        r1 = L.g11 * ea
+        if L.g12 is not None:
+            r1 += L.g12 * eo
+        r2 = L.g22 * eo
+        out = []
+        for p in range(3):
+            a_ = J1[p] * r1
+            a_ += J2[p] * r2
+            out.append(red(a_, 0))
+        return out
+
+    d0, d1, d2 = _sym3_apply(inv, *gradient(ea, eo))
+    x1, y1, g1 = x0 + d0, y0 + d1, g0 + d2
+    ea, eo, cost1, c1, _ = _fast_eval(L, x1, y1, g1, l, n, tT, False)
+    gv = gradient(ea, eo)
+    d0, d1, d2 = _sym3_apply(inv, *gv)
+    x, y, g = x1 + d0, y1 + d1, g1 + d2
+    # Cost at the second step, linearised from the first: c1 - g . d (exact for e1 - J d).
+    cost = np.maximum(cost1 - (gv[0] * d0 + gv[1] * d1 + gv[2] * d2), 0.0)
+    eo -= Jr[3] * d0
+    eo -= Jr[4] * d1
+    eo -= Jr[5] * d2
+    with np.errstate(invalid="ignore"):
+        acc &= np.isfinite(cost1) & (cost1 <= cost0 * (1.0 + 1e-6) + 1e-12)
+        acc &= np.maximum(np.maximum(np.abs(d0), np.abs(d1)), np.abs(d2)) < tol
+        acc &= np.abs(detn) > 1e-14
+        # Matching unchanged at the solution: every line's body azimuth within 30 deg (with a
+        # margin) of its model line's, since |d(image azimuth)/d(body azimuth)| >= cos(theta).
+        np.abs(ea, out=ea)
+        same = ea < (0.9 * np.pi / 6.0) * c1
+        acc &= np.all(same if allv else same | ~v, axis=0)
+
+    # Results.
+    theta = np.sqrt(x * x + y * y)
+    phi = np.arctan2(y, x)
+    cth, sth = np.cos(theta), np.sin(theta)
+    tpos = theta > 0
+    tr = np.where(tpos, theta, 1.0)
+    cf, sf = np.where(tpos, x / tr, 1.0), np.where(tpos, y / tr, 0.0)
+    cg, sg = np.cos(g), np.sin(g)
+    cps, sps = cg * cf + sg * sf, sg * cf - cg * sf
+    R = np.empty((N, 3, 3)) if dest is None else dest["R"]
+    R[:, 0, 0] = cf * cth * cps - sf * sps
+    R[:, 0, 1] = -cf * cth * sps - sf * cps
+    R[:, 0, 2] = cf * sth
+    R[:, 1, 0] = sf * cth * cps + cf * sps
+    R[:, 1, 1] = -sf * cth * sps + cf * cps
+    R[:, 1, 2] = sf * sth
+    R[:, 2, 0] = -sth * cps
+    R[:, 2, 1] = sth * sps
+    R[:, 2, 2] = cth
+    sn = sth / n
+    lT = l * sn / np.sqrt(1.0 - np.minimum(sn * sn, 1.0))
+    aperture = theta < np.pi / 2
+    for mu in SIDE_NORMAL_AZIMUTHS:
+        aperture &= l * _SQRT_HALF + lT * (np.cos(mu) * cps - np.sin(mu) * sps) > 0
+    status = np.where(aperture, OK, NO_APERTURE)
+    used = cnt.astype(int)
+    dof = np.maximum(2 * used - 3, 1)
+    i00, i01, i02, i11, i12, i22 = inv
+    r2 = np.maximum(theta, 1e-300)
+    kx0, ky0 = -y / r2**2, x / r2**2  # d phi / d(x, y)
+    kx1, ky1 = x / r2, y / r2  # d theta / d(x, y)
+    cov = np.empty((N, 3, 3)) if dest is None else dest["cov"]
+    cov[:, 0, 0] = kx0 * (i00 * kx0 + i01 * ky0) + ky0 * (i01 * kx0 + i11 * ky0)
+    cov[:, 0, 1] = cov[:, 1, 0] = kx0 * (i00 * kx1 + i01 * ky1) + ky0 * (i01 * kx1 + i11 * ky1)
+    cov[:, 1, 1] = kx1 * (i00 * kx1 + i01 * ky1) + ky1 * (i01 * kx1 + i11 * ky1)
+    cov[:, 0, 2] = cov[:, 2, 0] = kx0 * i02 + ky0 * i12
+    cov[:, 1, 2] = cov[:, 2, 1] = kx1 * i02 + ky1 * i12
+    cov[:, 2, 2] = i22
+    eo *= eo
+    if not allv:
+        eo *= vf
+    residual = np.sqrt(red(eo, 0) / np.maximum(used, 1))
+    if misfit_check:
+        bad = (cost / dof > MISFIT_CHI2) & (residual > 0.05 * scale_mm)
+        status = np.where((status == OK) & bad, MISFIT, status)
+    sig_theta = np.sqrt(np.maximum(cov[:, 1, 1], 0.0))
+    status = np.where((status == OK) & (theta < 3.0 * sig_theta), THETA_ZERO, status)
+    # Canonical angles (as angles_from_rotation(R), which the flat rows use).
+    pc = np.mod(phi, 2.0 * np.pi)
+    pc[pc >= 2.0 * np.pi] = 0.0
+    gc = canonical_gamma(g)
+    flat = theta < CONVENTIONS_THETA_ZERO
+    if np.any(flat):
+        pf, tf, gf = angles_from_rotation(R[flat])
+        pc[flat], gc[flat] = pf, gf
+        theta = theta.copy()
+        theta[flat] = tf
+    good = (status == OK) | (status == THETA_ZERO) | (status == AMBIGUOUS_TILT)
+    if not good.all():
+        nan = np.where(good, 0.0, np.nan)
+        pc, theta, gc = pc + nan, theta + nan, gc + nan
+        R += nan[:, None, None]
+    normal = np.empty((N, 3)) if dest is None else dest["normal"]
+    normal[...] = R[:, :, 2]
+    line_index = np.where(v, _J7[ki], -1).T
+    res = InversionResult(
+        phi=pc, theta=theta, gamma=gc, R=R, normal=normal, cov=cov, t_xy=np.array(t),
+        residual_mm=residual, chi2=cost, dof=dof, edges_used=used, line_index=line_index,
+        iterations=np.full(N, 2), status=status.astype(int),
+    )
+    return res, acc
+
+
 #: Rows per block of the vectorised inversion (keeps the work arrays in cache).
 CHUNK = 4096
 
@@ -676,7 +1138,9 @@ def invert_lines(
     InversionResult
     """
     cube = cube or CubeCorner()
-    N = features.angle.shape[0]
+    N, m = features.angle.shape
+    if t_xy is not None and m == 6:
+        return _invert_known_t(features, cube, t_xy, max_iter, tol, misfit_check, scale_mm)
     if N > CHUNK:
         tb = None if t_xy is None else np.broadcast_to(np.asarray(t_xy, float), (N, 2))
         parts = [
@@ -687,12 +1151,49 @@ def invert_lines(
                 scale_mm)
             for i in range(0, N, CHUNK)
         ]
-        return InversionResult(**{
-            f: np.concatenate([getattr(r, f) for r in parts]) for f in
-            ("phi", "theta", "gamma", "R", "normal", "cov", "t_xy", "residual_mm", "chi2", "dof",
-             "edges_used", "line_index", "iterations", "status")
-        })
+        return InversionResult(**{f: np.concatenate([getattr(r, f) for r in parts])
+                                  for f in _RESULT_FIELDS})
     return _invert_block(features, cube, t_xy, max_iter, tol, misfit_check, scale_mm)
+
+
+_RESULT_FIELDS = ("phi", "theta", "gamma", "R", "normal", "cov", "t_xy", "residual_mm", "chi2",
+                  "dof", "edges_used", "line_index", "iterations", "status")
+
+
+def _invert_known_t(features, cube, t_xy, max_iter, tol, misfit_check, scale_mm):
+    """Known apex: the fast path block by block, the general path for the rows it leaves."""
+    N = features.angle.shape[0]
+    if N == 0:
+        return _invert_block(features, cube, t_xy, max_iter, tol, misfit_check, scale_mm)
+    t = np.broadcast_to(np.asarray(t_xy, float), (N, 2))
+    out = None
+    if N > FAST_CHUNK:
+        out = InversionResult(
+            phi=np.empty(N), theta=np.empty(N), gamma=np.empty(N), R=np.empty((N, 3, 3)),
+            normal=np.empty((N, 3)), cov=np.empty((N, 3, 3)), t_xy=np.array(t),
+            residual_mm=np.empty(N), chi2=np.empty(N), dof=np.empty(N, int),
+            edges_used=np.empty(N, int), line_index=np.empty((N, 6), int),
+            iterations=np.empty(N, int), status=np.empty(N, int))
+    for i in range(0, N, FAST_CHUNK):
+        sl = slice(i, min(i + FAST_CHUNK, N))
+        blk = LineFeatures(features.angle[sl], features.offset[sl], features.cov[sl],
+                           features.valid[sl])
+        dest = None if out is None else {"R": out.R[sl], "cov": out.cov[sl],
+                                         "normal": out.normal[sl]}
+        res, acc = _invert_block_fast(blk, cube, t[sl], tol, misfit_check, scale_mm, dest)
+        if not acc.all():
+            rest = np.flatnonzero(~acc)
+            sub = LineFeatures(blk.angle[rest], blk.offset[rest], blk.cov[rest],
+                               blk.valid[rest])
+            rr = _invert_block(sub, cube, t[sl][rest], max_iter, tol, misfit_check, scale_mm)
+            for f in _RESULT_FIELDS:
+                getattr(res, f)[rest] = getattr(rr, f)
+        if out is None:
+            return res
+        for f in _RESULT_FIELDS:
+            if f not in ("R", "cov", "normal", "t_xy"):
+                getattr(out, f)[sl] = getattr(res, f)
+    return out
 
 
 def _invert_block(features, cube, t_xy, max_iter, tol, misfit_check, scale_mm):

@@ -4,12 +4,14 @@ Each image gives one record (a dict, the JSON object of ``python -m solver solve
 
     {"image", "status": "ok" | "error", "error", "method", "phi_deg", "theta_deg",
      "gamma_deg", "rotation", "normal", "sigma_arcsec": {"phi", "theta", "gamma"},
-     "residual_px", "edges_used"}
+     "residual_px", "edges_used", "note"}
 
 Angles in degrees (``gamma`` canonical in [-60, 60)), ``sigma_arcsec`` the propagated
 standard deviations (``null`` for the seed's method), ``residual_px`` the RMS distance in
-pixels between the measured lines and the fitted model's. Nothing raises for a bad image: it
-gets ``status: "error"`` and a one-line message.
+pixels between the measured lines and the fitted model's. ``note`` is ``null`` or the
+message of a non-fatal status of a good solve: tilt consistent with zero (phi undefined), or,
+with a free apex position, the mirror-pose ambiguity. Nothing raises for a bad image: it gets
+``status: "error"`` and a one-line message.
 """
 
 from __future__ import annotations
@@ -26,7 +28,14 @@ from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
-from solver.invert import STATUS_TEXT, InversionResult, LineFeatures, invert_lines
+from solver.invert import (
+    AMBIGUOUS_TILT,
+    STATUS_TEXT,
+    THETA_ZERO,
+    InversionResult,
+    LineFeatures,
+    invert_lines,
+)
 from solver.measure import PolygonMeasurement, measure_polygon
 from solver.pixel_grid import PixelGrid
 
@@ -83,8 +92,18 @@ def error_record(name: str, method: str, message: str) -> dict:
         "image": name, "status": "error", "error": message, "method": method,
         "phi_deg": None, "theta_deg": None, "gamma_deg": None, "rotation": None,
         "normal": None, "sigma_arcsec": {"phi": None, "theta": None, "gamma": None},
-        "residual_px": None, "edges_used": None,
+        "residual_px": None, "edges_used": None, "note": None,
     }
+
+
+#: Statuses of a good solve whose message goes into the record's ``note``.
+NOTE_STATUSES = (THETA_ZERO, AMBIGUOUS_TILT)
+
+
+def status_note(status: int) -> str | None:
+    """The ``note`` of a good solve with this inversion status (None for plain OK)."""
+    status = int(status)
+    return STATUS_TEXT[status] if status in NOTE_STATUSES else None
 
 
 def _num(x: float) -> float | None:
@@ -92,7 +111,8 @@ def _num(x: float) -> float | None:
     return x if np.isfinite(x) else None
 
 
-def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges) -> dict:
+def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges,
+               note: str | None = None) -> dict:
     return {
         "image": name, "status": "ok", "error": None, "method": method,
         "phi_deg": float(np.rad2deg(phi)), "theta_deg": float(np.rad2deg(theta)),
@@ -102,7 +122,7 @@ def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges) ->
             k: (None if sigma is None else _num(sigma[i] * ARCSEC))
             for i, k in enumerate(("phi", "theta", "gamma"))
         },
-        "residual_px": _num(residual_px), "edges_used": int(edges),
+        "residual_px": _num(residual_px), "edges_used": int(edges), "note": note,
     }
 
 
@@ -200,7 +220,8 @@ def _solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) 
     if not bool(r.ok[0]):
         raise SolverError(r.message(0))
     return _ok_record(name, "lsq", r.phi[0], r.theta[0], r.gamma[0], r.R[0], r.sigma[0],
-                      r.residual_mm[0] / options.pixel_mm, r.edges_used[0])
+                      r.residual_mm[0] / options.pixel_mm, r.edges_used[0],
+                      status_note(r.status[0]))
 
 
 def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
@@ -253,7 +274,7 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
             if bool(r.ok[k]):
                 records[i] = _ok_record(name, "lsq", r.phi[k], r.theta[k], r.gamma[k], r.R[k],
                                         r.sigma[k], r.residual_mm[k] / options.pixel_mm,
-                                        r.edges_used[k])
+                                        r.edges_used[k], status_note(r.status[k]))
             else:
                 records[i] = error_record(name, "lsq", STATUS_TEXT[int(r.status[k])])
     return [rec for rec in records if rec is not None]

@@ -161,3 +161,77 @@ def test_known_translation(t):
     res = invert_lines(feats, t_xy=t)
     assert np.all(res.status == OK)
     assert np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+
+
+def _shuffled_correlated(seed, n, t=None):
+    """Noisy lines with correlated covariances, columns in random order (NaN pads anywhere)."""
+    phi, theta, gamma, rng = _poses(seed, n, 55.0)
+    R = rotation_matrix(phi, theta, gamma)
+    b = returned_polygon_batch(R, 12.1, 1.51, t)
+    sa, so, rho = 2e-6, 2e-5, 0.6
+    cov = np.zeros((n, 6, 2, 2))
+    cov[..., 0, 0], cov[..., 1, 1] = sa**2, so**2
+    cov[..., 0, 1] = cov[..., 1, 0] = rho * sa * so
+    noise = rng.multivariate_normal(np.zeros(2), cov[0, 0], (n, 6))
+    ang = np.where(b.active, b.line_angle + noise[..., 0], np.nan)
+    off = np.where(b.active, b.line_offset + noise[..., 1], np.nan)
+    perm = np.argsort(rng.random((n, 6)), axis=1)
+    ang, off = np.take_along_axis(ang, perm, 1), np.take_along_axis(off, perm, 1)
+    return LineFeatures.from_arrays(ang, off, cov), b, R
+
+
+@pytest.mark.parametrize("t", [(0.0, 0.0), (0.3, -0.2)])
+def test_fast_path_agrees_with_general_path(t):
+    from solver.invert import _invert_block, _invert_block_fast
+
+    n = 3000
+    feats, b, R = _shuffled_correlated(7, n, np.broadcast_to(t, (n, 2)))
+    assert np.sum(b.active.sum(1) == 4) > 100
+    _, acc = _invert_block_fast(feats, CubeCorner(), t, 1e-8, True, 1.0)
+    assert np.all(acc[b.valid])  # the fast path proves every ordinary row
+    fast = invert_lines(feats, t_xy=t)
+    slow = _invert_block(feats, CubeCorner(), np.broadcast_to(t, (n, 2)), 40, 1e-8, True, 1.0)
+    np.testing.assert_array_equal(fast.status, slow.status)
+    np.testing.assert_array_equal(fast.edges_used, slow.edges_used)
+    ok = slow.ok
+    assert ok.sum() > 0.9 * n
+    # The same least-squares minimum (both converged far below the noise), same covariance.
+    assert np.max(geodesic_error(fast.R[ok], slow.R[ok])) < 1e-3 * ARCSEC
+    assert np.sqrt(np.mean(geodesic_error(R[ok], fast.R[ok]) ** 2)) < 2 * ARCSEC
+    np.testing.assert_allclose(fast.sigma[ok], slow.sigma[ok], rtol=1e-3)
+    np.testing.assert_allclose(fast.chi2[ok], slow.chi2[ok], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(fast.residual_mm[ok], slow.residual_mm[ok], rtol=1e-4,
+                               atol=1e-10)
+    assert np.all(fast.gamma[ok] >= -np.pi / 3) and np.all(fast.gamma[ok] < np.pi / 3)
+    # Each line matched to a model line the forward model has active (up to the 120-degree
+    # symmetry, which shifts the index by 2).
+    li = fast.line_index[ok]
+    assert np.all((li >= 0) == feats.valid[ok])
+
+
+def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
+    import solver.invert as inv
+
+    monkeypatch.setattr(inv, "FAST_CHUNK", 64)  # several blocks, odd rows in each
+    n = 300
+    feats, b, R = _shuffled_correlated(8, n)
+    ang, off, cov, valid = (a.copy() for a in (feats.angle, feats.offset, feats.cov,
+                                               feats.valid))
+    rng = np.random.default_rng(np.random.SeedSequence(9))
+    odd = rng.choice(n, 40, replace=False)
+    three, swap, far = odd[:10], odd[10:20], odd[20:30]
+    valid[three, :] &= np.arange(6) < 3  # 3 lines at most: bad input
+    # One line turned by 40 degrees: not centrally symmetric any more.
+    k = np.argmax(valid[swap], axis=1)
+    ang[swap, k] += np.deg2rad(40.0)
+    off[far] *= 1.1  # lines of a larger cube: misfit
+    feats2 = LineFeatures(ang, off, cov, valid)
+    res = inv.invert_lines(feats2, scale_mm=0.02)
+    ref = inv._invert_block(feats2, CubeCorner(), np.zeros((n, 2)), 40, 1e-8, True, 0.02)
+    np.testing.assert_array_equal(res.status, ref.status)
+    assert np.all(res.status[three] == BAD_INPUT)
+    assert not np.any(res.ok[far])
+    rest = np.setdiff1d(np.flatnonzero(b.valid), odd)
+    assert np.all(res.status[rest] == OK)
+    assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * ARCSEC
+    assert np.all(np.isnan(res.phi[~res.ok])) and np.all(np.isfinite(res.phi[res.ok]))

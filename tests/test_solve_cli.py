@@ -17,7 +17,7 @@ from solver.metrics import geodesic_error
 from solver.solve import SolveOptions, solve_array, solve_features
 
 KEYS = {"image", "status", "error", "method", "phi_deg", "theta_deg", "gamma_deg", "rotation",
-        "normal", "sigma_arcsec", "residual_px", "edges_used"}
+        "normal", "sigma_arcsec", "residual_px", "edges_used", "note"}
 SMALL = CubeCorner(l=3.0)
 ARCSEC = np.deg2rad(1.0 / 3600.0)
 
@@ -117,6 +117,42 @@ def test_python_api_arrays(images):
     b = returned_polygon_batch(np.stack([R, R]), 3.0, 1.51)
     res = solve_features(b.line_angle, b.line_offset, cube=SMALL)
     assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+
+
+def test_note_carries_non_fatal_statuses(images, capsys, tmp_path):
+    from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT, THETA_ZERO
+
+    # Plain solve and failed image: note null; the other keys unchanged.
+    rc, recs, _ = _run(capsys, _args(images, images["exr"], images["bad"]))
+    assert rc == 1 and [r["note"] for r in recs] == [None, None]
+    assert recs[0]["status"] == "ok" and recs[1]["error"]
+    # Free apex position: the mirror-pose ambiguity, the solve still ok.
+    rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--free-translation",)))
+    assert rc == 0 and recs[0]["status"] == "ok" and recs[0]["error"] is None
+    assert recs[0]["note"] == STATUS_TEXT[AMBIGUOUS_TILT]
+    # Tilt consistent with zero (noisy image of theta = 0): phi undefined, still ok.
+    cov, grid, _R = ideal_image((0.0, 0.0, 10.0), SMALL)
+    png = tmp_path / "flat.png"
+    cv2.imwrite(str(png), sensor_image(cov, np.random.default_rng(np.random.SeedSequence(7))))
+    argv = [str(png), "--pixel-size", str(grid.pixel_mm), "--center-x", repr(grid.center_x),
+            "--center-y", repr(grid.center_y), "--l", "3.0"]
+    rc, recs, _ = _run(capsys, argv)
+    assert rc == 0 and set(recs[0]) == KEYS and recs[0]["status"] == "ok"
+    assert recs[0]["note"] == STATUS_TEXT[THETA_ZERO] and "phi is undefined" in recs[0]["note"]
+    assert recs[0]["theta_deg"] < 1.0 / 3600.0
+
+
+def test_note_in_batch_records(images):
+    from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT
+    from solver.solve import solve_files
+
+    g = images["grid"]
+    paths = [images["exr"]] * 8 + [images["bad"]]  # >= 8 images: one vectorised inversion
+    for free, note in ((False, None), (True, STATUS_TEXT[AMBIGUOUS_TILT])):
+        recs = solve_files(paths, SolveOptions(g.pixel_mm, g.center_x, g.center_y, SMALL,
+                                               free_translation=free))
+        assert all(set(r) == KEYS for r in recs)
+        assert [r["note"] for r in recs] == [note] * 8 + [None]
 
 
 def test_solver_never_imports_mitsuba_drjit_or_cornersim():

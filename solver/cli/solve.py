@@ -40,7 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "solve",
         help="orientation from images of the returned light",
         description="Measure the returned-light polygon in each image and invert it to the "
-        "orientation (phi, theta, gamma). One JSON object per image on stdout.",
+        "orientation (phi, theta, gamma). One JSON object per image on stdout; its "
+        "\"note\" carries non-fatal messages (tilt ~0: phi undefined; mirror-pose ambiguity "
+        "with --free-translation).",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="PNG, TIFF or EXR files")
     p.add_argument("--pixel-size", type=_positive, required=True, metavar="MM",
