@@ -84,3 +84,12 @@ def test_grid_and_list():
     listed = validate_config({"poses": {"distribution": "list",
                                         "list_deg": [[1, 2, 3], [4, 5, 6]]}})["poses"]
     assert pose_count(listed) == 2 and sample_pose(listed, 0, 1) == (4.0, 5.0, 6.0)
+
+
+def test_shipped_default_config_is_the_embedded_demo_config():
+    import pathlib
+
+    from cornersim.cli.demo import demo_config
+
+    path = pathlib.Path(__file__).parents[1] / "datasets" / "default.toml"
+    assert load_config(path) == demo_config()

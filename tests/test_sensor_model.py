@@ -12,7 +12,7 @@ import pytest
 from cornersim.errors import CornersimError
 from cornersim.sensor import apply_sensor, fixed_pattern, load_preset, sense
 from cornersim.sensor.model import LIGHT_SPEED_M_S, PLANCK_J_S, SensorParams, make_rng
-from cornersim.sensor.presets import known_presets, load_sensor_file
+from cornersim.sensor.presets import known_presets, load_sensor_file, resolve_sensor
 
 
 def quiet(**changes) -> SensorParams:
@@ -283,3 +283,12 @@ def test_fixed_pattern_is_the_sensor_s_not_the_frame_s():
     r_other = np.corrcoef(mean_frame(p, range(4)), mean_frame(p2, range(4, 8)))[0, 1]
     assert r_same > 0.95
     assert abs(r_other) < 5 / 128  # independent maps: r ~ N(0, 1/16384)
+
+
+def test_under_sampled_gaussian_psf_is_refused(tmp_path):
+    # A 0.5 px Gaussian applied as sampled taps to pixel-averaged irradiance aliases by
+    # ~exp(-2 pi^2 0.25) = 0.7 % and biased solved orientations by 10-16 arcsec: refused.
+    path = tmp_path / "narrow.toml"
+    path.write_text("base = 'default'\npsf = 'gaussian'\npsf_sigma_px = 0.5\n")
+    with pytest.raises(CornersimError, match="psf_sigma_px.*under-sampled"):
+        resolve_sensor(path)

@@ -29,7 +29,7 @@ def _bessel_j0(x: float) -> float:
 @pytest.mark.parametrize(
     "psf",
     [
-        {"psf": "gaussian", "psf_sigma_px": 0.5},
+        {"psf": "gaussian", "psf_sigma_px": 0.75},
         {"psf": "gaussian", "psf_sigma_px": 3.0},
         {"psf": "gaussian", "psf_sigma_px": 20.0},  # kernel wider than the image
         {"psf": "airy", "f_number": 10.0},

@@ -8,11 +8,12 @@ is a plain nested dict with every default filled in, which is what ``dataset.jso
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 from cornersim.errors import CornersimError
 
@@ -63,8 +64,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "width_px": Key(int, 1024, lambda n: 1 <= n <= 16384, "image width, pixels"),
         "height_px": Key(int, 1024, lambda n: 1 <= n <= 16384, "image height, pixels"),
         "pixel_mm": Key((int, float), 0.02, _positive, "pixel pitch in object space, mm"),
-        "center_x_mm": Key((int, float), 0.0, math.isfinite, "world x at the image centre, mm"),
-        "center_y_mm": Key((int, float), 0.0, math.isfinite, "world y at the image centre, mm"),
+        "center_on": Key(str, "polygon", lambda s: s in ("polygon", "apex"),
+                         "image centre on the ideal polygon's centroid, or on the apex"),
+        "center_x_mm": Key((int, float), 0.0, math.isfinite,
+                           "world x of the image centre relative to center_on, mm"),
+        "center_y_mm": Key((int, float), 0.0, math.isfinite,
+                           "world y of the image centre relative to center_on, mm"),
         "integrator": Key(str, "specular", lambda s: s in ("specular", "path"),
                           "specular (deterministic) | path (Mitsuba's stock path tracer)"),
         "spp": Key(int, 0, lambda n: n >= 0, "samples per pixel, 0 for the integrator default"),

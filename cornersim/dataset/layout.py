@@ -7,7 +7,7 @@
       config.json         the validated config the samples were made with (checked on --resume)
       metadata.jsonl      one line per sample; Hugging Face ``imagefolder`` reads it (file_name)
       labels.parquet      every label column, one row per sample
-      images/000000.png   sensor image (DN)
+      images/000000.png   sensor image (DN; .tif for a noise-free float32 sensor)
       linear/000000.exr   irradiance (float32)
       labels/000000.json  the sample's full label, written last: its presence marks a finished
                           sample
@@ -31,9 +31,21 @@ def stem(index: int) -> str:
     return f"{index:06d}"
 
 
-def image_path(root: Path, index: int) -> Path:
+def image_suffix(dtype: object) -> str:
+    """File suffix of a sensor image: PNG for integer DN, TIFF for float32 (noise-free)."""
+    import numpy as np
+
+    return ".tif" if np.dtype(dtype).kind == "f" else ".png"
+
+
+def image_name(index: int, suffix: str = ".png") -> str:
+    """Path of sample ``index``'s sensor image relative to the dataset folder."""
+    return f"{IMAGES}/{stem(index)}{suffix}"
+
+
+def image_path(root: Path, index: int, suffix: str = ".png") -> Path:
     """Sensor image of sample ``index``."""
-    return root / IMAGES / f"{stem(index)}.png"
+    return root / image_name(index, suffix)
 
 
 def linear_path(root: Path, index: int) -> Path:

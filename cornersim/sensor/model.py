@@ -263,8 +263,11 @@ def validate_params(p: SensorParams) -> None:
     if p.psf not in PSF_KINDS:
         raise CornersimError(f"sensor parameter 'psf' = {p.psf!r} unknown "
                              f"(known: {', '.join(PSF_KINDS)})")
-    if p.psf == "gaussian" and p.psf_sigma_px <= 0:
-        raise CornersimError("sensor parameter 'psf_sigma_px' must be > 0 for psf = 'gaussian'")
+    if p.psf == "gaussian" and p.psf_sigma_px < MIN_GAUSSIAN_SIGMA_PX:
+        raise CornersimError(
+            f"sensor parameter 'psf_sigma_px' must be >= {MIN_GAUSSIAN_SIGMA_PX} for psf = "
+            f"'gaussian' (got {p.psf_sigma_px}): narrower Gaussians are under-sampled on the "
+            "pixel grid and would bias edge positions; use psf = 'none'")
     if p.psf == "airy" and p.f_number is None:
         raise CornersimError("sensor parameter 'f_number' is required for psf = 'airy'")
     beam = (p.beam_power_w is not None, p.beam_area_mm2 is not None)
@@ -279,6 +282,13 @@ def validate_params(p: SensorParams) -> None:
         raise CornersimError(f"sensor parameter 'beam_power_w' gives "
                              f"{p.photons_at_unit_irradiance:.3g} photons per pixel "
                              f"(must be <= {MAX_MEAN_PHOTONS:g})")
+
+
+#: Narrowest Gaussian PSF (pixels) the sampled-tap convolution renders faithfully. The taps
+#: act on pixel-averaged irradiance; that equals blurring before pixel integration up to
+#: aliasing of relative size ~exp(-2 pi^2 sigma^2): 1.5e-5 at 0.75 px, 7e-3 at 0.5 px, where it
+#: shifted measured edges enough to bias orientation by 10-16 arcsec (docs/sensor.md).
+MIN_GAUSSIAN_SIGMA_PX = 0.75
 
 
 # -- fixed pattern ------------------------------------------------------------------------

@@ -1,0 +1,150 @@
+"""``cornersim render``: render one pose to FILE.exr (irradiance) and FILE.json (label)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import time
+
+from cornersim.errors import CornersimError
+
+#: Run log appended (one JSON line per render) in the output's directory.
+RUN_LOG = "cornersim-render.log"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``render`` sub-command."""
+    p = subparsers.add_parser("render", help="render a pose to an EXR image and a JSON label",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--phi", type=float, required=True, metavar="DEG", help="tilt azimuth [0, 360)")
+    p.add_argument("--theta", type=float, required=True, metavar="DEG", help="tilt [0, 90)")
+    p.add_argument("--gamma", type=float, required=True, metavar="DEG", help="roll [-60, 60)")
+    p.add_argument("--pixel-size", type=float, default=0.02, metavar="MM")
+    p.add_argument("--width", type=int, default=1024, metavar="PX")
+    p.add_argument("--height", type=int, default=1024, metavar="PX")
+    p.add_argument("--center-x", type=float, default=0.0, metavar="MM")
+    p.add_argument("--center-y", type=float, default=0.0, metavar="MM")
+    p.add_argument("--tx", type=float, default=0.0, metavar="MM", help="apex position x")
+    p.add_argument("--ty", type=float, default=0.0, metavar="MM", help="apex position y")
+    p.add_argument("--l", type=float, default=12.1, metavar="MM", help="apex to entrance face")
+    glass = p.add_mutually_exclusive_group()
+    glass.add_argument("--n", type=float, default=None, metavar="N", help="refractive index")
+    glass.add_argument("--glass", default=None, metavar="NAME",
+                       help="named glass: N-BK7, fused-silica, N-SF11")
+    p.add_argument("--wavelength", type=float, default=632.8, metavar="NM")
+    p.add_argument("--coating", default="tir", choices=("tir", "silver", "aluminium"),
+                   help="back faces: uncoated (TIR) or metal")
+    p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
+    p.add_argument("--acceptance", type=float, default=0.5, metavar="DEG",
+                   help="acceptance half-angle of the telecentric stop")
+    p.add_argument("--integrator", default="specular", choices=("specular", "path"))
+    p.add_argument("--spp", type=int, default=None, metavar="N",
+                   help="samples per pixel (specular: a square, default 1; path: default 64)")
+    p.add_argument("--variant", default=None, metavar="NAME", help="Mitsuba variant")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--beam-radius", type=float, default=0.0, metavar="MM",
+                   help="1/e^2 radius of a Gaussian beam (0: uniform)")
+    p.add_argument("--round-trips", type=int, default=3, metavar="K",
+                   help="round trips to the apex followed inside the glass")
+    p.add_argument("--refine", type=int, default=32, metavar="R",
+                   help="edge-cell refinement (power of two)")
+    p.add_argument("--sensor", default=None, metavar="NAME",
+                   help="also write FILE.png through cornersim.sensor (when installed)")
+    p.add_argument("--out", required=True, metavar="FILE.exr")
+    p.set_defaults(func=run)
+
+
+def _check_output(path: str) -> str:
+    if not path.lower().endswith(".exr"):
+        raise CornersimError(f"--out must name a .exr file, got {path!r}")
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    if not os.path.isdir(directory):
+        raise CornersimError(f"output directory {directory} does not exist")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise CornersimError(f"output directory {directory} is not writable")
+    if os.path.isdir(path):
+        raise CornersimError(f"--out {path} is a directory")
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render, write FILE.exr and FILE.json (atomically), print the time, log the run."""
+    from cornersim.render import RenderParams, render
+
+    out = _check_output(args.out)
+    params = RenderParams(
+        phi_deg=args.phi, theta_deg=args.theta, gamma_deg=args.gamma,
+        t=(args.tx, args.ty, 0.0), l=args.l, n=args.n, glass=args.glass,
+        wavelength_nm=args.wavelength, coating=args.coating, ar_coating=args.ar_coating,
+        acceptance_deg=args.acceptance, pixel_mm=args.pixel_size, width=args.width,
+        height=args.height, center=(args.center_x, args.center_y),
+        integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
+        beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine)
+    params.validate()
+    sensor = None
+    if args.sensor is not None:
+        try:
+            from cornersim.sensor import apply_sensor as sensor
+        except ImportError:
+            raise CornersimError("--sensor needs cornersim.sensor, which is not available") \
+                from None
+    start = time.perf_counter()
+    image, label = render(params)
+    wall = time.perf_counter() - start
+    _write_outputs(out, image, label, sensor, args)
+    print(f"rendered {out} ({params.width}x{params.height}, {params.integrator}, "
+          f"{label['variant']}) in {wall:.3f} s")
+    _log(out, params, label, wall)
+    return 0
+
+
+def _write_outputs(out, image, label, sensor, args) -> None:
+    from cornersim.exr_io import write_exr
+    from cornersim.label import write_label
+
+    base = os.path.splitext(out)[0]
+    written = []
+    try:
+        if sensor is not None:
+            dn, meta = sensor(image, sensor=args.sensor, seed=args.seed)
+            label["sensor"] = meta
+            _write_png(base + ".png", dn)
+            written.append(base + ".png")
+        write_exr(out, image, {"cornersim": "irradiance"})
+        written.append(out)
+        write_label(base + ".json", label)
+    except OSError as exc:
+        for path in written:  # no partial result set
+            if os.path.exists(path):
+                os.remove(path)
+        raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
+
+
+def _write_png(path: str, dn) -> None:
+    import tempfile
+
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".png", np.asarray(dn))
+    if not ok:
+        raise OSError(f"cannot encode {path}")
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png",
+                               dir=os.path.dirname(os.path.abspath(path)))
+    with os.fdopen(fd, "wb") as f:
+        f.write(buf.tobytes())
+    os.replace(tmp, path)
+
+
+def _log(out: str, params, label: dict, wall: float) -> None:
+    entry = {"time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+             "out": os.path.abspath(out), "wall_s": round(wall, 4),
+             "integrator": params.integrator, "variant": label["variant"],
+             "width": params.width, "height": params.height, "spp": label["spp"]}
+    try:
+        with open(os.path.join(os.path.dirname(os.path.abspath(out)), RUN_LOG), "a") as f:
+            f.write(json.dumps(entry) + "\n")
+    except OSError:
+        pass  # the log is best effort; the image and label are written

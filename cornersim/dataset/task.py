@@ -1,0 +1,107 @@
+"""One dataset sample, end to end: pose -> render -> sense -> files.
+
+:func:`make_sample` is the pure per-sample task every engine runs. Its inputs are the validated
+config, the sample index and the output folder; everything random in it derives from
+``(seed, index)``, so it writes the same bytes wherever and whenever it runs. The label is
+written last: its presence marks the sample complete.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from cornersim.atomic import write_json_atomic
+from cornersim.dataset import layout
+from cornersim.dataset.poses import noise_seed, sample_pose
+
+
+def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float]) -> Any:
+    """The :class:`cornersim.render.RenderParams` of one sample of ``config``."""
+    from cornersim.render import DEFAULT_ACCEPTANCE_DEG, RenderParams
+
+    cube, render = config["cube"], config["render"]
+    phi, theta, gamma = pose_deg
+    center = (render["center_x_mm"], render["center_y_mm"])
+    if render["center_on"] == "polygon":
+        center = _polygon_centre(config, pose_deg, center)
+    return RenderParams(
+        phi_deg=phi, theta_deg=theta, gamma_deg=gamma,
+        l=cube["l_mm"],
+        n=None if cube["glass"] else cube["n"],
+        glass=cube["glass"] or None,
+        wavelength_nm=cube["wavelength_nm"],
+        coating=cube["coating"],
+        ar_coating=cube["ar_coating"],
+        acceptance_deg=render["acceptance_deg"] or DEFAULT_ACCEPTANCE_DEG,
+        pixel_mm=render["pixel_mm"],
+        width=render["width_px"],
+        height=render["height_px"],
+        center=center,
+        integrator=render["integrator"],
+        spp=render["spp"] or None,
+        variant=None if render["variant"] == "auto" else render["variant"],
+        seed=config["seed"],
+    )
+
+
+def _polygon_centre(config: dict[str, Any], pose_deg: tuple[float, float, float],
+                    offset: tuple[float, float]) -> tuple[float, float]:
+    """World xy (mm) of the ideal returned-light polygon's centroid plus ``offset``.
+
+    Where no light returns, the apex (plus ``offset``).
+    """
+    import numpy as np
+
+    from cornersim.glass import refractive_index
+    from solver.conventions import rotation_matrix
+    from solver.forward import returned_polygon_batch
+
+    cube = config["cube"]
+    n = refractive_index(cube["glass"], cube["wavelength_nm"]) if cube["glass"] else cube["n"]
+    batch = returned_polygon_batch(rotation_matrix(*np.deg2rad(pose_deg)), cube["l_mm"], n)
+    c = batch.centroid[0] if batch.valid[0] else np.zeros(2)
+    return float(c[0] + offset[0]), float(c[1] + offset[1])
+
+
+def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, Any]:
+    """Make sample ``index`` of the dataset in ``out_dir``: its EXR, sensor image and label.
+
+    Returns
+    -------
+    dict
+        ``index`` and the seconds spent per stage (``render``, ``sense``, ``write``); the
+        timings go to ``dataset.json`` only, never into a sample's files.
+    """
+    from cornersim.exr_io import write_exr
+    from cornersim.render import render
+    from cornersim.sensor import apply_sensor
+    from cornersim.sensor.io import write_image
+
+    root = Path(out_dir)
+    pose = sample_pose(config["poses"], config["seed"], index)
+    params = render_params(config, pose)
+    t0 = time.perf_counter()
+    irradiance, label = render(params)
+    t1 = time.perf_counter()
+    frame_seed = noise_seed(config["seed"], index)
+    dn, sensor = apply_sensor(irradiance, config["sensor"]["preset"], frame_seed,
+                              config["sensor"]["exposure_scale"])
+    t2 = time.perf_counter()
+    write_exr(layout.linear_path(root, index), irradiance)
+    image_name = layout.image_name(index, layout.image_suffix(dn.dtype))
+    write_image(root / image_name, dn)
+    label = dict(label)
+    label["sensor"] = sensor
+    label["sample"] = {
+        "index": index,
+        "dataset": config["name"],
+        "dataset_seed": config["seed"],
+        "noise_seed": frame_seed,
+        "image": image_name,
+        "linear": f"{layout.LINEAR}/{layout.stem(index)}.exr",
+    }
+    write_json_atomic(layout.label_path(root, index), label)
+    t3 = time.perf_counter()
+    return {"index": index, "timing_s": {"render": t1 - t0, "sense": t2 - t1, "write": t3 - t2}}
