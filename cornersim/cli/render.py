@@ -139,7 +139,7 @@ def _write_png(path: str, dn) -> None:
 
 
 def _log(out: str, params, label: dict, wall: float) -> None:
-    entry = {"time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    entry = {"time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
              "out": os.path.abspath(out), "wall_s": round(wall, 4),
              "integrator": params.integrator, "variant": label["variant"],
              "width": params.width, "height": params.height, "spp": label["spp"]}

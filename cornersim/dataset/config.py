@@ -8,12 +8,11 @@ is a plain nested dict with every default filled in, which is what ``dataset.jso
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from cornersim.errors import CornersimError
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import tomllib
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -22,11 +23,6 @@ from typing import Any
 
 from cornersim.errors import CornersimError
 from cornersim.sensor.model import SensorParams
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: the same parser as the 'tomli' package
-    import tomli as tomllib  # type: ignore[no-redef]
 
 #: Keys a sensor file may hold.
 KEYS = tuple(f.name for f in dataclasses.fields(SensorParams))
