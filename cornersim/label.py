@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from typing import Any
 
 import numpy as np
 
+from cornersim.atomic import write_text_atomic
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError
 from solver.forward import returned_polygon
@@ -52,19 +52,8 @@ def dumps(label: dict[str, Any]) -> str:
 
 
 def write_label(path: str | os.PathLike, label: dict[str, Any]) -> None:
-    """Write a label atomically (temp file + ``os.replace``)."""
-    text = dumps(label)
-    path = os.fspath(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json",
-                               dir=os.path.dirname(os.path.abspath(path)))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    """Write a label atomically (:mod:`cornersim.atomic`)."""
+    write_text_atomic(path, dumps(label))
 
 
 def read_label(path: str | os.PathLike) -> dict[str, Any]:

@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+from cornersim.errors import CornersimError
 from cornersim.exr_io import read_exr, write_exr
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -92,7 +93,7 @@ def test_unwritable_output_exits_2(tmp_path, target):
 def test_failed_exr_write_leaves_no_file(tmp_path):
     target = tmp_path / "d.exr"
     target.mkdir()  # os.replace onto a directory fails
-    with pytest.raises(OSError):
+    with pytest.raises(CornersimError, match="cannot write"):
         write_exr(target, np.zeros((4, 4), np.float32))
     assert [p.name for p in tmp_path.iterdir()] == ["d.exr"]
     assert list(target.iterdir()) == []

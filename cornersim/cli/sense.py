@@ -57,8 +57,9 @@ def _read_label(exr: Path) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``cornersim sense``; return the exit status."""
+    from cornersim.exr_io import read_exr
     from cornersim.sensor import apply_sensor
-    from cornersim.sensor.io import check_image_path, read_exr, write_image, write_json
+    from cornersim.sensor.io import check_image_path, write_image, write_json
     from cornersim.sensor.presets import resolve_sensor
 
     exr = Path(args.input)
