@@ -165,6 +165,10 @@ def _plots(root: Path, rows: list[dict[str, Any]]) -> None:
     ax.loglog(lim, lim, "k--", lw=1, label="|error| = sigma")
     ax.set(xlabel="estimated sigma (arcsec)", ylabel="|actual error| (arcsec)",
            title="estimated sigma vs actual error")
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())  # decade labels only: minor ones overlap
+    ax.yaxis.set_minor_formatter(NullFormatter())
     ax.legend()
     save_figure(fig, root / PLOTS[2])
 
