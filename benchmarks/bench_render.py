@@ -1,10 +1,14 @@
 """Benchmark: the specular integrator against the stock path integrator, 1024 x 1024.
 
-Run: ``.venv/bin/python benchmarks/bench_render.py [--runs 5] [--path-runs 3]``.
+Run: ``.venv/bin/python benchmarks/bench_render.py [--runs 5] [--path-runs 3] [--rounds 3]``.
 
 Times are wall-clock medians of whole ``cornersim.render.render`` calls (scene build, render,
-copy-out) after one warm-up call each, so Dr.Jit kernels are compiled and cached. Noise: see
-``main``. Peak memory is the process's maximum resident set size (``ru_maxrss``) after each phase.
+copy-out) after one warm-up call each, so Dr.Jit kernels are compiled and cached. Each round
+times both integrators in turn; on a shared machine the load changes from round to round, so
+the headline numbers are the medians of the rounds' medians, and the speed-up is taken round
+by round (both integrators under the same load) before its median. Noise: see ``main``. Peak
+memory is the process's maximum resident set size (``ru_maxrss``) after each phase (the first
+round's specular phase comes first, so its figure is the specular render's own peak).
 """
 
 from __future__ import annotations
@@ -56,19 +60,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--phi", type=float, default=10.0)
     ap.add_argument("--theta", type=float, default=20.0)
     ap.add_argument("--gamma", type=float, default=0.0)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--refine", type=int, default=None, help="default: the renderer's")
     args = ap.parse_args(argv)
 
     from cornersim.render import RenderParams
 
     pose = dict(phi_deg=args.phi, theta_deg=args.theta, gamma_deg=args.gamma)
-    spec = RenderParams(**pose)
+    spec = RenderParams(**pose) if args.refine is None else RenderParams(**pose,
+                                                                         refine=args.refine)
     path = RenderParams(**pose, integrator="path", spp=args.path_spp)
     inner = _interior(spec)
 
-    t_spec, img_spec = _time(spec, args.runs)
-    rss_spec = _maxrss_mib()
-    t_path, img_path = _time(path, args.path_runs)
-    rss_path = _maxrss_mib()
+    rounds = []
+    rss_spec = rss_path = 0.0
+    for _ in range(max(args.rounds, 1)):
+        t_spec, img_spec = _time(spec, args.runs)
+        rss_spec = rss_spec or _maxrss_mib()
+        t_path, img_path = _time(path, args.path_runs)
+        rss_path = _maxrss_mib()
+        rounds.append((t_spec, t_path))
 
     def noise(img: np.ndarray) -> float:
         v = img[inner].astype(np.float64)
@@ -84,13 +95,20 @@ def main(argv: list[str] | None = None) -> int:
     level = float(img_spec[inner].mean())
     path_noise = float(np.sqrt(np.mean((img_path[inner] - img_spec[inner]) ** 2)) / level)
 
-    med_s, med_p = statistics.median(t_spec), statistics.median(t_path)
+    med = statistics.median
+    meds_s = [med(ts) for ts, _ in rounds]
+    meds_p = [med(tp) for _, tp in rounds]
+    med_s, med_p = med(meds_s), med(meds_p)
+    speedup = med([p / s for s, p in zip(meds_s, meds_p, strict=True)])
     result = {
-        "image": f"{spec.width}x{spec.height}", "pose_deg": pose,
-        "specular_median_s": round(med_s, 4), "specular_runs_s": [round(t, 4) for t in t_spec],
+        "image": f"{spec.width}x{spec.height}", "pose_deg": pose, "refine": spec.refine,
+        "specular_median_s": round(med_s, 4),
+        "specular_round_medians_s": [round(t, 4) for t in meds_s],
+        "specular_runs_s": [[round(t, 4) for t in ts] for ts, _ in rounds],
         "path_spp": args.path_spp, "path_median_s": round(med_p, 4),
-        "path_runs_s": [round(t, 4) for t in t_path],
-        "speedup": round(med_p / med_s, 2),
+        "path_round_medians_s": [round(t, 4) for t in meds_p],
+        "path_runs_s": [[round(t, 4) for t in tp] for _, tp in rounds],
+        "speedup": round(speedup, 2),
         "specular_noise_rel_rms": noise(primary),
         "specular_interior_rel_rms_with_ghost": noise(img_spec),
         "path_noise_rel_rms": path_noise,
@@ -99,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         "level_path": float(img_path[inner].mean()),
         "peak_rss_mib_after_specular": round(rss_spec, 1),
         "peak_rss_mib_after_path": round(rss_path, 1),
-        "meets": {"specular_le_0.5s": med_s <= 0.5, "speedup_ge_20": med_p / med_s >= 20,
+        "meets": {"specular_le_0.5s": med_s <= 0.5, "speedup_ge_20": speedup >= 20,
                   "noise_le_0.1pct": noise(primary) <= 1e-3},
     }
     print(json.dumps(result, indent=2))

@@ -40,7 +40,11 @@ approximated, and those are refined adaptively:
    of the 3 x 3 neighbour centres, so it separates two of them, and the cell differs from the
    one on the other side of the edge;
 3. fine pass: each flagged cell is replaced (its own leaves dropped) by ``refine^2``
-   sub-cells.
+   sub-cells;
+4. on the last level every cell is split exactly along the nearest line where its centre
+   ray's face sequence changes (tracked through the chain with the hit points' Jacobian),
+   the far side traced by a second ray, and both parts splatted as exact polygon images; a
+   cell that two lines cross (a vertex) is subdivided 4 x 4 instead (``_last_level``).
 
 Everything is vectorised with Dr.Jit: one kernel per pass, no Python loop over rays.
 """
@@ -62,11 +66,19 @@ DEFAULT_ACCEPTANCE_DEG = 0.5
 #: Default number of round trips to the apex followed inside the glass.
 DEFAULT_ROUND_TRIPS = 3
 #: Default sub-division of flagged cells (refine x refine sub-cells).
-DEFAULT_REFINE = 32
+DEFAULT_REFINE = 2
+#: How hits inside the glass are found: "planes" (the nearest of the four face planes ahead,
+#: exact) or "mesh" (``scene.ray_intersect`` from an origin stepped along the ray, with the
+#: planes where the step overshoots). The entry hit always uses ``scene.ray_intersect``.
+DEFAULT_INTERSECT = "planes"
 #: Two cell signatures differ when their accepted throughputs differ by more than this.
 #: Cells with the same face sequence get bitwise-identical float32 weights, so anything
 #: above float32 rounding (1e-7) works; 1e-6 keeps clear of it.
 SIGNATURE_TOL = 1e-6
+#: Last-level cells that two boundary lines cross (corners) are split into CORNER_SPLIT^2
+#: sub-cells, up to CORNER_LEVELS times.
+CORNER_SPLIT = 4
+CORNER_LEVELS = 2
 
 _CLASSES: dict[str, type] = {}
 
@@ -125,6 +137,9 @@ def _define_class() -> type:
             self.beam_radius = float(props.get("beam_radius", 0.0))
             self.beam_x = float(props.get("beam_x", 0.0))
             self.beam_y = float(props.get("beam_y", 0.0))
+            self.intersect = str(props.get("intersect", DEFAULT_INTERSECT))
+            if self.intersect not in ("planes", "mesh"):
+                raise ValueError(f"intersect must be 'planes' or 'mesh', not {self.intersect!r}")
             self.last_stats: dict[str, int] = {}
 
         def to_string(self) -> str:
@@ -133,11 +148,18 @@ def _define_class() -> type:
                     f"refine={self.refine}]")
 
         # -- the path chain -----------------------------------------------------------------
-        def _trace(self, scene, grid, x, y, s, sink):
-            """Trace beam cells centred at (x, y) of side s (mm).
+        def _trace(self, scene, grid, x, y, s, sink, bound=None):
+            """Trace beam cells centred at (x, y) of side s (mm, a Python float).
 
             Every leaf that passes the acceptance is appended to ``sink`` as
-            ``(accepted mask, exit x, exit y, power)``; :func:`_accumulate` splats them.
+            ``(accepted mask, exit x, exit y, power, exit sign)``; :func:`_accumulate` splats
+            them. The exit sign is +1 where the exit point moves with the entry point
+            (translation), -1 where it moves against it (point reflection).
+
+            With ``bound`` (a list), the cells' *boundary lines* are appended to it as
+            ``(gx, gy, h)``: the path (face sequence) of the ray at the cell centre ``w``
+            stays the same for entry points ``w + delta`` with ``gx dx + gy dy <= h`` as far
+            as the nearest of its constraints goes (see :func:`_split_cells`).
             """
             n = dr.opaque(mi.Float, self.n)
             inv_n = dr.opaque(mi.Float, 1.0 / self.n)
@@ -150,6 +172,7 @@ def _define_class() -> type:
             # Stepping along the ray's own direction instead leaves the path unchanged; the
             # step (1e-6 of the scene size) is far above float32 rounding of the hit point.
             step = dr.opaque(mi.Float, 1e-6 * grid["scale"])
+            faces = _Faces(dr, mi, grid["planes"])
             ent = grid["entrance_normal"]
             n_ent = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in ent))
 
@@ -158,23 +181,87 @@ def _define_class() -> type:
                 beam = dr.exp(-2.0 * r2 / (self.beam_radius ** 2))
             else:
                 beam = mi.Float(1.0)
-            power = beam * dr.square(s / grid["p"])  # in units of one pixel's power
+            # Opaque: one cached kernel for every cell size and pixel pitch.
+            power = beam * dr.square(dr.opaque(mi.Float, float(s) / grid["p"]))
 
             sig_w = dr.zeros(mi.Float, dr.width(x))
             sig_bits = dr.zeros(mi.UInt32, dr.width(x))
 
+            # Jacobian of the hit point with respect to the entry point (two 3-vectors), and
+            # the tightest face-edge constraint met so far (see the docstring).
+            track = bound is not None
+            same_tol = dr.opaque(mi.Float, 1e-6 * grid["scale"])  # mm
+            best = [dr.full(mi.Float, _INF, dr.width(x)), mi.Float(0.0), mi.Float(0.0),
+                    mi.Float(0.0), dr.full(mi.Float, _INF, dr.width(x))]
+            # key (distance to the line in L1-norm units), gx, gy, h, and the key of the
+            # nearest *other* line (a cell that two lines cross is subdivided)
+            kept = list(best)  # snapshot at the last accepted leaf
+            any_acc = dr.zeros(mi.Bool, dr.width(x))
+            jac = [mi.Vector3f(1.0, 0.0, 0.0), mi.Vector3f(0.0, 1.0, 0.0)]
+
+            def constrain(mask, p, f, miss=None):
+                # The hit on face f must stay inside every other face's plane: g . delta <= h,
+                # oriented so that the centre's own path lies on the "<=" side. On a real hit
+                # h < 0 is rounding (the line runs through the centre): h = 0. A ray that
+                # misses the glass (``miss``) is bounded by the planes it violates, turned
+                # round.
+                for m in range(4):
+                    nm, cm = faces.n[m], faces.c[m]
+                    h = cm - dr.dot(nm, p)
+                    gx, gy = dr.dot(nm, jac[0]), dr.dot(nm, jac[1])
+                    if miss is None:
+                        h = dr.maximum(h, 0.0)
+                    else:
+                        out = miss & (h < 0.0)
+                        mask_m = mask & (~miss | out)
+                        h, gx, gy = (dr.select(out, -v, v) for v in (h, gx, gy))
+                        h = dr.maximum(h, 0.0)
+                    l1 = dr.abs(gx) + dr.abs(gy) + 1e-30
+                    key = dr.abs(h) / l1
+                    cand = (mask if miss is None else mask_m) & (f != m)
+                    # The same line met again (the two faces of an edge): not a second line.
+                    bl1 = dr.abs(best[1]) + dr.abs(best[2]) + 1e-30
+                    same = ((dr.abs(gx / l1 - best[1] / bl1) + dr.abs(gy / l1 - best[2] / bl1)
+                             < 1e-3) & (dr.abs(h / l1 - best[3] / bl1) < same_tol))
+                    tighter = cand & (key < best[0])
+                    best[4] = dr.select(tighter & ~same, best[0], best[4])
+                    best[4] = dr.select(cand & ~tighter & ~same, dr.minimum(key, best[4]),
+                                        best[4])
+                    for i, v in enumerate((key, gx, gy, h)):
+                        best[i] = dr.select(tighter, v, best[i])
+
+            def advance(d_in, f):
+                # Moving the entry point moves the hit on plane f by (I - d n^T / n.d) J.
+                nf = faces.normal(f)
+                for i in range(2):
+                    jac[i] = jac[i] - d_in * (dr.dot(nf, jac[i]) / dr.dot(nf, d_in))
+
             def record(slot, mask, throughput, p, d_out):
-                nonlocal sig_w, sig_bits
+                nonlocal sig_w, sig_bits, any_acc
                 acc = mask & (d_out.z >= cos_acc) & (throughput > 0)
                 sig_w += dr.select(acc, throughput, 0.0)
                 sig_bits |= dr.select(acc, mi.UInt32(1 << slot), mi.UInt32(0))
-                sink.append((acc, p.x, p.y, power * throughput))
+                sgn = dr.select(jac[0].x < 0.0, -1.0, 1.0) if track else mi.Float(1.0)
+                sink.append((acc, p.x, p.y, power * throughput, sgn))
+                if track:
+                    any_acc |= acc
+                    for i in range(5):
+                        kept[i] = dr.select(acc, best[i], kept[i])
 
-            ray = mi.Ray3f(mi.Point3f(x, y, grid["z_top"]), mi.Vector3f(0.0, 0.0, -1.0))
+            ray = mi.Ray3f(mi.Point3f(x, y, dr.opaque(mi.Float, grid["z_top"])),
+                           mi.Vector3f(0.0, 0.0, -1.0))
             d = ray.d
             si = scene.ray_intersect(ray, mi.RayFlags.Minimal, True)
             active = si.is_valid()
             nrm = si.n
+            pos = si.p
+            face = faces.index_of(nrm)
+            if track:
+                # The entry face of the convex body, analytically (also for rays that miss
+                # it: their nearest violated edge is the silhouette they just miss).
+                f0, t0 = faces.entry_face(ray.o, ray.d)
+                advance(ray.d, f0)
+                constrain(mi.Bool(True), ray.o + t0 * ray.d, f0, ~si.is_valid())
             is_ent = dr.dot(nrm, n_ent) > 0.0
             cos_i = dr.clip(-dr.dot(d, nrm), 0.0, 1.0)
             r_glass = coatings.fresnel_dielectric(cos_i, n, ops)
@@ -186,16 +273,27 @@ def _define_class() -> type:
                 r_back = r_glass
             r_out = dr.select(is_ent, 0.0 if ar else r_glass, r_back)
             t_out = dr.select(coated, 0.0, 1.0 - r_out)
-            record(0, active, r_out, si.p, d - 2.0 * dr.dot(d, nrm) * nrm)
+            record(0, active, r_out, pos, d - 2.0 * dr.dot(d, nrm) * nrm)
             throughput = t_out
             d = _refract(dr, mi, d, nrm, n)
             active &= t_out > 0.0
-            ray = mi.Ray3f(si.p + step * d, d)
+            ray = mi.Ray3f(pos + step * d, d)
 
             for hit in range(1, 1 + 4 * self.round_trips):
-                si = scene.ray_intersect(ray, mi.RayFlags.Minimal, True, active)
-                active &= si.is_valid()
-                nrm = si.n  # outward
+                if self.intersect == "planes":
+                    # Inside the convex glass the next face is the nearest plane ahead
+                    # other than the current one: exact, and no origin offset at all.
+                    t_a, f_a = faces.next_face(pos, d, face)
+                    active &= t_a < _INF
+                    pos = pos + t_a * d
+                    face = f_a
+                    nrm = faces.normal(face)  # outward
+                else:
+                    pos, nrm, face, active = self._mesh_hit(scene, faces, ray, pos, d, face,
+                                                            active)
+                if track:
+                    advance(d, face)
+                    constrain(active, pos, face)
                 is_ent = dr.dot(nrm, n_ent) > 0.0
                 cos_i = dr.clip(dr.dot(d, nrm), 0.0, 1.0)
                 r_glass = coatings.fresnel_dielectric(cos_i, inv_n, ops)
@@ -210,14 +308,109 @@ def _define_class() -> type:
                 r_in = dr.select(is_ent, r_ent, r_back)
                 t_in = dr.select(coated, 0.0, 1.0 - r_in)
                 d_exit = _refract(dr, mi, d, -nrm, inv_n)
-                record(hit, active & (t_in > 0.0), throughput * t_in, si.p, d_exit)
+                record(hit, active & (t_in > 0.0), throughput * t_in, pos, d_exit)
                 throughput = throughput * r_in
                 active &= r_in > 0.0
                 d = d - 2.0 * dr.dot(d, nrm) * nrm
-                ray = mi.Ray3f(si.p + step * d, d)
-            # One kernel for the whole chain and every leaf it records.
-            dr.eval(sig_w, sig_bits, *[a for entry in sink for a in entry])
+                ray = mi.Ray3f(pos + step * d, d)
+            if track:
+                # Lit cells: the constraints up to their last accepted leaf (later ones change
+                # no accepted leaf); dark cells: all of them.
+                bound.extend(dr.select(any_acc, kept[i], best[i]) for i in (1, 2, 3, 4))
+            dr.eval(sig_w, sig_bits, *[a for entry in sink for a in entry], *(bound or []))
             return sig_w, sig_bits
+
+        def _mesh_hit(self, scene, faces, ray, pos, d, face, active):
+            """The next hit by ``scene.ray_intersect`` (``intersect = "mesh"``)."""
+            si = scene.ray_intersect(ray, mi.RayFlags.Minimal, True, active)
+            # The origin was stepped along the ray to clear the face just left. Where the
+            # next face is closer than the step (near an edge of the tetrahedron) the stepped
+            # origin is already outside the glass and the ray misses; it could also, in
+            # principle, find the face it left. Those lanes take the exact next face from the
+            # four planes instead, from the un-stepped point.
+            t_a, f_a = faces.next_face(pos, d, face)
+            f_hit = faces.index_of(si.n)
+            exact = ~si.is_valid() | (f_hit == face)
+            active &= si.is_valid() | (t_a < _INF)
+            pos = dr.select(exact, pos + t_a * d, si.p)
+            nrm = dr.select(exact, faces.normal(f_a), si.n)  # outward
+            face = dr.select(exact, f_a, f_hit)
+            return pos, nrm, face, active
+
+        def _last_level(self, scene, grid, image, xs, ys, size, stats, depth=0):
+            """Trace the last level's cells and splat them, each split along its boundary.
+
+            A cell whose centre path's nearest constraint line crosses the cell is split by
+            that line: the centre's leaves get the part of the cell on its side, and a second
+            ray, traced on the far side, gives the leaves of the other part. Each part is
+            splatted as the exact image of its polygon (square cut by a line). A cell that a
+            second line also crosses (a corner, seen from either ray) is split into
+            ``CORNER_SPLIT^2`` sub-cells instead, ``CORNER_LEVELS`` times at most; after that
+            it keeps a sampling error.
+            """
+            xs_np = np.asarray(xs, dtype=np.float64)
+            ys_np = np.asarray(ys, dtype=np.float64)
+            bound: list = []
+            sink: list = []
+            _, b_c = self._trace(scene, grid, xs, ys, size, sink, bound)
+            gx, gy, h, key2 = (np.asarray(a, dtype=np.float64) for a in bound)
+            lane_a = _collect(dr, mi, sink, np.asarray(b_c), signs=True)
+            may_split = depth < CORNER_LEVELS
+            l1 = np.abs(gx) + np.abs(gy)
+            corner = (key2 < 0.5 * size) & (np.abs(h) < 0.5 * size * l1) & may_split
+            h = np.where(corner, _INF, h)  # corners are subdivided, not split
+            split, bx, by = _split_cells(gx, gy, h, xs_np, ys_np, size)  # flips gx, gy, h
+            gx, gy, h = gx[split], gy[split], h[split]
+            if split.size:
+                bound_b: list = []
+                sink_b: list = []
+                _, b_b = self._trace(scene, grid, mi.Float(bx), mi.Float(by), size,
+                                     sink_b, bound_b)
+                lane_b = _collect(dr, mi, sink_b, np.asarray(b_b), signs=True)
+                if may_split:
+                    # The far side must be bounded by the same line alone: the far ray's
+                    # nearest line, moved to the cell centre, must be the near one turned
+                    # round, and no other line of its may come within a cell of it.
+                    fx, fy, fh, fk2 = (np.asarray(a, dtype=np.float64) for a in bound_b)
+                    fh = fh - fx * (xs_np[split] - bx) - fy * (ys_np[split] - by)
+                    fl1 = np.abs(fx) + np.abs(fy) + 1e-300
+                    al1 = np.abs(gx) + np.abs(gy)
+                    same = ((np.abs(fx / fl1 + gx / al1) + np.abs(fy / fl1 + gy / al1) < 1e-3)
+                            & (np.abs(fh / fl1 + h / al1) < 1e-3 * size))
+                    crossed = np.abs(fh) < 0.5 * size * fl1
+                    bad = (crossed & ~same) | (fk2 < size)
+                    corner[split[bad]] = True
+            stats[f"last_cells_{depth}"] = int(xs_np.size)
+            stats[f"split_cells_{depth}"] = int(split.size)
+            # Centre rays: whole cells where no line crosses, the centre's side elsewhere.
+            part = np.full(xs_np.size, -1, np.int64)
+            part[split] = np.arange(split.size)
+            part[corner] = -2
+            k = part[lane_a[0]]
+            _accumulate(image, grid, lane_a[:4], k == -1, size)
+            cut = k >= 0
+            kk = k[cut]
+            _accumulate_clipped(image, grid, lane_a[1][cut], lane_a[2][cut], lane_a[3][cut],
+                                lane_a[4][cut], size, gx[kk], gy[kk], h[kk])
+            if split.size:
+                # Far rays: the far side of the line, placed as the exit of the cell centre.
+                kb = lane_b[0]
+                ok = ~corner[split][kb]
+                kb, sgn = kb[ok], lane_b[4][ok]
+                cx = lane_b[1][ok] + sgn * (xs_np[split][kb] - bx[kb])
+                cy = lane_b[2][ok] + sgn * (ys_np[split][kb] - by[kb])
+                _accumulate_clipped(image, grid, cx, cy, lane_b[3][ok], sgn, size,
+                                    -gx[kb], -gy[kb], -h[kb])
+            if corner.any():
+                q = CORNER_SPLIT
+                eps = ((np.arange(q) + 0.5) / q - 0.5) * size
+                shape = (int(corner.sum()), q, q)
+                cx = np.broadcast_to(xs_np[corner][:, None, None] + eps[None, None, :],
+                                     shape).ravel()
+                cy = np.broadcast_to(ys_np[corner][:, None, None] - eps[None, :, None],
+                                     shape).ravel()
+                self._last_level(scene, grid, image, mi.Float(cx), mi.Float(cy), size / q,
+                                 stats, depth + 1)
 
         # -- rendering ----------------------------------------------------------------------
         def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
@@ -242,13 +435,22 @@ def _define_class() -> type:
             x = grid["x0"] + (mi.Float(k % nu) + (i0 + 0.5)) * sc
             y = grid["y_top"] - (mi.Float(k // nu) + (j0 + 0.5)) * sc
             # Only cells whose ray hits the cube corner need the full path chain.
-            first = scene.ray_intersect(
-                mi.Ray3f(mi.Point3f(x, y, grid["z_top"]), mi.Vector3f(0.0, 0.0, -1.0)),
-                mi.RayFlags.Minimal, True)
-            hit = dr.compress(first.is_valid())
+            # The glass is the intersection of its four half-spaces: a ray down -z meets it
+            # where its entry distance (largest over the upward-facing planes) is below its
+            # exit distance (smallest over the others). A small margin keeps every cell the
+            # mesh might hit; the trace's own ray_intersect decides.
+            faces = _Faces(dr, mi, grid["planes"])
+            t_in = dr.full(mi.Float, -_INF, nu * nv)
+            t_out = dr.full(mi.Float, _INF, nu * nv)
+            for nk, ck in zip(faces.n, faces.c, strict=True):
+                tk = (nk.x * x + nk.y * y + nk.z * grid["z_top"] - ck) / nk.z
+                up = nk.z > 0.0
+                t_in = dr.select(up, dr.maximum(t_in, tk), t_in)
+                t_out = dr.select(up, t_out, dr.minimum(t_out, tk))
+            hit = dr.compress(t_in <= t_out + 1e-5 * grid["scale"])
             xh, yh = dr.gather(mi.Float, x, hit), dr.gather(mi.Float, y, hit)
             sink: list = []
-            w_h, b_h = self._trace(scene, grid, xh, yh, mi.Float(sc), sink)
+            w_h, b_h = self._trace(scene, grid, xh, yh, sc, sink)
             sig_w = dr.zeros(mi.Float, nu * nv)
             sig_b = dr.zeros(mi.UInt32, nu * nv)
             dr.scatter(sig_w, w_h, hit)
@@ -266,7 +468,7 @@ def _define_class() -> type:
 
             # Refinement levels: flagged cells are replaced by q x q sub-cells, recursively.
             size = sc
-            factors = _refine_factors(self.refine)
+            factors = _refine_factors(self.refine) or [1]  # refine 1: flagged cells re-traced
             for depth, q in enumerate(factors):
                 stats[f"flagged_{depth}"] = int(jj.size)
                 if jj.size == 0:
@@ -275,25 +477,14 @@ def _define_class() -> type:
                 ci = (ii[:, None, None] * q + np.arange(q)[None, None, :]).repeat(q, 1)
                 size = size / q
                 xs, ys = _centres(mi, grid, cj.ravel(), ci.ravel(), j0, i0, sc, size)
-                last = depth == len(factors) - 1
-                if last:
-                    # Last level: shear the q x q sub-cells (n-rooks pattern) so that their
-                    # q^2 centres have distinct x and distinct y; an edge parallel to the
-                    # lattice is then resolved to size / q, not size. Each row's (column's)
-                    # shifts sum to zero, so a fully lit block still deposits its exact area
-                    # on either side of any pixel boundary that crosses it.
-                    eps = (np.arange(q) - 0.5 * (q - 1)) / q
-                    sx = np.broadcast_to(eps[None, :, None], cj.shape).ravel()  # by row
-                    sy = np.broadcast_to(eps[None, None, :], cj.shape).ravel()  # by column
-                    xs = xs + mi.Float(sx * size)
-                    ys = ys - mi.Float(sy * size)
+                if depth == len(factors) - 1:
+                    # Last level: each cell's light is split exactly along its boundary line.
+                    self._last_level(scene, grid, image, xs, ys, size, stats)
+                    break  # the last level needs no flags
                 sink = []
-                w_c, b_c = self._trace(scene, grid, xs, ys, mi.Float(size), sink)
+                w_c, b_c = self._trace(scene, grid, xs, ys, size, sink)
                 bits = np.asarray(b_c)
                 leaves = _collect(dr, mi, sink, bits)
-                if last:
-                    _accumulate(image, grid, leaves, None, size)
-                    break  # the last level needs no flags
                 level = _BlockLevel(jj, ii, q, np.asarray(w_c).reshape(-1, q, q),
                                     bits.reshape(-1, q, q), level)
                 flags = level.flags()
@@ -306,28 +497,30 @@ def _define_class() -> type:
 
 
 
-def _collect(dr: Any, mi: Any, sink: list, bits: np.ndarray) -> tuple[np.ndarray, ...]:
+def _collect(dr: Any, mi: Any, sink: list, bits: np.ndarray,
+             signs: bool = False) -> tuple[np.ndarray, ...]:
     """Gather the accepted leaves of one trace into numpy, in a fixed order.
 
     ``bits`` are the traced cells' signature bits (bit ``k`` set where slot ``k`` accepted a
     leaf); slots no cell accepted are skipped without touching the device.
 
     Returns ``(lane, x, y, power)``: the traced cell (lane) of each leaf, its exit point (mm)
-    and its power (in units of one pixel's full power), slot by slot, lanes ascending.
+    and its power (in units of one pixel's full power), slot by slot, lanes ascending; with
+    ``signs``, also the exit sign of each leaf (see ``_trace``).
     """
     used = int(np.bitwise_or.reduce(bits.ravel())) if bits.size else 0
     parts = []
-    for slot, (acc, px, py, value) in enumerate(sink):
+    for slot, (acc, px, py, value, sgn) in enumerate(sink):
         if not used >> slot & 1:
             continue
         lane = dr.compress(acc)
+        cols = [px, py, value] + ([sgn] if signs else [])
         parts.append((np.asarray(lane, dtype=np.int64),
-                      np.asarray(dr.gather(mi.Float, px, lane), dtype=np.float64),
-                      np.asarray(dr.gather(mi.Float, py, lane), dtype=np.float64),
-                      np.asarray(dr.gather(mi.Float, value, lane), dtype=np.float64)))
+                      *(np.asarray(dr.gather(mi.Float, c, lane), dtype=np.float64)
+                        for c in cols)))
     if not parts:
         empty = np.zeros(0)
-        return np.zeros(0, np.int64), empty, empty, empty
+        return (np.zeros(0, np.int64), empty, empty, empty) + ((empty,) if signs else ())
     return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
 
 
@@ -351,28 +544,190 @@ def _accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarra
     gu = (px - grid["x0"]) / p - half  # footprint's low edge, pixel units
     gv = (grid["y_top"] - py) / p - half
     u0, v0 = np.floor(gu), np.floor(gv)
-    fu0 = np.clip((u0 + 1.0 - gu) / (2.0 * half), 0.0, 1.0)
-    fv0 = np.clip((v0 + 1.0 - gv) / (2.0 * half), 0.0, 1.0)
+    fu0 = np.minimum((u0 + 1.0 - gu) / (2.0 * half), 1.0)  # >= 0 since u0 <= gu < u0 + 1
+    fv0 = np.minimum((v0 + 1.0 - gv) / (2.0 * half), 1.0)
     iu0, iv0 = u0.astype(np.int64), v0.astype(np.int64)
-    gu1 = 1.0 - fu0
-    gv1 = 1.0 - fv0
+    a0 = value * fv0
+    a1 = value - a0  # value * (1 - fv0), never negative
+    c00 = a0 * fu0
+    c10 = a1 * fu0
+    parts = ((0, 0, c00), (1, 0, a0 - c00), (0, 1, c10), (1, 1, a1 - c10))
     inside = (iu0 >= 0) & (iu0 < W - 1) & (iv0 >= 0) & (iv0 < H - 1)
     if not inside.all():  # footprints on the image border: clip them (rare)
         edge = ~inside
-        for du, fu in ((0, fu0[edge]), (1, gu1[edge])):
-            for dv, fv in ((0, fv0[edge]), (1, gv1[edge])):
-                iu, iv = iu0[edge] + du, iv0[edge] + dv
-                ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
-                image += np.bincount((iv * W + iu)[ok], weights=(value[edge] * fu * fv)[ok],
-                                     minlength=W * H)
-        iu0, iv0, value = iu0[inside], iv0[inside], value[inside]
-        fu0, fv0, gu1, gv1 = fu0[inside], fv0[inside], gu1[inside], gv1[inside]
+        for du, dv, wts in parts:
+            iu, iv = iu0[edge] + du, iv0[edge] + dv
+            ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
+            _splat(image, (iv * W + iu)[ok], wts[edge][ok])
+        iu0, iv0 = iu0[inside], iv0[inside]
+        parts = tuple((du, dv, wts[inside]) for du, dv, wts in parts)
     base = iv0 * W + iu0
-    idx = np.concatenate([base, base + 1, base + W, base + W + 1])
-    a0 = value * fv0
-    a1 = value * gv1
-    weights = np.concatenate([a0 * fu0, a0 * gu1, a1 * fu0, a1 * gu1])
-    image += np.bincount(idx, weights=weights, minlength=W * H)
+    if 4 * base.size < image.size // 8:
+        _splat(image, np.concatenate([base + du + W * dv for du, dv, _ in parts]),
+               np.concatenate([wts for _, _, wts in parts]))
+        return
+    # One bincount per corner of the 2 x 2 block, shifted into place: the same sums in the
+    # same order on every run, without building 4N-long index arrays.
+    n = W * H
+    for du, dv, wts in parts:
+        shift = du + W * dv
+        image[shift:] += np.bincount(base, weights=wts, minlength=n)[:n - shift]
+
+
+def _splat(image: np.ndarray, idx: np.ndarray, wts: np.ndarray) -> None:
+    """``image[idx] += wts`` with repeated indices summed, in input order (deterministic):
+    ``np.add.at`` for few values, a full-length ``np.bincount`` for many."""
+    if idx.size == 0:
+        return
+    if idx.size < image.size // 8:
+        np.add.at(image, idx, wts)
+    else:
+        image += np.bincount(idx, weights=wts, minlength=image.size)
+
+
+_INF = float("inf")
+
+
+class _Faces:
+    """The glass's four face planes ``n_k . x = c_k`` (outward unit normals), in Dr.Jit.
+
+    Face 0 is the entrance face, 1-3 the back faces, as :func:`_grid_of` lists them.
+    """
+
+    def __init__(self, dr: Any, mi: Any, planes: list) -> None:
+        self.dr = dr
+        self.n = [mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in nk)) for nk, _ in planes]
+        self.c = [dr.opaque(mi.Float, float(ck)) for _, ck in planes]
+        self.U = mi.UInt32
+
+    def index_of(self, nrm):
+        """The face whose normal is nearest to ``nrm`` (a face normal of a hit)."""
+        dr = self.dr
+        best, face = dr.dot(nrm, self.n[0]), self.U(0)
+        for k in range(1, len(self.n)):
+            dk = dr.dot(nrm, self.n[k])
+            face = dr.select(dk > best, self.U(k), face)
+            best = dr.maximum(dk, best)
+        return face
+
+    def normal(self, face):
+        dr = self.dr
+        out = self.n[0]
+        for k in range(1, len(self.n)):
+            out = dr.select(face == k, self.n[k], out)
+        return out
+
+    def entry_face(self, o, d):
+        """Face through which the line ``o + t d`` enters the body's planes (the largest
+        entry distance over the planes that face the ray), and that distance."""
+        dr = self.dr
+        t_best, f_best = dr.full(type(o.x), -_INF, dr.width(o)), self.U(0)
+        for k in range(len(self.n)):
+            dn = dr.dot(self.n[k], d)
+            tk = (self.c[k] - dr.dot(self.n[k], o)) / dn
+            better = (dn < 0.0) & (tk > t_best)
+            t_best = dr.select(better, tk, t_best)
+            f_best = dr.select(better, self.U(k), f_best)
+        return f_best, t_best
+
+    def next_face(self, pos, d, face):
+        """Distance along ``d`` from ``pos`` (inside or on the glass) to the nearest face plane
+        ahead other than ``face``, and that face; ``inf`` where none is ahead."""
+        dr = self.dr
+        t_best, f_best = dr.full(type(pos.x), _INF, dr.width(pos)), self.U(0)
+        for k in range(len(self.n)):
+            dn = dr.dot(self.n[k], d)
+            tk = dr.maximum((self.c[k] - dr.dot(self.n[k], pos)) / dn, 0.0)
+            better = (dn > 0.0) & (face != k) & (tk < t_best)
+            t_best = dr.select(better, tk, t_best)
+            f_best = dr.select(better, self.U(k), f_best)
+        return t_best, f_best
+
+
+def _split_cells(gx: np.ndarray, gy: np.ndarray, h: np.ndarray, xs: np.ndarray,
+                 ys: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cells of side ``s`` centred at (xs, ys) that their boundary line crosses, and where to
+    trace their far side.
+
+    The line is ``gx dx + gy dy = h`` (entry-plane offsets from the centre, mm); the centre
+    is on the side ``<= h`` if ``h >= 0``. ``gx, gy, h`` are flipped in place, for the cells
+    returned, so that the centre's side is ``<= h``. The far-side ray starts halfway between
+    the line and the cell's farthest corner on that side.
+
+    Returns ``(indices, x, y)``: the split cells and their far-side entry points.
+    """
+    l1 = np.abs(gx) + np.abs(gy)
+    split = np.nonzero((np.abs(h) < 0.5 * s * l1) & (l1 > 0))[0]
+    flip = h[split] < 0
+    for a in (gx, gy, h):
+        a[split[flip]] *= -1.0
+    g2 = gx[split] ** 2 + gy[split] ** 2
+    # Distances along the unit normal (gx, gy) / |g|: line h / |g|, far corner s l1 / (2 |g|).
+    t = 0.5 * (h[split] + 0.5 * s * l1[split]) / g2
+    return split, xs[split] + t * gx[split], ys[split] + t * gy[split]
+
+
+def _halfplane_area(x0, x1, y0, y1, ax, ay, c):
+    """Area of ``{ax x + ay y <= c}`` inside the rectangles ``[x0, x1] x [y0, y1]``
+    (elementwise; empty rectangles give 0)."""
+    swap = np.abs(ay) > np.abs(ax)  # integrate along the axis with the smaller coefficient
+    x0, y0 = np.where(swap, y0, x0), np.where(swap, x0, y0)
+    x1, y1 = np.where(swap, y1, x1), np.where(swap, x1, y1)
+    ax, ay = np.where(swap, ay, ax), np.where(swap, ax, ay)
+    w = np.maximum(x1 - x0, 0.0)
+    hgt = np.maximum(y1 - y0, 0.0)
+    safe = np.where(ax == 0.0, 1.0, ax)
+    # Width of the rectangle's row at height y inside the half-plane: clip(a + b y, 0, w).
+    pos = ax > 0
+    a = np.where(pos, c / safe - x0, x1 - c / safe)
+    b = np.where(pos, -ay / safe, ay / safe)
+    t0, t1 = a + b * y0, a + b * np.maximum(y1, y0)
+
+    def G(t):  # integral of clip(u, 0, w) du from 0 to t
+        u = np.clip(t, 0.0, w)
+        return 0.5 * u * u + w * np.maximum(t - w, 0.0)
+
+    dt = t1 - t0
+    small = np.abs(dt) <= 1e-9 * np.maximum(w, 1e-300)
+    mean = np.where(small, np.clip(0.5 * (t0 + t1), 0.0, w),
+                    (G(t1) - G(t0)) / np.where(small, 1.0, dt))
+    area = hgt * mean
+    # No line (ax = ay = 0): everything or nothing.
+    return np.where(ax == 0.0, np.where(c >= 0.0, w * hgt, 0.0), area)
+
+
+def _accumulate_clipped(image: np.ndarray, grid: dict[str, Any], cx: np.ndarray,
+                        cy: np.ndarray, value: np.ndarray, sgn: np.ndarray, s: float,
+                        gx: np.ndarray, gy: np.ndarray, h: np.ndarray) -> None:
+    """Splat the part ``gx dx + gy dy <= h`` (entry-plane offsets from the cell centre) of
+    cells of side ``s`` whose centres exit at (cx, cy), with the exact area overlap of that
+    polygon with each pixel. ``value`` is the whole cell's power; ``sgn`` the exit sign (the
+    exit offset is ``sgn`` times the entry offset). Sums in a fixed order, like
+    :func:`_accumulate`."""
+    if value.size == 0:
+        return
+    p, W, H = grid["p"], grid["W"], grid["H"]
+    S = float(s) / p
+    cu = (cx - grid["x0"]) / p
+    cv = (grid["y_top"] - cy) / p
+    # The line in pixel offsets (du, dv) from the footprint centre: x = p du, y = -p dv.
+    au, av, hp = sgn * gx, -sgn * gy, h / p
+    u0 = np.floor(cu - 0.5 * S)
+    v0 = np.floor(cv - 0.5 * S)
+    idx, wts = [], []
+    for du in (0, 1):
+        lo_u = np.maximum(u0 + du, cu - 0.5 * S) - cu
+        hi_u = np.minimum(u0 + du + 1.0, cu + 0.5 * S) - cu
+        for dv in (0, 1):
+            lo_v = np.maximum(v0 + dv, cv - 0.5 * S) - cv
+            hi_v = np.minimum(v0 + dv + 1.0, cv + 0.5 * S) - cv
+            area = _halfplane_area(lo_u, hi_u, lo_v, hi_v, au, av, hp)
+            iu, iv = (u0 + du).astype(np.int64), (v0 + dv).astype(np.int64)
+            ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H) & (area > 0.0)
+            idx.append((iv * W + iu)[ok])
+            wts.append((value * area / (S * S))[ok])
+    _splat(image, np.concatenate(idx), np.concatenate(wts))
+
 
 def _refract(dr: Any, mi: Any, d, n_side, eta):
     """Refract unit direction ``d`` at a surface whose normal ``n_side`` faces the incident
@@ -398,15 +753,22 @@ def _grid_of(mi: Any, scene: Any, sensor: Any) -> dict[str, Any]:
     shapes = [sh for sh in scene.shapes() if not sh.is_emitter()]
     lo = np.min([np.array(sh.bbox().min, float).ravel() for sh in shapes], axis=0)
     hi = np.max([np.array(sh.bbox().max, float).ravel() for sh in shapes], axis=0)
-    props = {}
+    props: dict[str, Any] = {}
+    planes: dict[str, list] = {"cube_entrance": [], "cube_back": []}
     for sh in shapes:
-        if sh.id() == "cube_entrance":
+        if sh.id() in planes:
             fp = mi.traverse(sh)
             v = np.array(fp["vertex_positions"], float).reshape(-1, 3)
-            nrm = np.cross(v[1] - v[0], v[2] - v[0])
-            props["entrance_normal"] = nrm / np.linalg.norm(nrm)
-    if "entrance_normal" not in props:
+            for tri in np.array(fp["faces"], np.int64).reshape(-1, 3):
+                a, b, c = v[tri]
+                nrm = np.cross(b - a, c - a)
+                nrm /= np.linalg.norm(nrm)  # outward: the meshes are wound that way
+                planes[sh.id()].append((nrm, float(nrm @ (a + b + c)) / 3.0))
+    if not planes["cube_entrance"]:
         raise ValueError("the scene has no shape with id 'cube_entrance'")
+    props["entrance_normal"] = planes["cube_entrance"][0][0]
+    # The four face planes in float64 from the meshes' float32 vertices (entrance first).
+    props["planes"] = planes["cube_entrance"] + planes["cube_back"]
     return {
         "W": W, "H": H, "p": float(p), "x0": float(xc - 0.5 * W * p),
         "y_top": float(yc + 0.5 * H * p), "z_top": float(hi[2] + 1.0),

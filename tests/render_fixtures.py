@@ -68,3 +68,19 @@ def render_normalised(p: RenderParams):
     """Render and divide by the closed-form primary level."""
     img, label = render(p)
     return img / primary_level(p), label
+
+
+def render_with_integrator(p: RenderParams, **props) -> np.ndarray:
+    """Render ``p`` with the specular integrator's plugin properties overridden by ``props``
+    (e.g. ``intersect="mesh"``); returns the float32 image."""
+    from cornersim.render import integrator_dict, scene_spec, select_variant
+
+    select_variant(p.variant)
+    import mitsuba as mi
+
+    from cornersim.scene import load_scene
+
+    scene = load_scene(scene_spec(p), "specular")
+    integrator = mi.load_dict({**integrator_dict(p), **props})
+    img = mi.render(scene, integrator=integrator, spp=int(p.samples()))
+    return np.array(img, dtype=np.float32).reshape(p.height, p.width)

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cornersim.integrator import DEFAULT_REFINE
 from cornersim.render import RenderParams
 from tests.render_fixtures import edge_offsets, ideal, render_normalised
 
 #: Edge-cell refinement of the geometry renders (the default, see docs/renderer.md).
-REFINE = 32
+REFINE = DEFAULT_REFINE
 
 
 def _random_poses(count: int) -> list[tuple[float, float, float]]:

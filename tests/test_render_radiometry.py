@@ -154,9 +154,9 @@ def test_first_ghost_weight_and_position():
     # carry the level exactly.
     close = np.abs(ghost[lit] / level - 1.0) < 2e-3
     assert close.mean() > 0.9
-    # The two renders refine different cells (the ghost's edges are refined too); where a
-    # sheared refined block meets an unrefined one a pixel may gain up to ~6e-4 of the level
-    # (within the 0.1 % radiometric tolerance).
+    # The two renders refine different cells (the ghost's edges are refined too); a pixel at
+    # a polygon vertex may keep a sampling error of a few 1e-4 of the level (within the 0.1 %
+    # radiometric tolerance).
     assert np.all(ghost <= level + 1e-3 * T * T)
 
 

@@ -9,6 +9,7 @@ import os
 import time
 
 from cornersim.errors import CornersimError
+from cornersim.integrator import DEFAULT_REFINE
 
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
@@ -48,8 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="1/e^2 radius of a Gaussian beam (0: uniform)")
     p.add_argument("--round-trips", type=int, default=3, metavar="K",
                    help="round trips to the apex followed inside the glass")
-    p.add_argument("--refine", type=int, default=32, metavar="R",
-                   help="edge-cell refinement (power of two)")
+    p.add_argument("--refine", type=int, default=DEFAULT_REFINE, metavar="R",
+                   help=f"edge-cell refinement, a power of two (default {DEFAULT_REFINE}: edge "
+                   "cells are split exactly along their edge, so more buys nothing there)")
     p.add_argument("--sensor", default=None, metavar="NAME",
                    help="also write FILE.png through cornersim.sensor (when installed)")
     p.add_argument("--out", required=True, metavar="FILE.exr")

@@ -74,6 +74,7 @@ from typing import Any
 import numpy as np
 
 from cornersim.errors import CornersimError
+from cornersim.integrator import DEFAULT_REFINE
 
 ARCSEC = 180.0 * 3600.0 / math.pi
 #: The two exposure rules, in report order.
@@ -107,9 +108,8 @@ class StudyConfig:
     ``field_mm=None`` is the smallest multiple of the largest pitch that holds every pose's
     polygon with the solver's border clearance (:func:`layout`). ``psf_sigma_px`` 0 means box
     pixels only, else a Gaussian PSF of that many pixels at every pitch (>= 0.75). ``refine``
-    is the renderer's edge refinement (a power of two): 128 rather than the renderer's default
-    32 cuts the renderer's part of the noise-free bias by 4 to 15 times (measured on two
-    poses), for about 1.5 times the render time at large images.
+    is the renderer's edge refinement (a power of two); its default splits edge cells exactly
+    along their edges, so a larger value costs time without improving the edges.
     """
 
     sizes_mm: tuple[float, ...] = DEFAULT_SIZES
@@ -121,7 +121,7 @@ class StudyConfig:
     seed: int = 0
     sensor: str = "default"
     psf_sigma_px: float = 0.0
-    refine: int = 128
+    refine: int = DEFAULT_REFINE
 
     def validate(self) -> None:
         """Raise a one-line :class:`CornersimError` for anything out of range."""
