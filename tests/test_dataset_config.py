@@ -6,6 +6,7 @@ import pytest
 from cornersim.dataset.config import load_config, validate_config
 from cornersim.dataset.poses import noise_seed, pose_count, sample_pose
 from cornersim.errors import CornersimError
+from solver.cube_corner import CubeCorner
 
 
 def test_defaults_are_filled_in():
@@ -93,3 +94,25 @@ def test_shipped_default_config_is_the_embedded_demo_config():
 
     path = pathlib.Path(__file__).parents[1] / "datasets" / "default.toml"
     assert load_config(path) == demo_config()
+
+
+@pytest.mark.parametrize("name", ["default.toml", "grid_small.toml", "fused_silica_list.toml"])
+def test_shipped_configs_keep_the_polygon_in_the_frame(name):
+    # The solver rejects a polygon cut by the border, so every pose a shipped config can draw
+    # must keep its returned polygon inside the image (checked with the exact forward model
+    # over 2000 draws, or the whole grid or list), with the 4-pixel margin the solver needs.
+    import pathlib
+
+    from cornersim.dataset.task import render_params
+    from solver.forward import returned_polygon
+    from solver.pixel_grid import PixelGrid
+
+    cfg = load_config(pathlib.Path(__file__).parents[1] / "datasets" / name)
+    count = pose_count(cfg["poses"]) or 2000
+    for i in range(count):
+        params = render_params(cfg, sample_pose(cfg["poses"], cfg["seed"], i))
+        poly = returned_polygon(params.rotation(), CubeCorner(params.l, params.index()))
+        grid = PixelGrid(params.width, params.height, params.pixel_mm, *params.center)
+        uv = grid.world_to_pixel(poly.vertices)
+        assert uv.min() >= 4 and uv[:, 0].max() <= params.width - 4, (i, uv.min(), uv.max())
+        assert uv[:, 1].max() <= params.height - 4, (i, uv.max())
