@@ -286,8 +286,8 @@ def test_fixed_pattern_is_the_sensor_s_not_the_frame_s():
 
 
 def test_under_sampled_gaussian_psf_is_refused(tmp_path):
-    # A 0.5 px Gaussian applied as sampled taps to pixel-averaged irradiance aliases by
-    # ~exp(-2 pi^2 0.25) = 0.7 % and biased solved orientations by 10-16 arcsec: refused.
+    # A 0.5 px Gaussian applied as sampled taps to pixel-averaged irradiance misses the exact
+    # blurred edge by up to 8.9 % of the step and biased solved orientations by 10-16 arcsec.
     path = tmp_path / "narrow.toml"
     path.write_text("base = 'default'\npsf = 'gaussian'\npsf_sigma_px = 0.5\n")
     with pytest.raises(CornersimError, match="psf_sigma_px.*under-sampled"):

@@ -284,10 +284,11 @@ def validate_params(p: SensorParams) -> None:
                              f"(must be <= {MAX_MEAN_PHOTONS:g})")
 
 
-#: Narrowest Gaussian PSF (pixels) the sampled-tap convolution renders faithfully. The taps
-#: act on pixel-averaged irradiance; that equals blurring before pixel integration up to
-#: aliasing of relative size ~exp(-2 pi^2 sigma^2): 1.5e-5 at 0.75 px, 7e-3 at 0.5 px, where it
-#: shifted measured edges enough to bias orientation by 10-16 arcsec (docs/sensor.md).
+#: Narrowest Gaussian PSF (pixels) accepted. The sampled taps act on pixel-averaged
+#: irradiance, which only approximates blurring before pixel integration: on a straight edge the
+#: largest pointwise error against the exact pixel-integrated blurred edge is 8.9 % of the step
+#: at 0.5 px, 3.3 % at 0.75 px, 1.6 % at 1 px and 0.5 % at 2 px (docs/sensor.md). Below 0.75 px
+#: it is refused; at 0.5 px it biased solved orientations by 10-16 arcsec on smooth poses.
 MIN_GAUSSIAN_SIGMA_PX = 0.75
 
 
