@@ -25,9 +25,10 @@ The study varies the object-space pitch as a change of magnification in front of
 With the image-side f-number fixed, the object-side PSF then scales with the pitch, i.e. it is
 fixed *in pixels*, and every image is the same picture in pixel units; that is what makes the
 scaling law below clean. The default is ``psf_sigma_px = 0`` (box pixels only, the pixel itself
-being the blur, which is fixed in pixels too): the solver's blurred-edge model shows a
-noise-free bias of tens to hundreds of arcseconds on polygons of a few tens of pixels (measured
-while writing this study), which would hide the noise. ``psf_sigma_px >= 0.75`` runs a Gaussian
+being the blur, which is fixed in pixels too): the sensor's Gaussian PSF acts on pixel-averaged
+irradiance and is only approximate (docs/sensor.md, "PSF accuracy"); against the solver's
+blurred-edge model it gave a noise-free bias of tens to hundreds of arcseconds on polygons of a
+few tens of pixels, which would hide the noise. ``psf_sigma_px >= 0.75`` runs a Gaussian
 PSF of that many pixels at every pitch. A PSF fixed in mm is not offered: sigma >= 0.75 px at
 0.08 mm would be 12 px at 0.005 mm, outside the solver's edge model.
 
