@@ -39,6 +39,8 @@ MIN_EDGE_PX = 6.0
 #: Pixels left out at both ends of every edge (guards against corners cut by edges too short
 #: to be found).
 END_TRIM_PX = 6.0
+#: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
+LEVEL_BLUR_SIGMAS = 4.0
 #: Contrast needed: (bright - dark) over the noise in the dark/bright areas.
 MIN_CONTRAST_SNR = 8.0
 
@@ -406,10 +408,20 @@ def measure_polygon(
     thr, spread, mask = _levels(img32)
 
     # Levels and noise from the areas well inside / outside the bright region.
-    kernel = np.ones((2 * BAND_HALF_WIDTH_PX + 3,) * 2, np.uint8)
-    inner = cv2.erode(mask, kernel)
-    outer = 1 - cv2.dilate(mask, kernel)
-    if cv2.countNonZero(inner) < 16 or cv2.countNonZero(outer) < 16:
+    # The masks reach past the edge bands and the blur's tails (LEVEL_BLUR_SIGMAS sigmas):
+    # otherwise blurred edge light biases the dark level (and a noise-free blurred image
+    # looks noisy and saturated).
+    # A polygon too narrow for that falls back step by step to the unblurred reach.
+    reach = BAND_HALF_WIDTH_PX + int(np.ceil(LEVEL_BLUR_SIGMAS * blur_sigma_px))
+    while True:
+        kernel = np.ones((2 * reach + 3,) * 2, np.uint8)
+        inner = cv2.erode(mask, kernel)
+        outer = 1 - cv2.dilate(mask, kernel)
+        enough = cv2.countNonZero(inner) >= 16 and cv2.countNonZero(outer) >= 16
+        if enough or reach <= BAND_HALF_WIDTH_PX:
+            break
+        reach -= 1
+    if not enough:
         raise SolverError("no returned-light polygon: no clear bright and dark areas")
     mb, sb = cv2.meanStdDev(img32, mask=outer)
     ma, sa = cv2.meanStdDev(img32, mask=inner)

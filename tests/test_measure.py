@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from _solver_images import ideal_image, random_angles, sensor_image
@@ -112,5 +113,42 @@ def test_dark_frame_and_scale_do_not_matter():
     dark = rng.uniform(0, 50, cov.shape)
     m = measure_polygon(1234.5 * cov + dark, grid, dark_frame=dark)
     res = invert_lines(features_of([m]), CubeCorner(l=4.0), scale_mm=grid.pixel_mm)
+    assert res.status[0] == OK
+    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+
+
+def _exact_blurred_image(angles_deg, cube, pixel_mm, sigma_px, ss=8):
+    """Noise-free camera image: Gaussian PSF on the irradiance *before* pixel integration.
+
+    The coverage is supersampled ``ss``-fold, blurred with the Gaussian sampled at ``sigma_px
+    * ss`` fine pixels (aliasing ~exp(-2 pi^2 (sigma ss)^2), nil) and binned; the fine boxes
+    make up the coarse box exactly, so this is box pixel (x) continuous Gaussian to ~1e-7 of
+    the contrast (checked against the closed-form straight-edge profile).
+    """
+    _, grid, R = ideal_image(angles_deg, cube, pixel_mm)
+    W, H = grid.width, grid.height
+    poly = returned_polygon(R, cube)
+    fine = coverage(poly.vertices, W * ss, H * ss, pixel_mm / ss,
+                    (grid.center_x, grid.center_y))
+    s = sigma_px * ss
+    k = np.arange(-int(np.ceil(6 * s)), int(np.ceil(6 * s)) + 1)
+    taps = np.exp(-0.5 * (k / s) ** 2)
+    taps /= taps.sum()
+    blurred = cv2.sepFilter2D(fine, cv2.CV_64F, taps, taps, borderType=cv2.BORDER_CONSTANT)
+    return blurred.reshape(H, ss, W, ss).mean(axis=(1, 3)), grid, R
+
+
+@pytest.mark.parametrize("sigma_px", [1.0, 1.5])
+@pytest.mark.parametrize("angles_deg", [(10.0, 20.0, 0.0), (200.0, 0.5, 33.0)])
+def test_exact_blurred_small_polygons(angles_deg, sigma_px):
+    # l = 4 mm at 0.08 mm: a polygon ~100 px across, 2 x 3 sigma of its edges blurred. The
+    # edge model is exact for these images, so the bound is the ideal images' 0.05 arcsec
+    # (observed <= 0.011 arcsec over 8 random poses at 1 px). Before the level areas grew with
+    # the blur, every such image at 1.5 px failed ("saturated": blur tails in the dark area).
+    # (A sampled-tap blur applied after pixel integration is a different image: 24-32 arcsec.)
+    cube = CubeCorner(l=4.0)
+    img, grid, R = _exact_blurred_image(angles_deg, cube, 0.08, sigma_px)
+    m = measure_polygon(2700.0 * img + 100.0, grid, blur_sigma_px=sigma_px)
+    res = invert_lines(features_of([m]), cube, scale_mm=grid.pixel_mm)
     assert res.status[0] == OK
     assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
