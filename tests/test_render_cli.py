@@ -97,3 +97,15 @@ def test_failed_exr_write_leaves_no_file(tmp_path):
         write_exr(target, np.zeros((4, 4), np.float32))
     assert [p.name for p in tmp_path.iterdir()] == ["d.exr"]
     assert list(target.iterdir()) == []
+
+
+def test_failed_label_after_images_leaves_no_result_set(tmp_path):
+    # With --sensor the PNG is written first, then the EXR, then the label; when the label
+    # cannot be written (its name is a directory), both images must be removed again: a
+    # render leaves all of its files or none.
+    (tmp_path / "cc.json").mkdir()
+    r = _run("--phi", "10", "--theta", "20", "--gamma", "0", *SMALL, "--sensor", "default",
+             "--out", str(tmp_path / "cc.exr"))
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "cannot write" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cc.json"]

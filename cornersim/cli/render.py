@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_outputs(out, image, label, sensor, args) -> None:
     from cornersim.exr_io import write_exr
     from cornersim.label import write_label
+    from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]
     written = []
@@ -112,32 +113,18 @@ def _write_outputs(out, image, label, sensor, args) -> None:
         if sensor is not None:
             dn, meta = sensor(image, sensor=args.sensor, seed=args.seed)
             label["sensor"] = meta
-            _write_png(base + ".png", dn)
+            write_image(base + ".png", dn)
             written.append(base + ".png")
         write_exr(out, image, {"cornersim": "irradiance"})
         written.append(out)
         write_label(base + ".json", label)
-    except OSError as exc:
+    except (OSError, CornersimError) as exc:
         for path in written:  # no partial result set
             if os.path.exists(path):
                 os.remove(path)
+        if isinstance(exc, CornersimError):
+            raise
         raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
-
-
-def _write_png(path: str, dn) -> None:
-    import tempfile
-
-    import cv2
-    import numpy as np
-
-    ok, buf = cv2.imencode(".png", np.asarray(dn))
-    if not ok:
-        raise OSError(f"cannot encode {path}")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png",
-                               dir=os.path.dirname(os.path.abspath(path)))
-    with os.fdopen(fd, "wb") as f:
-        f.write(buf.tobytes())
-    os.replace(tmp, path)
 
 
 def _log(out: str, params, label: dict, wall: float) -> None:
