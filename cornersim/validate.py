@@ -21,9 +21,8 @@ from cornersim.errors import CornersimError
 from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
 from solver.metrics import angle_errors, geodesic_error, normal_error
-from solver.solve import METHODS, SolveOptions, solve_files
+from solver.solve import ARCSEC, METHODS, SolveOptions, solve_files
 
-ARCSEC = 180.0 * 3600.0 / np.pi
 METRICS = ("geodesic", "normal", "theta", "phi", "gamma")
 REPORT = "report.md"
 ERRORS_CSV = "errors.csv"

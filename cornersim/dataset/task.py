@@ -8,6 +8,7 @@ written last: its presence marks the sample complete.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -23,10 +24,7 @@ def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float]) 
 
     cube, render = config["cube"], config["render"]
     phi, theta, gamma = pose_deg
-    center = (render["center_x_mm"], render["center_y_mm"])
-    if render["center_on"] == "polygon":
-        center = _polygon_centre(config, pose_deg, center)
-    return RenderParams(
+    params = RenderParams(
         phi_deg=phi, theta_deg=theta, gamma_deg=gamma,
         l=cube["l_mm"],
         n=None if cube["glass"] else cube["n"],
@@ -38,31 +36,29 @@ def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float]) 
         pixel_mm=render["pixel_mm"],
         width=render["width_px"],
         height=render["height_px"],
-        center=center,
+        center=(render["center_x_mm"], render["center_y_mm"]),
         integrator=render["integrator"],
         spp=render["spp"] or None,
         variant=None if render["variant"] == "auto" else render["variant"],
         seed=config["seed"],
     )
+    if render["center_on"] == "polygon":
+        params = dataclasses.replace(params, center=_polygon_centre(params))
+    return params
 
 
-def _polygon_centre(config: dict[str, Any], pose_deg: tuple[float, float, float],
-                    offset: tuple[float, float]) -> tuple[float, float]:
-    """World xy (mm) of the ideal returned-light polygon's centroid plus ``offset``.
+def _polygon_centre(params: Any) -> tuple[float, float]:
+    """World xy (mm) of the ideal returned-light polygon's centroid plus ``params.center``.
 
-    Where no light returns, the apex (plus ``offset``).
+    Where no light returns, the apex (plus the offset).
     """
     import numpy as np
 
-    from cornersim.glass import refractive_index
-    from solver.conventions import rotation_matrix
     from solver.forward import returned_polygon_batch
 
-    cube = config["cube"]
-    n = refractive_index(cube["glass"], cube["wavelength_nm"]) if cube["glass"] else cube["n"]
-    batch = returned_polygon_batch(rotation_matrix(*np.deg2rad(pose_deg)), cube["l_mm"], n)
+    batch = returned_polygon_batch(params.rotation(), params.l, params.index())
     c = batch.centroid[0] if batch.valid[0] else np.zeros(2)
-    return float(c[0] + offset[0]), float(c[1] + offset[1])
+    return float(c[0] + params.center[0]), float(c[1] + params.center[1])
 
 
 def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, Any]:

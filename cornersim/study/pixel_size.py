@@ -76,8 +76,8 @@ import numpy as np
 
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
+from solver.solve import ARCSEC
 
-ARCSEC = 180.0 * 3600.0 / math.pi
 #: The two exposure rules, in report order.
 RULES = ("electrons_per_pixel", "photons_per_mm2")
 #: What each rule means, for the report.
