@@ -17,7 +17,7 @@ with a free apex position, the mirror-pose ambiguity. Nothing raises for a bad i
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,29 +187,59 @@ def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> fl
     return float(np.sqrt(np.mean((m.line_offsets - b.line_offset[0][j]) ** 2)))
 
 
+def guarded_record(work: Callable[[], dict], name: str, method: str) -> dict:
+    """``work()``'s record, or the error record of whatever it raised (never raises).
+
+    The contract of every solve entry point: a record, never a traceback.
+    """
+    try:
+        return work()
+    except SolverError as exc:
+        return error_record(name, method, str(exc))
+    except MemoryError:
+        return error_record(name, method, "out of memory (image too large?)")
+    except Exception as exc:  # noqa: BLE001 - the contract: a record, never a traceback
+        return error_record(name, method, f"internal error: {type(exc).__name__}: {exc}")
+
+
+def measure_array(image: ArrayLike, options: SolveOptions,
+                  quantization_step: float | None = None,
+                  dark: ArrayLike | None = None) -> PolygonMeasurement:
+    """Measure the polygon of one image given as an array (H, W).
+
+    Raises
+    ------
+    SolverError
+        When the image cannot be measured.
+    """
+    img = np.asarray(image)
+    if img.ndim != 2 or img.size == 0:
+        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+    if quantization_step is None:
+        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                     options.center_y)
+    return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
+
+
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
-    try:
-        img = np.asarray(image)
-        if img.ndim != 2 or img.size == 0:
-            raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
-        if quantization_step is None:
-            quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
-        grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
-                         options.center_y)
-        m = measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
-        return _solve_measurement(m, options, name)
-    except SolverError as exc:
-        return error_record(name, options.method, str(exc))
-    except MemoryError:
-        return error_record(name, options.method, "out of memory (image too large?)")
-    except Exception as exc:  # noqa: BLE001 - the contract: a record, never a traceback
-        return error_record(name, options.method, f"internal error: {type(exc).__name__}: {exc}")
+    return guarded_record(
+        lambda: solve_measurement(measure_array(image, options, quantization_step, dark),
+                                  options, name),
+        name, options.method)
 
 
-def _solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -> dict:
+def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -> dict:
+    """Invert one measurement to its ``"ok"`` record.
+
+    Raises
+    ------
+    SolverError
+        When the lines do not give a pose.
+    """
     cube = options.cube
     if options.method == "paper":
         phi, theta, gamma, R = _paper(m, cube)
@@ -227,16 +257,16 @@ def _solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) 
 def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     """Solve one image file; returns its record (never raises)."""
     name = os.fspath(path)
-    try:
+
+    def work() -> dict:
         img = read_image(name)
         dark = None
         if options.dark_frame is not None:
             dark = read_dark_frame(options.dark_frame, img.pixels.shape)
-    except SolverError as exc:
-        return error_record(name, options.method, str(exc))
-    except Exception as exc:  # noqa: BLE001
-        return error_record(name, options.method, f"internal error: {type(exc).__name__}: {exc}")
-    return solve_array(img.pixels, options, name, img.quantization_step, dark)
+        m = measure_array(img.pixels, options, img.quantization_step, dark)
+        return solve_measurement(m, options, name)
+
+    return guarded_record(work, name, options.method)
 
 
 def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> list[dict]:

@@ -6,7 +6,6 @@ import argparse
 import datetime
 import json
 import os
-import time
 
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
@@ -73,7 +72,8 @@ def _check_output(path: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Render, write FILE.exr and FILE.json (atomically), print the time, log the run."""
-    from cornersim.render import RenderParams, render
+    from cornersim.pipeline import Exposure, SampleSpec, run_sample
+    from cornersim.render import RenderParams
 
     out = _check_output(args.out)
     params = RenderParams(
@@ -85,37 +85,35 @@ def run(args: argparse.Namespace) -> int:
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
         beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine)
     params.validate()
-    sensor = None
+    exposures = ()
     if args.sensor is not None:
-        try:
-            from cornersim.sensor import apply_sensor as sensor
-        except ImportError:
-            raise CornersimError("--sensor needs cornersim.sensor, which is not available") \
-                from None
-    start = time.perf_counter()
-    image, label = render(params)
-    wall = time.perf_counter() - start
-    _write_outputs(out, image, label, sensor, args)
+        from cornersim.sensor import resolve_sensor
+
+        exposures = (Exposure(sensor=resolve_sensor(args.sensor), seed=args.seed),)
+    result = run_sample(SampleSpec(render=params, exposures=exposures))
+    wall = result.timing_s["render"] + result.timing_s["optics"]
+    _write_outputs(out, result)
     print(f"rendered {out} ({params.width}x{params.height}, {params.integrator}, "
-          f"{label['variant']}) in {wall:.3f} s")
-    _log(out, params, label, wall)
+          f"{result.label['variant']}) in {wall:.3f} s")
+    _log(out, params, result.label, wall)
     return 0
 
 
-def _write_outputs(out, image, label, sensor, args) -> None:
+def _write_outputs(out: str, result) -> None:
+    """FILE.png (when sensed), FILE.exr and FILE.json; on any failure none of them stays."""
     from cornersim.exr_io import write_exr
     from cornersim.label import write_label
     from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]
+    label = dict(result.label)
     written = []
     try:
-        if sensor is not None:
-            dn, meta = sensor(image, sensor=args.sensor, seed=args.seed)
-            label["sensor"] = meta
-            write_image(base + ".png", dn)
+        for frame in result.frames:
+            label["sensor"] = frame.sensor
+            write_image(base + ".png", frame.dn)
             written.append(base + ".png")
-        write_exr(out, image, {"cornersim": "irradiance"})
+        write_exr(out, result.irradiance, {"cornersim": "irradiance"})
         written.append(out)
         write_label(base + ".json", label)
     except (OSError, CornersimError) as exc:

@@ -64,6 +64,9 @@ def _polygon_centre(params: Any) -> tuple[float, float]:
 def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, Any]:
     """Make sample ``index`` of the dataset in ``out_dir``: its EXR, sensor image and label.
 
+    The pixels come from :func:`cornersim.pipeline.run_sample` (pose -> scene -> render ->
+    optics -> sense); this function only chooses the sample's parameters and writes its files.
+
     Returns
     -------
     dict
@@ -71,25 +74,24 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         timings go to ``dataset.json`` only, never into a sample's files.
     """
     from cornersim.exr_io import write_exr
-    from cornersim.render import render
-    from cornersim.sensor import apply_sensor
+    from cornersim.pipeline import Exposure, SampleSpec, run_sample
     from cornersim.sensor.io import write_image
 
     root = Path(out_dir)
     pose = sample_pose(config["poses"], config["seed"], index)
-    params = render_params(config, pose)
-    t0 = time.perf_counter()
-    irradiance, label = render(params)
-    t1 = time.perf_counter()
     frame_seed = noise_seed(config["seed"], index)
-    dn, sensor = apply_sensor(irradiance, config["sensor"]["preset"], frame_seed,
-                              config["sensor"]["exposure_scale"])
+    spec = SampleSpec(
+        render=render_params(config, pose),
+        exposures=(Exposure(sensor=config["sensor"]["preset"], seed=frame_seed,
+                            exposure_scale=config["sensor"]["exposure_scale"]),))
+    result = run_sample(spec)
+    frame = result.frames[0]
     t2 = time.perf_counter()
-    write_exr(layout.linear_path(root, index), irradiance)
-    image_name = layout.image_name(index, layout.image_suffix(dn.dtype))
-    write_image(root / image_name, dn)
-    label = dict(label)
-    label["sensor"] = sensor
+    write_exr(layout.linear_path(root, index), result.irradiance)
+    image_name = layout.image_name(index, layout.image_suffix(frame.dn.dtype))
+    write_image(root / image_name, frame.dn)
+    label = dict(result.label)
+    label["sensor"] = frame.sensor
     label["sample"] = {
         "index": index,
         "dataset": config["name"],
@@ -100,4 +102,6 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
     }
     write_json_atomic(layout.label_path(root, index), label)
     t3 = time.perf_counter()
-    return {"index": index, "timing_s": {"render": t1 - t0, "sense": t2 - t1, "write": t3 - t2}}
+    timing = result.timing_s
+    return {"index": index, "timing_s": {"render": timing["render"] + timing["optics"],
+                                         "sense": timing["sense"], "write": t3 - t2}}

@@ -387,12 +387,12 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         noise-free ``bias`` RMS and, per rule in ``rules``, the RMS errors, the bound, their
         ratio, the count and the failures), ``slopes`` per rule and ``explanation``.
     """
-    from cornersim.render import RenderParams, render
-    from cornersim.sensor import apply_sensor
+    from cornersim.pipeline import Exposure, SampleSpec, run_sample
+    from cornersim.render import RenderParams
     from solver.conventions import rotation_matrix
     from solver.cube_corner import CubeCorner
     from solver.pixel_grid import PixelGrid
-    from solver.solve import SolveOptions, solve_array
+    from solver.solve import SolveOptions
 
     cfg.validate()
     sizes = sorted(float(p) for p in cfg.sizes_mm)
@@ -423,34 +423,38 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         bright: dict[str, list] = {r: [] for r in RULES}
         bias_rows, bias_fail = [], []
         for i, (pose, centre, R) in enumerate(zip(poses, centres, rotations, strict=True)):
-            img, _ = render(RenderParams(
-                phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2], l=cfg.l, n=cfg.index,
-                pixel_mm=p, width=W, height=W, center=centre, refine=int(cfg.refine)))
-            lit = img[img > 0.5 * float(img.max())]
-            level = float(np.median(lit)) if lit.size else 0.0
             opts = SolveOptions(pixel_mm=p, center_x=centre[0], center_y=centre[1], cube=cube,
                                 blur_sigma_px=float(cfg.psf_sigma_px))
-            dn, _ = apply_sensor(img, clean, 0)
-            rec = solve_array(dn, opts, quantization_step=0.0)
-            if rec["status"] == "ok":
-                bias_rows.append(score(R, rec))
+            exposures = (Exposure(clean, 0, quantization_step=0.0),
+                         *(Exposure(sensors[rule], frame_seed(cfg.seed, i, p, k))
+                           for k, rule in enumerate(RULES)))
+            sample = run_sample(SampleSpec(
+                render=RenderParams(
+                    phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2], l=cfg.l,
+                    n=cfg.index, pixel_mm=p, width=W, height=W, center=centre,
+                    refine=int(cfg.refine)),
+                exposures=exposures, solve=opts))
+            img = sample.irradiance
+            lit = img[img > 0.5 * float(img.max())]
+            level = float(np.median(lit)) if lit.size else 0.0
+            clean_frame, *rule_frames = sample.frames
+            if clean_frame.errors is not None:
+                bias_rows.append(clean_frame.errors)
             else:
-                bias_fail.append({"index": i, "error": rec["error"]})
+                bias_fail.append({"index": i, "error": clean_frame.record["error"]})
             grid = PixelGrid(W, W, p, centre[0], centre[1])
             cov0, derivs = image_derivatives(R, cube, grid)
-            for k, rule in enumerate(RULES):
+            for rule, frame in zip(RULES, rule_frames, strict=True):
                 sensor = sensors[rule]
-                dn, _ = apply_sensor(img, sensor, frame_seed(cfg.seed, i, p, k))
-                rec = solve_array(dn, opts)
-                if rec["status"] == "ok":
-                    errs[rule].append(score(R, rec))
+                if frame.errors is not None:
+                    errs[rule].append(frame.errors)
                 else:
-                    fails[rule].append({"index": i, "error": rec["error"]})
+                    fails[rule].append({"index": i, "error": frame.record["error"]})
                 a_e = level * sensor.electrons_at_unit_irradiance
                 bright[rule].append(a_e)
                 bounds[rule].append(bound(R, cov0, derivs, a_e, **noise_terms(sensor),
                                           blur_sigma_px=float(cfg.psf_sigma_px)))
-            del img, dn, cov0, derivs
+            del sample, img, cov0, derivs
             done += 1
             el = time.perf_counter() - t0
             say(f"  [{done}/{total}] p = {p:g} mm ({W} px) pose {i}: "

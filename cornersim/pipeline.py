@@ -1,0 +1,256 @@
+"""The one pipeline: pose -> scene -> render -> optics -> sense -> measure -> invert -> score.
+
+Every stage is a pure function on plain data (arrays, dataclasses, dicts); files are written
+and read only by the adapters that call the pipeline (:mod:`cornersim.dataset.task`, the
+``cornersim render`` command, the studies). :func:`run_sample` composes the stages in their
+fixed order for one pose: one render, then any number of sensed frames (exposures), each
+optionally measured, inverted and scored against the pose's truth. A study that senses the same
+irradiance under several exposure rules asks for several exposures of one sample; a dataset asks
+for one exposure and no solve.
+
+Stage by stage
+--------------
+``pose``
+    :func:`pose_stage`: the body-to-world rotation of the render parameters.
+``scene``
+    :func:`scene_stage`: the plain-data scene description (``SceneSpec``).
+``render``
+    :func:`render_stage`: irradiance (1.0 = the whole beam returned losslessly) and the label.
+``optics``
+    :func:`optics_stage`: the imaging optics between the returned light and the sensor. ``None``
+    is the ideal geometric image (the irradiance unchanged).
+``sense``
+    :func:`sense_stage`: photons to digital numbers (EMVA 1288 noise chain).
+``measure``
+    :func:`measure_stage`: the sub-pixel edge lines of the polygon.
+``invert``
+    :func:`invert_stage`: the lines to the orientation (a solver record).
+``score``
+    :func:`score_stage`: the record's errors against the true rotation (radians).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: The stages in their fixed order.
+STAGES = ("pose", "scene", "render", "optics", "sense", "measure", "invert", "score")
+
+
+@dataclass(frozen=True)
+class Exposure:
+    """One sensed frame of a sample.
+
+    Attributes
+    ----------
+    sensor : str, Path or SensorParams
+        Sensor preset name, TOML file or parameters (:func:`cornersim.sensor.resolve_sensor`).
+    seed : int
+        Temporal-noise seed of the frame.
+    exposure_scale : float
+        Multiplies the preset's exposure time.
+    quantization_step : float or None
+        The solver's quantisation step, DN (None: 1 for integer images, 0 for float ones).
+    """
+
+    sensor: Any = "default"
+    seed: int = 0
+    exposure_scale: float = 1.0
+    quantization_step: float | None = None
+
+
+@dataclass(frozen=True)
+class SampleSpec:
+    """Everything one sample depends on.
+
+    Attributes
+    ----------
+    render : cornersim.render.RenderParams
+        Pose, cube, camera grid and renderer settings.
+    optics : None
+        The imaging optics; ``None`` is the ideal geometric image.
+    exposures : tuple of Exposure
+        Frames to sense from the one render (none: stop after the optics).
+    solve : solver.solve.SolveOptions or None
+        How to measure and invert each frame (None: stop after sensing).
+    """
+
+    render: Any
+    optics: Any = None
+    exposures: tuple[Exposure, ...] = ()
+    solve: Any = None
+
+
+@dataclass
+class Frame:
+    """One sensed frame and what became of it downstream.
+
+    Attributes
+    ----------
+    exposure : Exposure
+    dn : ndarray
+        The digital image (uint8/uint16, float32 for a noise-free sensor).
+    sensor : dict
+        The label's ``"sensor"`` block.
+    record : dict or None
+        The solver's record (``status`` ``"ok"`` or ``"error"``), when solved.
+    errors : dict or None
+        Errors against the truth in radians (:func:`score_stage`), when solved ``"ok"``.
+    """
+
+    exposure: Exposure
+    dn: NDArray
+    sensor: dict[str, Any]
+    record: dict[str, Any] | None = None
+    errors: dict[str, float] | None = None
+
+
+@dataclass
+class SampleResult:
+    """The outputs of :func:`run_sample`.
+
+    Attributes
+    ----------
+    R : ndarray, shape (3, 3)
+        True body-to-world rotation.
+    irradiance : ndarray of float32, shape (H, W)
+        The image at the sensor (after the optics stage).
+    label : dict
+        The render's label.
+    frames : list of Frame
+    timing_s : dict
+        Seconds per stage that ran (``render``, ``optics``, ``sense``, ``solve``).
+    """
+
+    R: NDArray[np.float64]
+    irradiance: NDArray[np.float32]
+    label: dict[str, Any]
+    frames: list[Frame] = field(default_factory=list)
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+# -- the stages ---------------------------------------------------------------------------------
+
+def pose_stage(params: Any) -> NDArray[np.float64]:
+    """Body-to-world rotation of the render parameters' pose."""
+    return params.rotation()
+
+
+def scene_stage(params: Any) -> Any:
+    """The plain-data scene description of the render parameters."""
+    from cornersim.render import scene_spec
+
+    return scene_spec(params)
+
+
+def render_stage(params: Any) -> tuple[NDArray[np.float32], dict[str, Any]]:
+    """Render the returned light: float32 irradiance (H, W) and the label."""
+    from cornersim.render import render
+
+    return render(params)
+
+
+def optics_stage(irradiance: NDArray[np.float32], optics: Any = None) -> NDArray[np.float32]:
+    """The imaging optics. ``None``: the ideal geometric image, returned unchanged.
+
+    Raises
+    ------
+    CornersimError
+        For an optics description this stage does not know.
+    """
+    from cornersim.errors import CornersimError
+
+    if optics is None:
+        return irradiance
+    raise CornersimError(f"unknown optics {optics!r}: only the ideal geometric image (None)")
+
+
+def sense_stage(irradiance: NDArray[np.float32], exposure: Exposure
+                ) -> tuple[NDArray, dict[str, Any]]:
+    """Sense the irradiance with the exposure's camera: DN image and the label's sensor block."""
+    from cornersim.sensor import apply_sensor
+
+    return apply_sensor(irradiance, exposure.sensor, exposure.seed, exposure.exposure_scale)
+
+
+def measure_stage(dn: NDArray, options: Any, quantization_step: float | None = None) -> Any:
+    """Measure the polygon's edge lines (:class:`solver.measure.PolygonMeasurement`).
+
+    Raises
+    ------
+    solver.errors.SolverError
+        When the image cannot be measured.
+    """
+    from solver.solve import measure_array
+
+    return measure_array(dn, options, quantization_step)
+
+
+def invert_stage(measurement: Any, options: Any, name: str = "<array>") -> dict[str, Any]:
+    """Invert a measurement to the orientation: the solver's ``"ok"`` record.
+
+    Raises
+    ------
+    solver.errors.SolverError
+        When the lines do not give a pose.
+    """
+    from solver.solve import solve_measurement
+
+    return solve_measurement(measurement, options, name)
+
+
+def solve_stages(dn: NDArray, options: Any, quantization_step: float | None = None,
+                 name: str = "<array>") -> dict[str, Any]:
+    """Measure, then invert; a failure of either is the record's ``"error"`` (never raises)."""
+    from solver.solve import guarded_record
+
+    return guarded_record(
+        lambda: invert_stage(measure_stage(dn, options, quantization_step), options, name),
+        name, options.method)
+
+
+def score_stage(R_true: NDArray[np.float64], record: dict[str, Any]) -> dict[str, float] | None:
+    """Errors of a record against the truth, radians (None when the record is not ``"ok"``)."""
+    from cornersim.study.pixel_size import score
+
+    if record.get("status") != "ok":
+        return None
+    return score(R_true, record)
+
+
+# -- the composition ----------------------------------------------------------------------------
+
+def run_sample(spec: SampleSpec) -> SampleResult:
+    """Run one sample through the stages in their fixed order (see the module docstring).
+
+    Returns
+    -------
+    SampleResult
+    """
+    R = pose_stage(spec.render)
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    irradiance, label = render_stage(spec.render)
+    t1 = time.perf_counter()
+    irradiance = optics_stage(irradiance, spec.optics)
+    t2 = time.perf_counter()
+    timing["render"], timing["optics"] = t1 - t0, t2 - t1
+    result = SampleResult(R=R, irradiance=irradiance, label=label, timing_s=timing)
+    for exposure in spec.exposures:
+        t3 = time.perf_counter()
+        dn, sensor = sense_stage(irradiance, exposure)
+        t4 = time.perf_counter()
+        frame = Frame(exposure=exposure, dn=dn, sensor=sensor)
+        if spec.solve is not None:
+            frame.record = solve_stages(dn, spec.solve, exposure.quantization_step)
+            frame.errors = score_stage(R, frame.record)
+        timing["sense"] = timing.get("sense", 0.0) + (t4 - t3)
+        timing["solve"] = timing.get("solve", 0.0) + (time.perf_counter() - t4)
+        result.frames.append(frame)
+    return result
+
