@@ -1,6 +1,7 @@
 """The solver package stands alone: it never imports mitsuba, drjit or cornersim."""
 
 import ast
+import json
 import pathlib
 import subprocess
 import sys
@@ -34,3 +35,70 @@ def test_importing_every_solver_module_loads_no_simulator_module():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == ""
+
+
+#: Distributions that only the simulator's extra (`cornersim[render]`) brings.
+SIMULATOR_ONLY = ("mitsuba", "drjit", "cornersim", "OpenEXR", "matplotlib", "pandas", "pyarrow",
+                  "tqdm", "ray", "datasets")
+
+_BLOCKER = """
+import importlib.abc, sys
+BLOCKED = set({blocked!r})
+class Blocker(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in BLOCKED:
+            raise ImportError(f'{{name}} is not installed (blocked by the test)')
+        return None
+sys.meta_path.insert(0, Blocker())
+"""
+
+
+def test_solver_runs_with_its_core_dependencies_alone(tmp_path):
+    """What `pip install .` gives (numpy, scipy, OpenCV): every solver module imports, and the
+    solver's command line forwards a pose and solves a PNG with the simulator's packages
+    unimportable."""
+    import cv2
+    import numpy as np
+
+    from solver.conventions import rotation_matrix
+    from solver.cube_corner import CubeCorner
+    from solver.forward import returned_polygon
+    from solver.raster import coverage
+
+    poly = returned_polygon(rotation_matrix(*np.deg2rad([10.0, 20.0, 0.0])), CubeCorner(4.0))
+    img = 100 + 3000 * coverage(poly.vertices, 256, 256, 0.04, (float(poly.centroid[0]),
+                                                              float(poly.centroid[1])))
+    png = tmp_path / "cc.png"
+    cx, cy = float(poly.centroid[0]), float(poly.centroid[1])
+    cv2.imwrite(str(png), np.round(img).astype(np.uint16))
+    code = _BLOCKER.format(blocked=SIMULATOR_ONLY) + (
+        "import importlib, json, pkgutil, solver\n"
+        "for m in pkgutil.walk_packages(solver.__path__, 'solver.'):\n"
+        "    if m.name != 'solver.__main__':\n"
+        "        importlib.import_module(m.name)\n"
+        "from solver.cli import main\n"
+        "assert main(['forward', '--phi', '10', '--theta', '20', '--gamma', '0', '--json']) == 0\n"
+        f"assert main(['solve', {str(png)!r}, '--pixel-size', '0.04', '--l', '4',\n"
+        f"             '--center-x', '{cx!r}', '--center-y', '{cy!r}',\n"
+        "             '--json']) == 0\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    record = json.loads(out.stdout.strip().splitlines()[-1])
+    assert record["status"] == "ok", record
+    # 12-bit-like noise-free image of a 4 mm part at 0.04 mm: the solver is exact to well
+    # below an arcsecond on ideal images (tests/test_solve_cli.py); 1 arcsec catches a wrong
+    # answer without depending on the last digits.
+    assert abs(record["theta_deg"] - 20.0) * 3600 < 1.0
+
+
+def test_core_dependencies_are_the_solvers():
+    """`pip install .` installs numpy, scipy and OpenCV only; the simulator is an extra."""
+    import tomllib
+
+    meta = tomllib.loads((SOLVER.parent / "pyproject.toml").read_text())["project"]
+    names = {d.split(">")[0].split("=")[0].split("[")[0].strip() for d in meta["dependencies"]}
+    assert names == {"numpy", "scipy", "opencv-python-headless"}
+    render = " ".join(meta["optional-dependencies"]["render"])
+    assert "mitsuba" in render and "drjit" in render
