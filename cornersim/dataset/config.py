@@ -9,26 +9,14 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cornersim.coatings import COATINGS
 from cornersim.errors import CornersimError
-
-
-@dataclass(frozen=True)
-class Key:
-    """One configuration key: its type, default, check and meaning (with unit)."""
-
-    kind: type | tuple[type, ...]
-    default: Any
-    check: Callable[[Any], bool] | None
-    doc: str
-
-
-def _positive(x: float) -> bool:
-    return math.isfinite(x) and x > 0
+from cornersim.glass import DEFAULT_WAVELENGTH_NM
+from cornersim.schema import Field, doc_table, validate
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
 
 def _angle_list(x: list) -> bool:
@@ -42,68 +30,70 @@ def _pose_list(x: list) -> bool:
     )
 
 
-SCHEMA: dict[str, dict[str, Key]] = {
+_TILT = {"lo": 0.0, "hi": 90.0, "hi_open": True, "unit": "deg"}
+
+#: Section -> key -> :class:`~cornersim.schema.Field`; section "" is the top level.
+SCHEMA: dict[str, dict[str, Field]] = {
     "": {
-        "name": Key(str, "dataset", lambda s: bool(s.strip()), "dataset name"),
-        "seed": Key(int, 0, lambda s: s >= 0, "master seed (non-negative integer)"),
-        "samples": Key(int, 24, lambda n: n >= 1, "number of samples (overridden by -n)"),
-        "description": Key(str, "", None, "free text"),
+        "name": Field(kind=str, default="dataset", doc="dataset name", nonempty=True),
+        "seed": Field(kind=int, default=0, doc="master seed", lo=0),
+        "samples": Field(kind=int, default=24, doc="number of samples (overridden by -n)", lo=1),
+        "description": Field(kind=str, default="", doc="free text"),
     },
     "cube": {
-        "l_mm": Key((int, float), 12.1, _positive, "apex to entrance face, mm"),
-        "n": Key((int, float), 1.51, lambda n: math.isfinite(n) and n > 1,
-                 "refractive index (ignored when glass is set)"),
-        "glass": Key(str, "", None, "named glass with a dispersion formula, '' for n"),
-        "wavelength_nm": Key((int, float), 632.8, _positive, "wavelength, nm"),
-        "coating": Key(str, "tir", lambda s: s in ("tir", "silver", "aluminium"),
-                       "back faces: tir | silver | aluminium"),
-        "ar_coating": Key(bool, False, None, "anti-reflection coated entrance face"),
+        "l_mm": Field(kind=float, default=DEFAULT_L_MM, doc="apex to entrance face", unit="mm",
+                      lo=0.0, lo_open=True),
+        "n": Field(kind=float, default=DEFAULT_N, doc="refractive index (ignored when glass "
+                   "is set)", lo=1.0, lo_open=True),
+        "glass": Field(kind=str, default="", doc="named glass with a dispersion formula, '' "
+                       "for n"),
+        "wavelength_nm": Field(kind=float, default=DEFAULT_WAVELENGTH_NM, doc="wavelength",
+                               unit="nm", lo=0.0, lo_open=True),
+        "coating": Field(kind=str, default="tir", doc="back faces", choices=COATINGS),
+        "ar_coating": Field(kind=bool, default=False, doc="anti-reflection coated entrance "
+                            "face"),
     },
     "render": {
-        "width_px": Key(int, 1024, lambda n: 1 <= n <= 16384, "image width, pixels"),
-        "height_px": Key(int, 1024, lambda n: 1 <= n <= 16384, "image height, pixels"),
-        "pixel_mm": Key((int, float), 0.02, _positive, "pixel pitch in object space, mm"),
-        "center_on": Key(str, "polygon", lambda s: s in ("polygon", "apex"),
-                         "image centre on the ideal polygon's centroid, or on the apex"),
-        "center_x_mm": Key((int, float), 0.0, math.isfinite,
-                           "world x of the image centre relative to center_on, mm"),
-        "center_y_mm": Key((int, float), 0.0, math.isfinite,
-                           "world y of the image centre relative to center_on, mm"),
-        "integrator": Key(str, "specular", lambda s: s in ("specular", "path"),
-                          "specular (deterministic) | path (Mitsuba's stock path tracer)"),
-        "spp": Key(int, 0, lambda n: n >= 0, "samples per pixel, 0 for the integrator default"),
-        "variant": Key(str, "auto", None, "Mitsuba variant, 'auto' for llvm else scalar"),
-        "acceptance_deg": Key((int, float), 0.0, lambda a: math.isfinite(a) and a >= 0,
-                              "detector acceptance half-angle, deg; 0 for the default"),
+        "width_px": Field(kind=int, default=1024, doc="image width", unit="px", lo=1, hi=16384),
+        "height_px": Field(kind=int, default=1024, doc="image height", unit="px", lo=1,
+                           hi=16384),
+        "pixel_mm": Field(kind=float, default=0.02, doc="pixel pitch in object space",
+                          unit="mm", lo=0.0, lo_open=True),
+        "center_on": Field(kind=str, default="polygon", choices=("polygon", "apex"),
+                           doc="image centre on the ideal polygon's centroid, or on the apex"),
+        "center_x_mm": Field(kind=float, default=0.0, unit="mm",
+                             doc="world x of the image centre relative to center_on"),
+        "center_y_mm": Field(kind=float, default=0.0, unit="mm",
+                             doc="world y of the image centre relative to center_on"),
+        "integrator": Field(kind=str, default="specular", choices=("specular", "path"),
+                            doc="specular (deterministic) or path (Mitsuba's stock path "
+                            "tracer)"),
+        "spp": Field(kind=int, default=0, doc="samples per pixel, 0 for the integrator default",
+                     lo=0),
+        "variant": Field(kind=str, default="auto", doc="Mitsuba variant, 'auto' for llvm else "
+                         "scalar"),
+        "acceptance_deg": Field(kind=float, default=0.0, unit="deg", lo=0.0,
+                                doc="detector acceptance half-angle; 0 for the default"),
     },
     "sensor": {
-        "preset": Key(str, "default", lambda s: bool(s), "sensor preset name or TOML path"),
-        "exposure_scale": Key((int, float), 1.0, _positive, "multiplies the exposure"),
+        "preset": Field(kind=str, default="default", doc="sensor preset name or TOML path",
+                        nonempty=True),
+        "exposure_scale": Field(kind=float, default=1.0, doc="multiplies the exposure",
+                                lo=0.0, lo_open=True),
     },
     "poses": {
-        "distribution": Key(str, "uniform", lambda s: s in ("uniform", "grid", "list"),
-                            "uniform | grid | list"),
-        "theta_max_deg": Key((int, float), 45.0, lambda t: 0 <= t < 90,
-                             "uniform: largest tilt, deg (normals uniform on the cap)"),
-        "theta_min_deg": Key((int, float), 0.0, lambda t: 0 <= t < 90,
-                             "uniform: smallest tilt, deg"),
-        "phi_deg": Key(list, [], None, "grid: azimuths, deg"),
-        "theta_deg": Key(list, [], None, "grid: tilts, deg"),
-        "gamma_deg": Key(list, [], None, "grid: rolls, deg"),
-        "list_deg": Key(list, [], None, "list: [[phi, theta, gamma], ...], deg"),
+        "distribution": Field(kind=str, default="uniform", choices=("uniform", "grid", "list"),
+                              doc="how poses are drawn"),
+        "theta_max_deg": Field(kind=float, default=45.0, **_TILT,
+                               doc="uniform: largest tilt (normals uniform on the cap)"),
+        "theta_min_deg": Field(kind=float, default=0.0, **_TILT, doc="uniform: smallest tilt"),
+        "phi_deg": Field(kind=list, default=[], unit="deg", doc="grid: azimuths"),
+        "theta_deg": Field(kind=list, default=[], unit="deg", doc="grid: tilts"),
+        "gamma_deg": Field(kind=list, default=[], unit="deg", doc="grid: rolls"),
+        "list_deg": Field(kind=list, default=[], unit="deg",
+                          doc="list: [[phi, theta, gamma], ...]"),
     },
 }
-
-
-def _check_value(where: str, spec: Key, value: Any) -> Any:
-    kinds = spec.kind if isinstance(spec.kind, tuple) else (spec.kind,)
-    if isinstance(value, bool) and bool not in kinds:
-        raise CornersimError(f"config key {where}: expected {spec.doc}, got {value!r}")
-    if not isinstance(value, kinds):
-        raise CornersimError(f"config key {where}: expected {spec.doc}, got {value!r}")
-    if spec.check is not None and not spec.check(value):
-        raise CornersimError(f"config key {where}: value {value!r} out of range ({spec.doc})")
-    return float(value) if float in kinds and not isinstance(value, bool) else value
 
 
 def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
@@ -114,7 +104,6 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
     CornersimError
         Naming the first unknown key, wrong type or out-of-range value.
     """
-    out: dict[str, Any] = {}
     for key, value in raw.items():
         if isinstance(value, dict):
             if key not in SCHEMA or key == "":
@@ -123,20 +112,20 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
         elif key not in SCHEMA[""]:
             raise CornersimError(f"unknown config key {key!r}; known top-level keys: "
                                  + ", ".join(SCHEMA[""]))
+    top = {k: v for k, v in raw.items() if not isinstance(v, dict)}
+    out = validate(top, SCHEMA[""], name="config key {key}")
     for section, keys in SCHEMA.items():
-        given = raw if section == "" else raw.get(section, {})
-        target = out if section == "" else out.setdefault(section, {})
-        for key, value in given.items():
-            if section == "" and isinstance(value, dict):
-                continue
-            if key not in keys:
-                raise CornersimError(f"unknown config key {section}.{key}; known: "
-                                     + ", ".join(keys))
-            target[key] = _check_value(f"{section}.{key}" if section else key, keys[key], value)
-        for key, spec in keys.items():
-            target.setdefault(key, spec.default)
+        if section:
+            out[section] = validate(raw.get(section, {}), keys,
+                                    name=f"config key {section}.{{key}}")
     _check_poses(out["poses"])
     return out
+
+
+def config_table() -> str:
+    """The Markdown table of every config key (``section.key``), generated from :data:`SCHEMA`."""
+    return doc_table({f"{s}.{k}" if s else k: f for s, keys in SCHEMA.items()
+                      for k, f in keys.items()})
 
 
 def _check_poses(poses: dict[str, Any]) -> None:
