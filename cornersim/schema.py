@@ -215,8 +215,13 @@ def validate(values: Any, spec: Mapping[str, Field] | None = None,
     return out
 
 
-def doc_table(spec: Mapping[str, Field], name: Namer = "{key}") -> str:
-    """The spec as a Markdown table: key, type, default, unit, allowed values, meaning."""
+def doc_table(spec: Any, name: Namer = "{key}") -> str:
+    """A spec (a mapping, or a dataclass declared with :func:`param`) as a Markdown table.
+
+    Columns: key (as ``name`` spells it), type, default, unit, allowed values, meaning.
+    """
+    if dataclasses.is_dataclass(spec):
+        spec = spec_of(spec)
     named = _namer(name)
     rows = ["| key | type | default | unit | allowed | meaning |",
             "| --- | --- | --- | --- | --- | --- |"]
@@ -321,7 +326,8 @@ def _toml(v: Any) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml(x) for x in v) + "]"
-    return _show(v)
+    text = _show(v)
+    return text + ".0" if isinstance(v, float) and text.lstrip("-").isdigit() else text
 
 
 def _allowed(f: Field) -> str:

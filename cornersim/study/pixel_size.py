@@ -74,8 +74,11 @@ from typing import Any
 
 import numpy as np
 
+from cornersim import schema
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
+from cornersim.schema import Field, param
+from solver.cube_corner import DEFAULT_N
 from solver.solve import ARCSEC
 
 #: The two exposure rules, in report order.
@@ -110,48 +113,32 @@ class StudyConfig:
     polygon with the solver's border clearance (:func:`layout`). ``psf_sigma_px`` 0 means box
     pixels only, else a Gaussian PSF of that many pixels at every pitch (>= 0.75). ``refine``
     is the renderer's edge refinement (a power of two); its default splits edge cells exactly
-    along their edges, so a larger value costs time without improving the edges.
+    along their edges, so a larger value costs time without improving the edges. Every field's
+    type, range and meaning is declared with :func:`cornersim.schema.param`.
     """
 
-    sizes_mm: tuple[float, ...] = DEFAULT_SIZES
-    n: int = 12
-    l: float = 4.0  # noqa: E741
-    index: float = 1.51
-    field_mm: float | None = None
-    theta_max_deg: float = 20.0
-    seed: int = 0
-    sensor: str = "default"
-    psf_sigma_px: float = 0.0
-    refine: int = DEFAULT_REFINE
+    sizes_mm: tuple[float, ...] = param(
+        tuple, DEFAULT_SIZES, "pixel pitches in object space", nonempty=True, unique=True,
+        item=Field(kind=float, unit="mm", lo=0.0, lo_open=True))
+    n: int = param(float, 12, "poses", integer=True, lo=1)
+    l: float = param(float, 4.0, "apex-to-entrance-face distance",  # noqa: E741
+                     unit="mm", lo=0.0, lo_open=True)
+    index: float = param(float, DEFAULT_N, "refractive index", lo=1.0, lo_open=True)
+    field_mm: float | None = param(float, None, "side of the square field (None: the smallest "
+                                   "that holds every polygon)", unit="mm", lo=0.0, lo_open=True,
+                                   optional=True)
+    theta_max_deg: float = param(float, 20.0, "largest tilt of the poses", unit="deg", lo=0.0,
+                                 lo_open=True, hi=50.0)
+    seed: int = param(float, 0, "seed of poses and noise", integer=True, lo=0)
+    sensor: str = param(str, "default", "sensor preset or TOML file (its PSF is replaced)")
+    psf_sigma_px: float = param(float, 0.0, "Gaussian PSF at every pitch (0: box pixels)",
+                                unit="px", lo=0.75, hi=10.0, also=(0.0,))
+    refine: int = param(float, DEFAULT_REFINE, "renderer edge refinement", power_of_two=True)
 
     def validate(self) -> None:
-        """Raise a one-line :class:`CornersimError` for anything out of range."""
-        sizes = self.sizes_mm
-        if not sizes:
-            raise CornersimError("--sizes needs at least one pixel size")
-        for p in sizes:
-            if not (math.isfinite(p) and p > 0):
-                raise CornersimError(f"--sizes must be positive lengths in mm, got {p}")
-        if len(set(sizes)) != len(sizes):
-            raise CornersimError("--sizes has a pixel size twice")
-        if int(self.n) != self.n or self.n < 1:
-            raise CornersimError(f"-n must be a whole number >= 1, got {self.n}")
-        if not (math.isfinite(self.l) and self.l > 0):
-            raise CornersimError(f"--l must be a positive length in mm, got {self.l}")
-        if not (math.isfinite(self.index) and self.index > 1):
-            raise CornersimError(f"--index must be a refractive index > 1, got {self.index}")
-        if self.field_mm is not None and not (math.isfinite(self.field_mm) and self.field_mm > 0):
-            raise CornersimError(f"--field-mm must be a positive length, got {self.field_mm}")
-        if not (math.isfinite(self.theta_max_deg) and 0 < self.theta_max_deg <= 50):
-            raise CornersimError(f"--theta-max must be in (0, 50] deg, got {self.theta_max_deg}")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise CornersimError(f"--seed must be a whole number >= 0, got {self.seed}")
-        s = self.psf_sigma_px
-        if not (math.isfinite(s) and (s == 0 or 0.75 <= s <= 10)):
-            raise CornersimError(f"--psf-sigma-px must be 0 (none) or in [0.75, 10], got {s}")
-        r = self.refine
-        if int(r) != r or r < 1 or int(r) & (int(r) - 1):
-            raise CornersimError(f"--refine must be a power of two, got {r}")
+        """Raise a one-line :class:`CornersimError` naming the flag of anything out of range."""
+        schema.validate(self, name=schema.flag_names(sizes_mm="--sizes", n="-n",
+                                                     theta_max_deg="--theta-max"))
 
 
 def width_px(field_mm: float, p: float) -> int:
