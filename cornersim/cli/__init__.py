@@ -15,7 +15,8 @@ from cornersim import __version__
 from cornersim.errors import CornersimError
 
 #: Sub-command modules, in the order of the pipeline.
-SUBCOMMAND_MODULES = ("render", "sense", "solve", "generate", "validate", "study", "demo")
+#: Each module must exist: the solver's command line is ``python -m solver solve``.
+SUBCOMMAND_MODULES = ("render", "sense", "generate", "validate", "study", "demo")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -31,13 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cornersim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"cornersim.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"cornersim.cli.{name}":
-                continue  # sub-command not implemented yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"cornersim.cli.{name}").register(sub)
     return parser
 
 
