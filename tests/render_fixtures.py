@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cornersim.coatings import back_face_reflectance, fresnel_dielectric
 from cornersim.render import RenderParams, render
+from cornersim.render.coatings import back_face_reflectance, fresnel_dielectric
 from solver.cube_corner import CubeCorner, edge_directions
 from solver.forward import refracted_direction_body, returned_polygon
 from solver.pixel_grid import PixelGrid
@@ -78,7 +78,7 @@ def render_with_integrator(p: RenderParams, **props) -> np.ndarray:
     select_variant(p.variant)
     import mitsuba as mi
 
-    from cornersim.scene import load_scene
+    from cornersim.render.scene import load_scene
 
     scene = load_scene(scene_spec(p), "specular")
     integrator = mi.load_dict({**integrator_dict(p), **props})

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornersim.integrator import _accumulate_clipped, _halfplane_area
 from cornersim.render import RenderParams
+from cornersim.render.splat import accumulate_clipped, halfplane_area
 from tests.render_fixtures import (
     edge_offsets,
     ideal,
@@ -102,7 +102,7 @@ def test_halfplane_area_against_fine_sampling():
     ax[:5] = 0.0  # lines parallel to an axis
     ay[5:10] = 0.0
     ax[10:15] *= 1e-12  # and nearly so
-    got = _halfplane_area(x0, x1, y0, y1, ax, ay, c)
+    got = halfplane_area(x0, x1, y0, y1, ax, ay, c)
     m = 1000
     u = (np.arange(m) + 0.5) / m
     for i in range(n):
@@ -125,11 +125,11 @@ def test_clipped_splat_conserves_and_places_the_part():
             h = 0.3 * s * rng.normal()
             one = np.zeros(W * H)
             args = (np.array([cx]), np.array([cy]), np.array([1.0]), np.array([sgn]), s)
-            _accumulate_clipped(one, grid, *args, np.array([gx]), np.array([gy]),
+            accumulate_clipped(one, grid, *args, np.array([gx]), np.array([gy]),
                                 np.array([h]))
-            _accumulate_clipped(one, grid, *args, -np.array([gx]), -np.array([gy]),
+            accumulate_clipped(one, grid, *args, -np.array([gx]), -np.array([gy]),
                                 -np.array([h]))
             whole = np.zeros(W * H)
-            _accumulate_clipped(whole, grid, *args, np.zeros(1), np.zeros(1), np.ones(1))
+            accumulate_clipped(whole, grid, *args, np.zeros(1), np.zeros(1), np.ones(1))
             np.testing.assert_allclose(one, whole, atol=1e-12)
             assert abs(whole.sum() - 1.0) < 1e-12

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornersim.integrator import DEFAULT_REFINE
-from cornersim.render import RenderParams
+from cornersim.render import DEFAULT_REFINE, RenderParams
 from tests.render_fixtures import edge_offsets, ideal, render_normalised
 
 #: Edge-cell refinement of the geometry renders (the default, see docs/renderer.md).

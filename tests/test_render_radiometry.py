@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornersim.coatings import fresnel_dielectric
 from cornersim.render import RenderParams, render
+from cornersim.render.coatings import fresnel_dielectric
 from solver.cube_corner import edge_directions
 from solver.forward import refracted_direction_body
 from tests.render_fixtures import ideal, primary_level
@@ -49,7 +49,7 @@ def test_tir_level_is_product_of_entrance_transmittances():
 
 def test_metal_three_reflection_reflectance_at_normal_incidence_tilt():
     # At theta = 0 each back face is hit at arccos(1/sqrt 3) = 54.74 deg inside the glass.
-    from cornersim.coatings import back_face_reflectance
+    from cornersim.render.coatings import back_face_reflectance
 
     p = RenderParams(theta_deg=0.0, coating="silver", ar_coating=True, round_trips=1, **SMALL)
     img, _ = render(p)
@@ -119,7 +119,7 @@ def test_glint_only_within_half_acceptance_and_never_with_ar():
             X, Y = np.meshgrid(x, y)
             # Inside the projected entrance triangle (2 px margin) but outside the hexagon
             # (2 px margin): the triangle's corners, reached only by the glint.
-            from cornersim.scene import cube_vertices_world
+            from cornersim.render.scene import cube_vertices_world
 
             V = cube_vertices_world(p.rotation(), np.zeros(3), p.l)[1:, :2]
             inside = np.ones(X.shape, bool)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornersim.coatings import fresnel_conductor, fresnel_dielectric, metal_index
 from cornersim.errors import CornersimError
-from cornersim.glass import refractive_index
 from cornersim.render import RenderParams, render
+from cornersim.render.coatings import fresnel_conductor, fresnel_dielectric, metal_index
+from cornersim.render.glass import refractive_index
 
 
 def test_glass_indices():
@@ -45,7 +45,7 @@ def test_path_integrator_in_scalar_variant_matches_llvm():
 
 
 def _has_cuda() -> bool:
-    from cornersim.llvm import configure_llvm
+    from cornersim.render.llvm import configure_llvm
 
     configure_llvm()
     import mitsuba as mi
@@ -72,7 +72,7 @@ def test_xml_scene_matches_dict_scene():
     import os
 
     from cornersim.render import integrator_dict, scene_spec, select_variant
-    from cornersim.scene import sensor_to_world
+    from cornersim.render.scene import sensor_to_world
 
     p = RenderParams(phi_deg=10.0, theta_deg=20.0, width=48, height=48, pixel_mm=0.6,
                      round_trips=1)

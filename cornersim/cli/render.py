@@ -9,7 +9,7 @@ import os
 import time
 
 from cornersim.errors import CornersimError
-from cornersim.integrator import DEFAULT_REFINE
+from cornersim.render import DEFAULT_REFINE
 
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _write_outputs(out, image, label, sensor, args) -> None:
     from cornersim.exr_io import write_exr
-    from cornersim.label import write_label
+    from cornersim.render.label import write_label
     from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]

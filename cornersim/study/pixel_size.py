@@ -75,7 +75,7 @@ from typing import Any
 import numpy as np
 
 from cornersim.errors import CornersimError
-from cornersim.integrator import DEFAULT_REFINE
+from cornersim.render import DEFAULT_REFINE
 from solver.solve import ARCSEC
 
 #: The two exposure rules, in report order.

@@ -1,0 +1,83 @@
+"""Render parameters -> float32 irradiance image and label: the renderer's one entry point.
+
+``render(params)`` is a pure function of its parameters (no files, no global state beyond the
+Mitsuba variant it selects). Irradiance is normalised so that 1.0 is the whole incident beam
+returned losslessly (uniform beam of unit irradiance; for a Gaussian beam, 1.0 is its peak).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cornersim.errors import CornersimError
+from cornersim.render import coatings
+from cornersim.render.label import make_label
+from cornersim.render.params import RenderParams
+from cornersim.render.variants import select_variant
+
+
+def scene_spec(params: RenderParams):
+    """The :class:`cornersim.render.scene.SceneSpec` of the render parameters."""
+    from cornersim.render.scene import SceneSpec
+
+    metal = None if params.coating == "tir" else coatings.metal_index(
+        params.coating, params.wavelength_nm)
+    return SceneSpec(
+        R=params.rotation(), t=np.asarray(params.t, float), l=params.l, n=params.index(),
+        metal_index=metal, ar=params.ar_coating, width=int(params.width),
+        height=int(params.height), pixel_mm=params.pixel_mm, center=tuple(params.center),
+        acceptance_deg=params.acceptance_deg, spp=int(params.samples()), seed=int(params.seed))
+
+
+def integrator_dict(params: RenderParams) -> dict[str, Any]:
+    """The Mitsuba integrator dictionary of the render parameters (variant already set)."""
+    if params.integrator == "path":
+        # Primary image: entrance, 3 back faces, exit, then the source: 4 k + 2 vertices for
+        # k round trips. Russian roulette off, so no extra noise beyond the branch choice.
+        return {"type": "path", "max_depth": 4 * int(params.round_trips) + 2,
+                "rr_depth": 10000, "hide_emitters": False}
+    from cornersim.render.integrator import register
+
+    metal = None if params.coating == "tir" else coatings.metal_index(
+        params.coating, params.wavelength_nm)
+    return {
+        "type": register(), "n": params.index(), "metal": metal is not None,
+        "metal_eta": 0.0 if metal is None else metal.real,
+        "metal_k": 0.0 if metal is None else metal.imag,
+        "ar": bool(params.ar_coating), "acceptance_deg": float(params.acceptance_deg),
+        "round_trips": int(params.round_trips), "refine": int(params.refine),
+        "beam_radius": float(params.beam_radius_mm),
+        "beam_x": float(params.beam_center[0]), "beam_y": float(params.beam_center[1]),
+    }
+
+
+def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:
+    """Render one image.
+
+    Returns
+    -------
+    image : ndarray of float32, shape (height, width)
+        Irradiance, 1.0 = the whole incident beam returned losslessly.
+    label : dict
+        The JSON label (see :mod:`cornersim.render.label`).
+    """
+    params.validate()
+    variant = select_variant(params.variant)
+    if params.integrator == "specular" and variant.startswith("scalar"):
+        raise CornersimError(
+            f"the specular integrator needs an llvm_* or cuda_* variant; {variant} is scalar "
+            "(use --integrator path, or make libLLVM >= 16 available)")
+    import mitsuba as mi
+
+    from cornersim.render.scene import load_scene
+
+    spec = scene_spec(params)
+    scene = load_scene(spec, params.integrator)
+    integrator = mi.load_dict(integrator_dict(params))
+    img = mi.render(scene, integrator=integrator, spp=int(params.samples()), seed=int(params.seed))
+    image = np.array(img, dtype=np.float32)
+    image = image.reshape(spec.height, spec.width, -1)[..., 0].copy()
+    return image, make_label(params, variant)
