@@ -43,11 +43,6 @@ def image_name(index: int, suffix: str = ".png") -> str:
     return f"{IMAGES}/{stem(index)}{suffix}"
 
 
-def image_path(root: Path, index: int, suffix: str = ".png") -> Path:
-    """Sensor image of sample ``index``."""
-    return root / image_name(index, suffix)
-
-
 def linear_path(root: Path, index: int) -> Path:
     """Irradiance EXR of sample ``index``."""
     return root / LINEAR / f"{stem(index)}.exr"
