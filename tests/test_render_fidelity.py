@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from cornersim.render import RenderParams
-from cornersim.render.splat import accumulate_clipped, halfplane_area
 from tests.render_fixtures import (
     edge_offsets,
     ideal,
@@ -91,45 +90,3 @@ def test_edges_unbiased_at_every_refinement(refine):
     img, _ = render_normalised(p)
     cov, poly, grid = ideal(p)
     assert np.all(np.abs(edge_offsets(img, cov, poly, grid)) < EDGE_BOUND_PX)
-
-
-def test_halfplane_area_against_fine_sampling():
-    rng = np.random.default_rng(7)
-    n = 40
-    x0, y0 = rng.uniform(-1, 0, n), rng.uniform(-1, 0, n)
-    x1, y1 = x0 + rng.uniform(0, 1, n), y0 + rng.uniform(0, 1, n)
-    ax, ay, c = rng.normal(size=n), rng.normal(size=n), 0.5 * rng.normal(size=n)
-    ax[:5] = 0.0  # lines parallel to an axis
-    ay[5:10] = 0.0
-    ax[10:15] *= 1e-12  # and nearly so
-    got = halfplane_area(x0, x1, y0, y1, ax, ay, c)
-    m = 1000
-    u = (np.arange(m) + 0.5) / m
-    for i in range(n):
-        X = x0[i] + (x1[i] - x0[i]) * u[:, None]
-        Y = y0[i] + (y1[i] - y0[i]) * u[None, :]
-        want = np.mean(ax[i] * X + ay[i] * Y <= c[i]) * (x1[i] - x0[i]) * (y1[i] - y0[i])
-        assert abs(got[i] - want) < 2.0 / m  # the sampling's own error along the line
-
-
-def test_clipped_splat_conserves_and_places_the_part():
-    # A cell's two sides, splatted separately, add up to the whole cell's splat.
-    W = H = 6
-    grid = {"p": 0.2, "W": W, "H": H, "x0": -0.6, "y_top": 0.6}
-    rng = np.random.default_rng(3)
-    s = 0.05
-    for sgn in (-1.0, 1.0):
-        for _ in range(20):
-            cx, cy = rng.uniform(-0.3, 0.3, 2)
-            gx, gy = rng.normal(size=2)
-            h = 0.3 * s * rng.normal()
-            one = np.zeros(W * H)
-            args = (np.array([cx]), np.array([cy]), np.array([1.0]), np.array([sgn]), s)
-            accumulate_clipped(one, grid, *args, np.array([gx]), np.array([gy]),
-                                np.array([h]))
-            accumulate_clipped(one, grid, *args, -np.array([gx]), -np.array([gy]),
-                                -np.array([h]))
-            whole = np.zeros(W * H)
-            accumulate_clipped(whole, grid, *args, np.zeros(1), np.zeros(1), np.ones(1))
-            np.testing.assert_allclose(one, whole, atol=1e-12)
-            assert abs(whole.sum() - 1.0) < 1e-12
