@@ -1,6 +1,13 @@
-"""Variants, glass data, coatings and the scene description."""
+"""Variants, glass data, coatings and the scene description.
+
+The Monte-Carlo path renders are compared, between variants and against the deterministic
+specular render, by their image mean over several seeds, with a tolerance of K_SIGMA
+standard errors estimated from the seeds' spread.
+"""
 
 from __future__ import annotations
+
+from functools import cache
 
 import numpy as np
 import pytest
@@ -35,13 +42,58 @@ def test_specular_integrator_refuses_scalar_variant():
         render(RenderParams(width=8, height=8, pixel_mm=4.0, variant="scalar_rgb"))
 
 
+#: The Monte-Carlo comparisons: the stock path integrator at a pose whose glint (tilted by
+#: 2 theta = 20 deg) and double pass are outside the acceptance, so that its expectation is the
+#: specular integrator's image (docs/renderer.md, "Gather vs splat").
+PATH = dict(theta_deg=10.0, width=24, height=24, pixel_mm=1.0, integrator="path", spp=16)
+#: Independent renders (seeds) per variant. The compared quantity is the image mean (the
+#: returned power over the window, per pixel); each seed gives an unbiased, independent
+#: estimate of it, and their spread gives its standard error.
+SEEDS = 16
+#: Allowed difference, in estimated standard errors. With 16 seeds the error estimate has
+#: 15 degrees of freedom (30 for two variants): a Student t beyond 4 has probability ~1e-3
+#: (4e-4), so a failure means a bias, not noise. The seeds are fixed: the test is repeatable.
+K_SIGMA = 4.0
+
+
+@cache
+def _path_means(variant: str | None, first_seed: int) -> tuple[np.ndarray, str]:
+    """Image means of SEEDS path renders (seeds first_seed, first_seed + 1, ...), and the
+    variant that ran them."""
+    means, used = [], None
+    for seed in range(first_seed, first_seed + SEEDS):
+        img, label = render(RenderParams(**PATH, variant=variant, seed=seed))
+        means.append(float(img.astype(np.float64).mean()))
+        used = label["variant"]
+    return np.array(means), used
+
+
+def _mean_and_se(means: np.ndarray) -> tuple[float, float]:
+    return float(means.mean()), float(means.std(ddof=1) / np.sqrt(means.size))
+
+
 def test_path_integrator_in_scalar_variant_matches_llvm():
-    base = dict(theta_deg=10.0, width=24, height=24, pixel_mm=1.0, integrator="path", spp=16)
-    a, la = render(RenderParams(**base, variant="scalar_rgb"))
-    b, lb = render(RenderParams(**base))
-    assert la["variant"] == "scalar_rgb" and lb["variant"].startswith("llvm")
-    inner = (a > 0) & (b > 0)
-    assert abs(a[inner].mean() - b[inner].mean()) < 0.03
+    a, va = _path_means("scalar_rgb", 0)
+    b, vb = _path_means(None, SEEDS)  # other seeds: independent of the scalar renders
+    assert va == "scalar_rgb" and vb.startswith("llvm")
+    (ma, sa), (mb, sb) = _mean_and_se(a), _mean_and_se(b)
+    se = float(np.hypot(sa, sb))
+    # The comparison must resolve a 2 % bias of the mean to mean anything at all.
+    assert 0.0 < K_SIGMA * se < 0.02 * ma
+    assert abs(ma - mb) <= K_SIGMA * se, (ma, mb, se)
+
+
+def test_path_render_matches_the_specular_one():
+    # The specular render is deterministic and exact to ~1e-4 of the level at the edges
+    # (test_render_fidelity), far below the path renders' standard error: only the latter
+    # counts.
+    spec, label = render(RenderParams(**{**PATH, "integrator": "specular", "spp": None}))
+    assert label["integrator"] == "specular"
+    means, _ = _path_means(None, SEEDS)
+    m, se = _mean_and_se(means)
+    target = float(spec.astype(np.float64).mean())
+    assert 0.0 < K_SIGMA * se < 0.02 * target
+    assert abs(m - target) <= K_SIGMA * se, (m, target, se)
 
 
 def _has_cuda() -> bool:
