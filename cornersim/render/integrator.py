@@ -99,6 +99,7 @@ def register() -> str:
         mi.register_integrator(PLUGIN_NAME, lambda props: _CLASSES[mi.variant()](props))
     return PLUGIN_NAME
 
+
 def _define_class() -> type:
     """The plugin class for the current variant (its base class depends on the variant)."""
     import drjit as dr

@@ -71,7 +71,7 @@ def refine_cells(dr: Any, mi: Any, optics: Optics, refine: int, scene: Any,
         bits = np.asarray(b_c)
         leaves = collect(dr, mi, sink, bits)
         level = BlockLevel(jj, ii, q, np.asarray(w_c).reshape(-1, q, q),
-                            bits.reshape(-1, q, q), level)
+                           bits.reshape(-1, q, q), level)
         flags = level.flags()
         accumulate(image, grid, leaves, ~flags.ravel()[leaves[0]], size)
         jj, ii = cj[flags], ci[flags]
