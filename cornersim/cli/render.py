@@ -8,7 +8,7 @@ import json
 import os
 
 from cornersim.errors import CornersimError
-from cornersim.integrator import DEFAULT_REFINE
+from cornersim.render import DEFAULT_REFINE
 
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_outputs(out: str, result) -> None:
     """FILE.png (when sensed), FILE.exr and FILE.json; on any failure none of them stays."""
     from cornersim.exr_io import write_exr
-    from cornersim.label import write_label
+    from cornersim.render.label import write_label
     from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]

@@ -76,7 +76,7 @@ import numpy as np
 
 from cornersim import schema
 from cornersim.errors import CornersimError
-from cornersim.integrator import DEFAULT_REFINE
+from cornersim.render import DEFAULT_REFINE
 from cornersim.schema import Field, param
 from solver.cube_corner import DEFAULT_N
 from solver.solve import ARCSEC
