@@ -12,8 +12,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from cornersim.render.coatings import COATINGS
 from cornersim.errors import CornersimError
+from cornersim.render.coatings import COATINGS
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM
 from cornersim.schema import Field, doc_table, validate
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
