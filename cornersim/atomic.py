@@ -3,18 +3,17 @@
 Data go to a temporary file in the destination's directory (same file system), are flushed
 and fsync'ed, then renamed over the final name with :func:`os.replace`. A crash or ``kill -9``
 can leave only a temporary file, whose name starts with :data:`TEMP_PREFIX`, never a partial
-final file.
+final file. The file formats on top of it (EXR, images, the JSON policy) are in
+:mod:`cornersim.io`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 from cornersim.errors import CornersimError
 
@@ -60,11 +59,6 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
 def write_text_atomic(path: str | Path, text: str) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
-
-
-def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 2) -> None:
-    """Write ``obj`` as JSON (sorted keys, so equal objects give equal bytes) atomically."""
-    write_text_atomic(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n")
 
 
 def write_with_atomic(path: str | Path, writer: Callable[[Path], None]) -> None:

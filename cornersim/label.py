@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cornersim.atomic import write_text_atomic
+from cornersim.io import json_text, write_json
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError
 from solver.forward import returned_polygon
@@ -47,13 +47,13 @@ def ideal_polygon_label(R: np.ndarray, l: float, n: float, t_xy, grid: PixelGrid
 
 
 def dumps(label: dict[str, Any]) -> str:
-    """Serialise a label deterministically (sorted keys, fixed layout)."""
-    return json.dumps(label, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    """Serialise a label deterministically (the JSON policy of :func:`cornersim.io.json_text`)."""
+    return json_text(label)
 
 
 def write_label(path: str | os.PathLike, label: dict[str, Any]) -> None:
-    """Write a label atomically (:mod:`cornersim.atomic`)."""
-    write_text_atomic(path, dumps(label))
+    """Write a label atomically (:func:`cornersim.io.write_json`)."""
+    write_json(path, label)
 
 
 def read_label(path: str | os.PathLike) -> dict[str, Any]:

@@ -1,7 +1,9 @@
-"""Reading camera images for the solver: 8/16-bit PNG and TIFF (OpenCV), float OpenEXR.
+"""Reading camera images: 8/16-bit PNG and TIFF (OpenCV), float OpenEXR (the project's one
+EXR reader, :func:`read_exr`; ``cornersim.io`` wraps it).
 
-Colour images are averaged to grey (an alpha channel is dropped). Every failure is a
-:class:`~solver.errors.SolverError` with a one-line message.
+Colour PNG/TIFF images are averaged to grey (an alpha channel is dropped); EXR files follow the
+channel rule of :func:`read_exr`. Every failure is a :class:`~solver.errors.SolverError` with a
+one-line message.
 """
 
 from __future__ import annotations
@@ -16,6 +18,9 @@ from solver.errors import SolverError
 
 #: File name endings read with OpenEXR; everything else goes through OpenCV.
 EXR_SUFFIXES = (".exr",)
+
+#: First four bytes of every OpenEXR file.
+EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
 @dataclass(frozen=True)
@@ -50,24 +55,66 @@ def _to_grey(arr: NDArray, path: str) -> NDArray:
     return arr
 
 
-def _read_exr(path: str) -> NDArray:
+def _choose_channel(channels: dict[str, NDArray], channel: str | None, path: str) -> NDArray:
+    """Apply the channel rule of :func:`read_exr` to separated EXR channels."""
+    names = ", ".join(sorted(channels)) or "none"
+    if channel is not None:
+        if channel not in channels:
+            raise SolverError(f"{path} has no channel '{channel}' (channels: {names})")
+        return channels[channel]
+    if "Y" in channels:
+        return channels["Y"]
+    colour = [name for name in channels if name != "A"]
+    if len(colour) == 1:
+        return channels[colour[0]]
+    if {"R", "G", "B"} <= set(channels):
+        return (channels["R"].astype(np.float64) + channels["G"] + channels["B"]) / 3.0
+    raise SolverError(f"{path}: cannot choose a channel among {names} (name one)")
+
+
+def read_exr(path: str | os.PathLike, channel: str | None = None) -> NDArray[np.float32]:
+    """Read one grey channel of an OpenEXR file as a float32 2-D array (row 0 = top).
+
+    The one EXR reader of the project (``cornersim.io.read_exr`` wraps it). Channel rule,
+    unless ``channel`` names one: ``Y`` if present; else the only channel other than the
+    alpha ``A``; else the mean of ``R``, ``G`` and ``B`` (equal for grey images, such as the
+    project's monochromatic renders); else an error naming the channels.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The EXR file.
+    channel : str, optional
+        Channel to read instead of the rule above.
+
+    Raises
+    ------
+    SolverError
+        One line: the file is missing, not an OpenEXR file, unreadable, lacks the channel, or
+        the rule finds none.
+    """
+    p = os.fspath(path)
+    try:
+        with open(p, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise SolverError(f"cannot read {p}: {exc.strerror or exc}") from None
+    if magic != EXR_MAGIC:
+        raise SolverError(f"{p} is not an OpenEXR file")
     try:
         import OpenEXR  # lazy: only EXR files need it
     except ImportError as exc:  # pragma: no cover - OpenEXR is a project dependency
-        raise SolverError(f"{path}: reading EXR needs the OpenEXR package") from exc
+        raise SolverError(f"{p}: reading EXR needs the OpenEXR package") from exc
     try:
-        channels = OpenEXR.File(path).channels()
-    except Exception as exc:  # noqa: BLE001 - OpenEXR raises assorted errors on bad files
-        raise SolverError(f"{path}: not a readable OpenEXR file ({exc})") from exc
-    if not channels:
-        raise SolverError(f"{path}: the EXR file has no channels")
-    for name in ("Y", "RGB", "RGBA", "R", "L"):
-        if name in channels:
-            arr = np.asarray(channels[name].pixels)
-            break
-    else:
-        arr = np.asarray(next(iter(channels.values())).pixels)
-    return _to_grey(arr.astype(np.float32, copy=False), path)
+        with OpenEXR.File(p, separate_channels=True) as exr:
+            channels = {name: np.asarray(ch.pixels) for name, ch in exr.channels().items()}
+    except Exception as exc:  # noqa: BLE001 - the binding raises bare RuntimeError on bad files
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise SolverError(f"cannot read EXR {p}: {text}") from None
+    data = _choose_channel(channels, channel, p)
+    if data.ndim != 2:
+        raise SolverError(f"{p}: channel is not a 2-D image (shape {data.shape})")
+    return np.ascontiguousarray(data, dtype=np.float32)
 
 
 def _read_cv2(path: str) -> NDArray:
@@ -105,12 +152,12 @@ def read_image(path: str | os.PathLike) -> Image:
     """
     p = os.fspath(path)
     if not os.path.exists(p):
-        raise SolverError(f"{p}: no such file")
+        raise SolverError(f"cannot read {p}: no such file")
     if os.path.isdir(p):
         raise SolverError(f"{p}: is a directory, not an image")
     try:
         if p.lower().endswith(EXR_SUFFIXES):
-            arr = _read_exr(p)
+            arr = read_exr(p)
         else:
             arr = _read_cv2(p)
     except SolverError:

@@ -2,8 +2,9 @@
 
 import pytest
 
-from cornersim.atomic import TEMP_PREFIX, atomic_path, remove_temporaries, write_json_atomic
+from cornersim.atomic import TEMP_PREFIX, atomic_path, remove_temporaries
 from cornersim.errors import CornersimError
+from cornersim.io import write_json
 
 
 def test_failed_write_leaves_nothing(tmp_path):
@@ -15,14 +16,14 @@ def test_failed_write_leaves_nothing(tmp_path):
 
 
 def test_success_and_sorted_json(tmp_path):
-    write_json_atomic(tmp_path / "a.json", {"b": 1, "a": 2})
+    write_json(tmp_path / "a.json", {"b": 1, "a": 2})
     assert (tmp_path / "a.json").read_text() == '{\n  "a": 2,\n  "b": 1\n}\n'
     assert not list(tmp_path.glob(f"{TEMP_PREFIX}*"))
 
 
 def test_unwritable_folder(tmp_path):
     with pytest.raises(CornersimError, match="cannot write"):
-        write_json_atomic(tmp_path / "missing" / "a.json", {})
+        write_json(tmp_path / "missing" / "a.json", {})
 
 
 def test_remove_temporaries(tmp_path):

@@ -53,7 +53,7 @@ def test_layout_and_readers(reference):
     import cv2
     import pandas as pd
 
-    from cornersim.exr_io import read_exr
+    from cornersim.io import read_exr
 
     files = tree_bytes(reference)
     for i in range(4):

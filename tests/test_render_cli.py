@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cornersim.errors import CornersimError
-from cornersim.exr_io import read_exr, write_exr
+from cornersim.io import read_exr, write_exr
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

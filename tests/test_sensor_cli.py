@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cornersim.exr_io import write_exr
+from cornersim.io import write_exr
 
 
 def sense(*args, cwd=None):

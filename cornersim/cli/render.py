@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import time
 
@@ -103,9 +102,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_outputs(out, image, label, sensor, args) -> None:
-    from cornersim.exr_io import write_exr
+    from cornersim.io import write_exr, write_image
     from cornersim.label import write_label
-    from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]
     written = []
@@ -132,8 +130,10 @@ def _log(out: str, params, label: dict, wall: float) -> None:
              "out": os.path.abspath(out), "wall_s": round(wall, 4),
              "integrator": params.integrator, "variant": label["variant"],
              "width": params.width, "height": params.height, "spp": label["spp"]}
+    from cornersim.io import json_text
+
     try:
         with open(os.path.join(os.path.dirname(os.path.abspath(out)), RUN_LOG), "a") as f:
-            f.write(json.dumps(entry) + "\n")
+            f.write(json_text(entry, indent=None) + "\n")
     except OSError:
         pass  # the log is best effort; the image and label are written

@@ -57,9 +57,8 @@ def _read_label(exr: Path) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``cornersim sense``; return the exit status."""
-    from cornersim.exr_io import read_exr
+    from cornersim.io import check_image_path, json_text, read_exr, write_image, write_json
     from cornersim.sensor import apply_sensor
-    from cornersim.sensor.io import check_image_path, write_image, write_json
     from cornersim.sensor.presets import resolve_sensor
 
     exr = Path(args.input)
@@ -80,9 +79,9 @@ def run(args: argparse.Namespace) -> int:
                                exposure_scale=args.exposure_scale)
     label["sensor"] = meta
     try:
-        json.dumps(label, allow_nan=False)  # fail before writing anything
-    except ValueError as exc:
-        raise CornersimError(f"label cannot be written as JSON: {exc}") from None
+        json_text(label)  # fail before writing anything
+    except CornersimError as exc:
+        raise CornersimError(f"label {exc}") from None
 
     write_image(out, image)
     try:

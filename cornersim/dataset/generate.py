@@ -15,12 +15,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cornersim.atomic import remove_temporaries, write_json_atomic, write_text_atomic
+from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.engines import run_tasks
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
+from cornersim.io import json_text, write_json
 from cornersim.progress import Progress
 
 
@@ -52,7 +53,7 @@ def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> 
             raise CornersimError(f"{root} was made with another config; resume needs the same")
         n = max(n, int(before.get("samples", n)))
     remove_temporaries(root)
-    write_json_atomic(recorded, {"config": config, "samples": n})
+    write_json(recorded, {"config": config, "samples": n})
     return [i for i in range(n) if not layout.label_path(root, i).exists()]
 
 
@@ -87,7 +88,7 @@ def write_tables(root: Path, n: int) -> list[dict[str, Any]]:
     for label, row in zip(labels, rows, strict=True):
         meta = {"file_name": label["sample"]["image"]}
         meta.update(row)
-        lines.append(json.dumps(meta, sort_keys=True))
+        lines.append(json_text(meta, indent=None))
     write_text_atomic(root / layout.METADATA_JSONL, "\n".join(lines) + "\n")
     write_parquet(root / layout.LABELS_PARQUET, rows)
     return labels
@@ -160,5 +161,5 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         },
     }
-    write_json_atomic(root / layout.DATASET_JSON, info)
+    write_json(root / layout.DATASET_JSON, info)
     return info

@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cornersim.atomic import write_json_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.poses import noise_seed, sample_pose
 
@@ -70,10 +69,9 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         ``index`` and the seconds spent per stage (``render``, ``sense``, ``write``); the
         timings go to ``dataset.json`` only, never into a sample's files.
     """
-    from cornersim.exr_io import write_exr
+    from cornersim.io import write_exr, write_image, write_json
     from cornersim.render import render
     from cornersim.sensor import apply_sensor
-    from cornersim.sensor.io import write_image
 
     root = Path(out_dir)
     pose = sample_pose(config["poses"], config["seed"], index)
@@ -98,6 +96,6 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         "image": image_name,
         "linear": f"{layout.LINEAR}/{layout.stem(index)}.exr",
     }
-    write_json_atomic(layout.label_path(root, index), label)
+    write_json(layout.label_path(root, index), label)
     t3 = time.perf_counter()
     return {"index": index, "timing_s": {"render": t1 - t0, "sense": t2 - t1, "write": t3 - t2}}

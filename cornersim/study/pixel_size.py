@@ -637,7 +637,8 @@ def plot(results: dict[str, Any], path: str | Path) -> None:
 def write_outputs(results: dict[str, Any], out_dir: str | Path,
                   command: str | None = None) -> list[Path]:
     """Write ``pixel_size.json``, ``.md`` and ``.png`` into ``out_dir`` (each atomically)."""
-    from cornersim.atomic import write_json_atomic, write_text_atomic
+    from cornersim.atomic import write_text_atomic
+    from cornersim.io import write_json
 
     out = Path(out_dir)
     try:
@@ -645,7 +646,7 @@ def write_outputs(results: dict[str, Any], out_dir: str | Path,
     except OSError as exc:
         raise CornersimError(f"cannot create {out}: {exc.strerror or exc}") from None
     paths = [out / JSON_NAME, out / MD_NAME, out / PNG_NAME]
-    write_json_atomic(paths[0], {**results, "command": command})
+    write_json(paths[0], {**results, "command": command})
     write_text_atomic(paths[1], markdown(results, command))
     plot(results, paths[2])
     return paths

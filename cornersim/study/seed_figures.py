@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cornersim.atomic import write_json_atomic
+from cornersim.io import write_json
 from cornersim.study.plotting import new_figure, save_figure
 from solver.cube_corner import CubeCorner
 from solver.seed_method import (
@@ -123,5 +123,5 @@ def seed_figures(out_dir: str | Path, cube: CubeCorner | None = None,
         "figures": ["fig6_X.png", "fig7_X120.png", "fig8_curves.png", "fig9_delta.png",
                     "fig10_delta_gamma.png"],
     }
-    write_json_atomic(out / "seed_figures.json", summary)
+    write_json(out / "seed_figures.json", summary)
     return summary

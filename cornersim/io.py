@@ -1,0 +1,170 @@
+"""The file formats of cornersim, in one place: EXR, PNG/TIFF and JSON, every write atomic.
+
+* EXR (float32 irradiance): :func:`write_exr` writes one ZIP-compressed channel ``Y``;
+  :func:`read_exr` is the solver's reader (:func:`solver.image_io.read_exr`, its channel rule:
+  ``Y``, else the only non-alpha channel, else the mean of ``R``, ``G``, ``B``, else an error
+  naming the channels), its :class:`~solver.errors.SolverError` raised again as a
+  :class:`~cornersim.errors.CornersimError` with the same one-line message.
+* Images (digital numbers): :func:`write_image` writes PNG (uint8/uint16) or TIFF
+  (uint8/uint16/float32) with OpenCV. Images are read with :func:`solver.image_io.read_image`.
+* JSON: one policy, :func:`json_text` / :func:`write_json`: keys sorted (equal objects give
+  equal bytes), two-space indent, a final newline, and NaN or infinity refused with a
+  one-line CornersimError (strict JSON; nothing is written).
+
+Every writer goes through :mod:`cornersim.atomic` (a temporary file in the destination folder,
+then :func:`os.replace`), so a failure never leaves a partial output file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cornersim.atomic import write_text_atomic, write_with_atomic
+from cornersim.errors import CornersimError
+
+#: Name of the single channel of the irradiance EXR files.
+CHANNEL = "Y"
+
+#: Image file suffixes :func:`write_image` accepts.
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+
+
+# -- EXR ----------------------------------------------------------------------------------------
+
+def read_exr(path: str | os.PathLike, channel: str | None = None) -> np.ndarray:
+    """Read one channel of an OpenEXR file as a float32 2-D array (row 0 = top).
+
+    Parameters
+    ----------
+    path : path-like
+        The EXR file.
+    channel : str, optional
+        Channel to read; by default the channel rule of :func:`solver.image_io.read_exr`.
+
+    Raises
+    ------
+    CornersimError
+        If the file is missing, not an EXR, or lacks the channel (the solver's message).
+    """
+    from solver.errors import SolverError
+    from solver.image_io import read_exr as solver_read_exr
+
+    try:
+        return solver_read_exr(path, channel)
+    except SolverError as exc:
+        raise CornersimError(str(exc)) from None
+
+
+def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None = None,
+              channel: str = CHANNEL) -> None:
+    """Write a 2-D image as a one-channel float32 ZIP-compressed EXR, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    image : array_like, shape (H, W)
+        Irradiance; converted to float32.
+    attributes : dict of str, optional
+        Extra string header attributes.
+    channel : str
+        Channel name (default ``Y``).
+    """
+    import OpenEXR
+
+    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
+    if img.ndim != 2:
+        raise CornersimError(f"EXR image must be 2-D, got shape {img.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in (attributes or {}).items():
+        header[str(k)] = str(v)
+
+    def write(tmp: Path) -> None:
+        with OpenEXR.File(header, {channel: img}) as exr:
+            exr.write(str(tmp))
+
+    write_with_atomic(path, write)
+
+
+# -- PNG / TIFF ---------------------------------------------------------------------------------
+
+def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:
+    """Raise CornersimError unless ``path``'s format can hold images of ``image_dtype``."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise CornersimError(f"output {path}: unsupported format '{suffix}' "
+                             f"(use {', '.join(IMAGE_SUFFIXES)})")
+    if suffix == ".png" and np.dtype(image_dtype) not in (np.uint8, np.uint16):
+        raise CornersimError(f"output {path}: PNG cannot hold {np.dtype(image_dtype)} images; "
+                             "a noise-free sensor writes float32: use .tif or .tiff")
+    if not Path(path).parent.is_dir() and str(Path(path).parent):
+        raise CornersimError(f"output folder {Path(path).parent} does not exist")
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write a DN image: PNG (uint8/uint16) or TIFF (uint8/uint16/float32), atomically.
+
+    Raises
+    ------
+    CornersimError
+        For an unsupported suffix or dtype, or when the encoder fails.
+    """
+    import cv2
+
+    path = Path(path)
+    check_image_path(path, image.dtype)
+    arr = np.ascontiguousarray(image)
+
+    def write(tmp: Path) -> None:
+        if not cv2.imwrite(str(tmp), arr):
+            raise CornersimError(f"cannot write {path}: the {path.suffix} encoder failed")
+
+    try:
+        write_with_atomic(path, write)
+    except cv2.error as exc:
+        raise CornersimError(f"cannot write {path}: {str(exc).strip().splitlines()[-1]}") from None
+
+
+# -- JSON ---------------------------------------------------------------------------------------
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """``obj`` as JSON text by the project's policy: sorted keys, strict (no NaN/inf).
+
+    Parameters
+    ----------
+    obj : object
+        JSON-ready data (dicts, lists, str, int, float, bool, None).
+    indent : int or None
+        Indent of nested levels; None writes one line (JSON Lines rows). The text of an
+        indented document ends with a newline, a one-line row does not.
+
+    Raises
+    ------
+    CornersimError
+        If ``obj`` holds NaN or infinity, or something JSON cannot hold.
+    """
+    try:
+        text = json.dumps(obj, indent=indent, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise CornersimError(f"cannot be written as JSON: {exc}") from None
+    return text + "\n" if indent is not None else text
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` to ``path`` as an indented JSON document (:func:`json_text`), atomically.
+
+    Raises
+    ------
+    CornersimError
+        For NaN/inf or non-JSON values (nothing is written) or an unwritable path.
+    """
+    try:
+        text = json_text(obj)
+    except CornersimError as exc:
+        raise CornersimError(f"{path}: {exc}") from None
+    write_text_atomic(path, text)
