@@ -11,7 +11,8 @@ import pytest
 
 from cornersim.errors import CornersimError
 from cornersim.sensor import apply_sensor, fixed_pattern, load_preset, sense
-from cornersim.sensor.model import LIGHT_SPEED_M_S, PLANCK_J_S, SensorParams, make_rng
+from cornersim.sensor.model import make_rng
+from cornersim.sensor.params import LIGHT_SPEED_M_S, PLANCK_J_S, SensorParams
 from cornersim.sensor.presets import known_presets, load_sensor_file, resolve_sensor
 
 

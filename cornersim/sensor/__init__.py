@@ -12,14 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from cornersim.sensor.model import (
-    FixedPattern,
-    SensorParams,
-    check_irradiance,
-    fixed_pattern,
-    make_rng,
-    sense,
-)
+from cornersim.sensor.fixed_pattern import FixedPattern, fixed_pattern
+from cornersim.sensor.model import check_irradiance, make_rng, sense
+from cornersim.sensor.params import SensorParams
 from cornersim.sensor.presets import known_presets, load_preset, load_sensor_file, resolve_sensor
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""Sensor presets: TOML files of :class:`~cornersim.sensor.model.SensorParams` keys.
+"""Sensor presets: TOML files of :class:`~cornersim.sensor.params.SensorParams` keys.
 
 A sensor file holds the keys of :class:`SensorParams` at top level (units are in the key
 names). The optional key ``base`` names a preset whose values the file starts from, so a user
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from cornersim.errors import CornersimError
-from cornersim.sensor.model import SensorParams
+from cornersim.sensor.params import SensorParams
 
 #: Keys a sensor file may hold.
 KEYS = tuple(f.name for f in dataclasses.fields(SensorParams))

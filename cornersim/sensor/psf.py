@@ -3,13 +3,14 @@
 Two PSFs are available:
 
 * ``gaussian``: standard deviation ``psf_sigma_px`` in **pixels** of the image. Applied as a
-  separable convolution whose taps are the Gaussian sampled at integer pixel offsets, truncated
-  at ``max(1, ceil(4 sigma))`` pixels and normalised to unit sum.
+  separable convolution (OpenCV ``sepFilter2D``) whose taps are the Gaussian sampled at
+  integer pixel offsets, truncated at ``max(1, ceil(4 sigma))`` pixels and normalised to unit
+  sum.
 * ``airy``: the diffraction-limited PSF of a circular pupil, ``(2 J1(x) / x)**2`` with
   ``x = pi r / (lambda N)``, ``N`` the object-side working f-number (``1 / (2 NA)``) and ``r``
   in object space (mm). The kernel is integrated over each pixel (supersampled), truncated at
   the radius holding 99.5 % of the energy of the infinite Airy pattern, normalised to unit sum,
-  and applied by FFT.
+  and applied by FFT (``scipy.signal.fftconvolve``).
 
 Edge handling (both): the image is extended by half-sample mirror reflection (``numpy.pad``
 mode ``"symmetric"``) by the kernel radius. For a kernel that is symmetric under ``x -> -x``
@@ -24,41 +25,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.special import j1 as bessel_j1  # Bessel J1 of the Airy pattern (public name)
 
 from cornersim.errors import CornersimError
-from cornersim.sensor.model import SensorParams
+from cornersim.sensor.params import SensorParams
 
 #: Fraction of the infinite Airy pattern's energy inside the truncated kernel.
 AIRY_ENERGY = 0.995
 
 #: Largest kernel radius (pixels) the PSF may need.
 MAX_RADIUS_PX = 512
-
-
-def bessel_j1(x: np.ndarray) -> np.ndarray:
-    """Bessel function of the first kind, order 1, for real ``x >= 0`` (abs. error < 1e-8).
-
-    For ``x <= 25`` the integral ``J1(x) = (1/2pi) int_0^2pi cos(t - x sin t) dt`` is summed by
-    the trapezoidal rule on 96 nodes (exponentially convergent for a periodic analytic
-    integrand); above 25 Hankel's asymptotic expansion to ``x**-4`` is used.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    out = np.empty_like(x)
-    small = x <= 25.0
-    if small.any():
-        t = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
-        xs = x[small]
-        acc = np.zeros_like(xs)
-        for ti in t:  # 96 vector passes; avoids a (points x nodes) temporary
-            acc += np.cos(ti - xs * math.sin(ti))
-        out[small] = acc / t.size
-    if (~small).any():
-        xl = x[~small]
-        chi = xl - 0.75 * np.pi
-        p = 1.0 + 15.0 / (128.0 * xl**2) - 14175.0 / (98304.0 * xl**4)
-        q = 3.0 / (8.0 * xl) - 315.0 / (3072.0 * xl**3)
-        out[~small] = np.sqrt(2.0 / (np.pi * xl)) * (p * np.cos(chi) - q * np.sin(chi))
-    return out
 
 
 def gaussian_taps(sigma_px: float) -> np.ndarray:
@@ -139,6 +115,10 @@ def convolve_separable(image: np.ndarray, taps: np.ndarray,
                        rows: slice | None = None) -> np.ndarray:
     """Convolve columns and rows with symmetric 1-D ``taps``; mirror-padded edges.
 
+    OpenCV's :func:`cv2.sepFilter2D` with ``BORDER_REFLECT`` (``fedcba|abcdef``, the
+    ``numpy.pad`` "symmetric" rule, repeated for kernels wider than the image). The rows
+    above and below ``rows`` that the taps reach are gathered by the same mirror rule first.
+
     Parameters
     ----------
     image : numpy.ndarray
@@ -151,49 +131,31 @@ def convolve_separable(image: np.ndarray, taps: np.ndarray,
     Returns
     -------
     numpy.ndarray
-        float32 for a float32 image (sums of at most ``len(taps)`` terms), else float64.
+        float32 for a float32 image (float32 arithmetic), else float64.
     """
+    import cv2
+
     dtype = np.float32 if image.dtype == np.float32 else np.float64
-    w = taps.astype(dtype)
+    w = np.ascontiguousarray(taps, dtype=dtype)
     r = (len(taps) - 1) // 2
-    h, width = image.shape
+    h = image.shape[0]
     start, stop, _ = (rows or slice(None)).indices(h)
     src = np.asarray(image)[_reflect(np.arange(start - r, stop + r), h)].astype(dtype, copy=False)
-    n = stop - start
-    acc = w[0] * src[0:n]
-    for k in range(1, len(taps)):
-        acc += w[k] * src[k : k + n]
-    padded = acc[:, _reflect(np.arange(-r, width + r), width)]
-    out = w[0] * padded[:, 0:width]
-    for k in range(1, len(taps)):
-        out += w[k] * padded[:, k : k + width]
-    return out
-
-
-def _fast_size(n: int) -> int:
-    """Smallest 5-smooth integer >= n (a fast FFT length)."""
-    while True:
-        m = n
-        for f in (2, 3, 5):
-            while m % f == 0:
-                m //= f
-        if m == 1:
-            return n
-        n += 1
+    out = cv2.sepFilter2D(np.ascontiguousarray(src), -1, w, w, borderType=cv2.BORDER_REFLECT)
+    return out[r : r + stop - start]
 
 
 def convolve_fft(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    """Convolve with a centred odd 2-D ``kernel`` by FFT; mirror-padded edges, float64."""
+    """Convolve with a centred odd 2-D ``kernel`` by FFT; mirror-padded edges, float64.
+
+    :func:`scipy.signal.fftconvolve` (``mode="valid"``, fast FFT lengths) on the image padded
+    by the kernel radius with ``numpy.pad`` mode "symmetric".
+    """
+    from scipy.signal import fftconvolve
+
     r = (kernel.shape[0] - 1) // 2
-    h, w = image.shape
     padded = np.pad(np.asarray(image, dtype=np.float64), r, mode="symmetric")
-    shape = (_fast_size(h + 2 * r), _fast_size(w + 2 * r))
-    kpad = np.zeros(shape)
-    kpad[: 2 * r + 1, : 2 * r + 1] = kernel
-    kpad = np.roll(kpad, (-r, -r), axis=(0, 1))  # centre at index (0, 0)
-    spec = np.fft.rfft2(padded, s=shape) * np.fft.rfft2(kpad)
-    full = np.fft.irfft2(spec, s=shape)
-    return full[r : r + h, r : r + w]
+    return fftconvolve(padded, np.asarray(kernel, dtype=np.float64), mode="valid")
 
 
 def apply_psf_rows(image: np.ndarray, params: SensorParams, rows: slice) -> np.ndarray:
