@@ -220,3 +220,15 @@ def test_validate_cli_on_incomplete_dataset(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "not a cornersim dataset" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_progress_bar_on_stderr_only(tmp_path, capsys):
+    """The bar shows count, rate, elapsed and eta on stderr; stdout stays empty."""
+    generate(small_config(), tmp_path / "bar", n=2, show_progress=True)
+    out, err = capsys.readouterr()
+    assert out == ""
+    final = err.replace("\r", "\n").strip().splitlines()[-1]
+    assert final.startswith("generate: 100%") and "2/2" in final
+    assert "sample/s" in final and "<00:00" in final  # rate; elapsed<eta (eta 0 at the end)
+    generate(small_config(), tmp_path / "quiet", n=1, show_progress=False)
+    assert capsys.readouterr() == ("", "")

@@ -11,9 +11,12 @@ import json
 import os
 import platform
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from tqdm import tqdm
 
 from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
@@ -22,7 +25,6 @@ from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
 from cornersim.io import json_text, write_json
-from cornersim.progress import Progress
 
 
 def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> list[int]:
@@ -131,14 +133,15 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
 
     n = max(n, max(todo, default=-1) + 1)
     t0 = time.perf_counter()
-    progress = Progress(len(todo), "generate") if show_progress and todo else None
     stage_totals: dict[str, float] = {}
-    for result in run_tasks(make_sample, [(config, i, str(root)) for i in todo], engine,
-                            workers, address):
-        for stage, seconds in result["timing_s"].items():
-            stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
-        if progress:
-            progress.advance()
+    # count, rate (mean since the start: smoothing 0), elapsed and eta, on stderr only
+    with tqdm(total=len(todo), desc="generate", unit="sample", file=sys.stderr,
+              disable=not (show_progress and todo), mininterval=0.2, smoothing=0.0) as bar:
+        for result in run_tasks(make_sample, [(config, i, str(root)) for i in todo], engine,
+                                workers, address):
+            for stage, seconds in result["timing_s"].items():
+                stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
+            bar.update()
     elapsed = time.perf_counter() - t0
     write_tables(root, n)
     info = {
