@@ -19,7 +19,6 @@ from cornersim.sensor.emva import (
     dark_current,
     nonuniformity,
     photon_transfer,
-    temporal_mean_var,
 )
 
 SHAPE = (256, 256)
@@ -115,22 +114,80 @@ def test_fill_factor_lowers_the_measured_quantum_efficiency():
     assert res.quantum_efficiency == pytest.approx(0.5 * CAM.quantum_efficiency, rel=0.02)
 
 
-def test_temporal_statistics_agree_with_the_emva1288_package():
-    """Cross-check the pair statistics against the `emva1288` reference package."""
-    pytest.importorskip("emva1288")
-    routines = pytest.importorskip("emva1288.process.routines")
-    data_mod = pytest.importorskip("emva1288.process.data")
-    levels = [0.0, 3000.0, 9000.0]
-    frames = {m: _frames(CAM, m, 600 + i, shape=(64, 64)) for i, m in enumerate(levels)}
-    temporal = {}
-    for m, imgs in frames.items():
-        d = routines.get_int_imgs(imgs)
-        temporal[m] = {"sum": np.sum(d["sum"]), "pvar": np.sum(d["pvar"]), "dmean": d["dmean"]}
-    spatial = {m: routines.get_int_imgs(frames[m]) for m in (0.0, 9000.0)}
-    data = data_mod.Data1288({"width": 64, "height": 64,
-                              "temporal": {CAM.exposure_time_s: temporal},
-                              "spatial": {CAM.exposure_time_s: spatial}}).data["temporal"]
-    ours = [temporal_mean_var(*frames[m]) for m in levels]
-    np.testing.assert_allclose(data["u_y"], [s[0] for s in ours[1:]], rtol=1e-12)
-    np.testing.assert_allclose(data["s2_y"], [s[1] for s in ours[1:]], rtol=1e-9)
-    np.testing.assert_allclose(data["s2_ydark"][0], ours[0][1], rtol=1e-9)
+@pytest.fixture
+def emva1288(monkeypatch):
+    """The `emva1288` reference package (test extra), with the two numpy names it still uses.
+
+    emva1288 1.0.2 calls ``np.asfarray`` (its least-squares fits) and ``np.int`` (rounding of
+    reported values), both removed in numpy 2. The fixture puts them back for the test only;
+    monkeypatch removes them again afterwards.
+    """
+    import emva1288 as package  # in the test extra: a missing package fails, never skips
+    if not hasattr(np, "asfarray"):
+        monkeypatch.setattr(np, "asfarray", lambda a, dtype=float: np.asarray(a, dtype=dtype),
+                            raising=False)
+    if not hasattr(np, "int"):
+        monkeypatch.setattr(np, "int", int, raising=False)
+    return package
+
+
+def _int_sums(routines, frames, temporal):
+    """emva1288's summed form of frames: sum and pseudo-variance images (spatial data), summed
+    over the pixels for temporal data (as its loader does)."""
+    d = routines.get_int_imgs([np.asarray(f) for f in frames])
+    if temporal:
+        d = {"sum": np.sum(d["sum"]), "pvar": np.sum(d["pvar"]), "dmean": d["dmean"]}
+    return d
+
+
+def test_estimates_agree_with_the_emva1288_package(emva1288):
+    """K, eta, sigma_d, saturation, DSNU and PRNU: ours and emva1288's on the same frames.
+
+    Both evaluate the EMVA 1288 equations on identical frames, so the results agree up to
+    arithmetic: the temporal statistics to float64 summation order (rtol 1e-12 for means,
+    1e-9 for variances, differences of ~1e4-size sums); the line fits through the origin
+    (emva1288: MINPACK ``leastsq``; ours: the closed form) because the problem is linear, so
+    the Levenberg-Marquardt step lands on the minimum at once (observed 7e-12; rtol 1e-9);
+    DSNU and PRNU are the same formulas on the same sums (rtol 1e-12). Our own estimates are
+    then checked against the configured camera.
+    """
+    from emva1288.process import Data1288, Results1288, routines
+
+    shape = (96, 96)
+    q, eta = CAM.saturation_capacity_e, CAM.quantum_efficiency
+    levels = np.concatenate([np.linspace(0.05, 0.65, 8), np.arange(0.92, 1.10, 0.03)]) * q / eta
+    bright = [_frames(CAM, m, 700 + i, shape=shape) for i, m in enumerate(levels)]
+    dark = _frames(CAM, 0.0, 699, shape=shape)
+    stack_dark = _frames(CAM, 0.0, 800, n=16, shape=shape)
+    stack_half = _frames(CAM, 0.5 * q / eta, 801, n=16, shape=shape)
+    t = CAM.exposure_time_s
+    temporal = {0.0: _int_sums(routines, dark, True)}
+    temporal.update({float(m): _int_sums(routines, b, True) for m, b in zip(levels, bright,
+                                                                              strict=True)})
+    spatial = {0.0: _int_sums(routines, stack_dark, False),
+               float(0.5 * q / eta): _int_sums(routines, stack_half, False)}
+    data = Data1288({"width": shape[1], "height": shape[0], "temporal": {t: temporal},
+                     "spatial": {t: spatial}}).data
+    ref = Results1288(data)
+
+    ours = photon_transfer(levels, [tuple(b) for b in bright], [tuple(dark)])
+    np.testing.assert_allclose(ours.mu_y, data["temporal"]["u_y"], rtol=1e-12)
+    np.testing.assert_allclose(ours.var_y, data["temporal"]["s2_y"], rtol=1e-9)
+    np.testing.assert_allclose(ours.var_y_dark[0], data["temporal"]["s2_ydark"][0], rtol=1e-9)
+    assert ours.saturation_index == ref.index_u_ysat
+    assert np.flatnonzero(ours.fit).max() == ref.index_sensitivity_max
+    assert ours.system_gain_dn_per_e == pytest.approx(ref.K, rel=1e-9)
+    assert ours.responsivity_dn_per_photon == pytest.approx(ref.R, rel=1e-9)
+    assert 100 * ours.quantum_efficiency == pytest.approx(ref.QE, rel=1e-9)
+    assert ours.dark_noise_e == pytest.approx(ref.sigma_d, rel=1e-9)
+    assert ours.saturation_capacity_e == pytest.approx(ref.u_e_sat, rel=1e-9)
+
+    nu = nonuniformity(np.stack(stack_dark), np.stack(stack_half), ref.K)
+    assert nu.dsnu_e == pytest.approx(ref.DSNU1288, rel=1e-12)
+    assert nu.prnu_percent == pytest.approx(ref.PRNU1288, rel=1e-12)
+    # and they are the camera's values (9216-pixel frames: errors a few times the 256 x 256
+    # tests', still well inside these tolerances)
+    assert ours.system_gain_dn_per_e == pytest.approx(CAM.system_gain_dn_per_e, rel=0.03)
+    assert ours.quantum_efficiency == pytest.approx(CAM.quantum_efficiency, rel=0.03)
+    assert nu.dsnu_e == pytest.approx(CAM.dsnu_e, rel=0.1)
+    assert nu.prnu_percent == pytest.approx(CAM.prnu_percent, rel=0.1)
