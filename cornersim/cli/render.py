@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 
 from cornersim.errors import CornersimError
@@ -101,9 +100,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _write_outputs(out: str, result) -> None:
     """FILE.png (when sensed), FILE.exr and FILE.json; on any failure none of them stays."""
-    from cornersim.exr_io import write_exr
+    from cornersim.io import write_exr, write_image
     from cornersim.render.label import write_label
-    from cornersim.sensor.io import write_image
 
     base = os.path.splitext(out)[0]
     label = dict(result.label)
@@ -130,8 +128,10 @@ def _log(out: str, params, label: dict, wall: float) -> None:
              "out": os.path.abspath(out), "wall_s": round(wall, 4),
              "integrator": params.integrator, "variant": label["variant"],
              "width": params.width, "height": params.height, "spp": label["spp"]}
+    from cornersim.io import json_text
+
     try:
         with open(os.path.join(os.path.dirname(os.path.abspath(out)), RUN_LOG), "a") as f:
-            f.write(json.dumps(entry) + "\n")
+            f.write(json_text(entry, indent=None) + "\n")
     except OSError:
         pass  # the log is best effort; the image and label are written

@@ -11,17 +11,20 @@ import json
 import os
 import platform
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from cornersim.atomic import remove_temporaries, write_json_atomic, write_text_atomic
+from tqdm import tqdm
+
+from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.engines import run_tasks
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
-from cornersim.progress import Progress
+from cornersim.io import json_text, write_json
 
 
 def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> list[int]:
@@ -52,7 +55,7 @@ def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> 
             raise CornersimError(f"{root} was made with another config; resume needs the same")
         n = max(n, int(before.get("samples", n)))
     remove_temporaries(root)
-    write_json_atomic(recorded, {"config": config, "samples": n})
+    write_json(recorded, {"config": config, "samples": n})
     return [i for i in range(n) if not layout.label_path(root, i).exists()]
 
 
@@ -87,7 +90,7 @@ def write_tables(root: Path, n: int) -> list[dict[str, Any]]:
     for label, row in zip(labels, rows, strict=True):
         meta = {"file_name": label["sample"]["image"]}
         meta.update(row)
-        lines.append(json.dumps(meta, sort_keys=True))
+        lines.append(json_text(meta, indent=None))
     write_text_atomic(root / layout.METADATA_JSONL, "\n".join(lines) + "\n")
     write_parquet(root / layout.LABELS_PARQUET, rows)
     return labels
@@ -130,14 +133,15 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
 
     n = max(n, max(todo, default=-1) + 1)
     t0 = time.perf_counter()
-    progress = Progress(len(todo), "generate") if show_progress and todo else None
     stage_totals: dict[str, float] = {}
-    for result in run_tasks(make_sample, [(config, i, str(root)) for i in todo], engine,
-                            workers, address):
-        for stage, seconds in result["timing_s"].items():
-            stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
-        if progress:
-            progress.advance()
+    # count, rate (mean since the start: smoothing 0), elapsed and eta, on stderr only
+    with tqdm(total=len(todo), desc="generate", unit="sample", file=sys.stderr,
+              disable=not (show_progress and todo), mininterval=0.2, smoothing=0.0) as bar:
+        for result in run_tasks(make_sample, [(config, i, str(root)) for i in todo], engine,
+                                workers, address):
+            for stage, seconds in result["timing_s"].items():
+                stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
+            bar.update()
     elapsed = time.perf_counter() - t0
     write_tables(root, n)
     info = {
@@ -160,5 +164,5 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         },
     }
-    write_json_atomic(root / layout.DATASET_JSON, info)
+    write_json(root / layout.DATASET_JSON, info)
     return info

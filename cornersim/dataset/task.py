@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cornersim.atomic import write_json_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.poses import noise_seed, sample_pose
 
@@ -73,9 +72,8 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         ``index`` and the seconds spent per stage (``render``, ``sense``, ``write``); the
         timings go to ``dataset.json`` only, never into a sample's files.
     """
-    from cornersim.exr_io import write_exr
+    from cornersim.io import write_exr, write_image, write_json
     from cornersim.pipeline import Exposure, SampleSpec, run_sample
-    from cornersim.sensor.io import write_image
 
     root = Path(out_dir)
     pose = sample_pose(config["poses"], config["seed"], index)
@@ -100,7 +98,7 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         "image": image_name,
         "linear": f"{layout.LINEAR}/{layout.stem(index)}.exr",
     }
-    write_json_atomic(layout.label_path(root, index), label)
+    write_json(layout.label_path(root, index), label)
     t3 = time.perf_counter()
     timing = result.timing_s
     return {"index": index, "timing_s": {"render": timing["render"] + timing["optics"],

@@ -7,14 +7,13 @@ image (docs/conventions.md).
 
 from __future__ import annotations
 
-import json
 import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cornersim import __version__
-from cornersim.atomic import write_text_atomic
+from cornersim.io import json_text, write_json
 from cornersim.render import coatings
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError
@@ -97,10 +96,10 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
 
 
 def dumps(label: dict[str, Any]) -> str:
-    """Serialise a label deterministically (sorted keys, fixed layout)."""
-    return json.dumps(label, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    """Serialise a label deterministically (the JSON policy of :func:`cornersim.io.json_text`)."""
+    return json_text(label)
 
 
 def write_label(path: str | os.PathLike, label: dict[str, Any]) -> None:
-    """Write a label atomically (:mod:`cornersim.atomic`)."""
-    write_text_atomic(path, dumps(label))
+    """Write a label atomically (:func:`cornersim.io.write_json`)."""
+    write_json(path, label)
