@@ -18,12 +18,11 @@ import numpy as np
 from cornersim.atomic import write_text_atomic
 from cornersim.dataset import layout
 from cornersim.errors import CornersimError
+from cornersim.scoring import METRICS, error_stats, record_errors
 from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
-from solver.metrics import angle_errors, geodesic_error, normal_error
 from solver.solve import ARCSEC, METHODS, SolveOptions, solve_files
 
-METRICS = ("geodesic", "normal", "theta", "phi", "gamma")
 REPORT = "report.md"
 ERRORS_CSV = "errors.csv"
 PLOTS = ("error_vs_theta.png", "error_map.png", "sigma_vs_error.png")
@@ -89,14 +88,9 @@ def score(labels: list[dict[str, Any]], records: list[dict[str, Any]]) -> list[d
             row[f"sigma_{k}_arcsec"] = rec["sigma_arcsec"][k] if rec["status"] == "ok" else None
         row["residual_px"] = rec["residual_px"]
         if rec["status"] == "ok":
-            R_est = np.asarray(rec["rotation"], float)
-            est = np.deg2rad([rec["phi_deg"], rec["theta_deg"], rec["gamma_deg"]])
-            errs = angle_errors((phi_t, theta_t, gamma_t), tuple(est))
-            row["geodesic_arcsec"] = float(geodesic_error(R_true, R_est)) * ARCSEC
-            row["normal_arcsec"] = float(normal_error(R_true, R_est)) * ARCSEC
-            for k in ("theta", "phi", "gamma"):
-                v = float(errs[k]) * ARCSEC
-                row[f"{k}_arcsec"] = None if np.isnan(v) else v
+            for m, err in record_errors(R_true, rec).items():
+                v = err * ARCSEC
+                row[f"{m}_arcsec"] = None if np.isnan(v) else v
         rows.append(row)
     return rows
 
@@ -105,9 +99,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """RMS, 95th percentile and maximum of each |error| (arcsec), and the failures."""
     out: dict[str, Any] = {"samples": len(rows)}
     for m in METRICS:
-        vals = np.array([abs(r[f"{m}_arcsec"]) for r in rows if r[f"{m}_arcsec"] is not None])
-        out[m] = ({"rms": float(np.sqrt(np.mean(vals**2))), "p95": float(np.percentile(vals, 95)),
-                   "max": float(vals.max()), "count": int(vals.size)} if vals.size else None)
+        out[m] = error_stats([r[f"{m}_arcsec"] for r in rows if r[f"{m}_arcsec"] is not None])
     failed = [r for r in rows if r["status"] != "ok"]
     out["failures"] = [{"index": r["index"], "image": r["image"], "error": r["error"]}
                        for r in failed]

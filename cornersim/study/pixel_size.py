@@ -76,6 +76,7 @@ import numpy as np
 
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
+from cornersim.scoring import METRICS, record_errors, rms_arcsec
 from solver.solve import ARCSEC
 
 #: The two exposure rules, in report order.
@@ -88,14 +89,11 @@ RULE_TEXT = {
 #: Expected log-log slope of the error against the pitch, shot-noise limited (see above).
 EXPECTED_SLOPE = {"electrons_per_pixel": 1.5, "photons_per_mm2": 0.5}
 DEFAULT_SIZES = (0.005, 0.01, 0.02, 0.04, 0.08)
-METRICS = ("geodesic", "normal", "theta", "phi", "gamma")
 #: Largest image side the study renders (memory: render, bound and solve of one image).
 MAX_SIDE_PX = 6144
 #: Clearance (pixels of the largest pitch, plus 3 blur sigmas) the polygon must keep from the
 #: field's border: the solver's edge bands (4 px + 3 sigma, slanted) must lie inside the image.
 BORDER_PX = 8.0
-#: Central-difference step of the bound's derivatives, radians (as :func:`solver.crb.crb_image`).
-CRB_STEP = 1e-5
 #: Spawn-key branch of the sensor noise (as :data:`cornersim.dataset.poses.NOISE_STREAM`).
 NOISE_STREAM = 1
 
@@ -251,42 +249,11 @@ def returned_polygon_from_batch(batch: Any) -> np.ndarray:
 
 # -- the bound ----------------------------------------------------------------------------------
 
-def image_derivatives(R: np.ndarray, cube: Any, grid: Any, step: float = CRB_STEP
-                      ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Coverage of the pose and its derivatives along the rotation vector (per radian)."""
-    from solver.crb import image_mean, rotvec_matrix
-
-    cov0 = image_mean(R, cube, grid, 1.0, 0.0)
-    derivs = []
-    for k in range(3):
-        w = np.zeros(3)
-        w[k] = step
-        cp = image_mean(rotvec_matrix(w) @ R, cube, grid, 1.0, 0.0)
-        cm = image_mean(rotvec_matrix(-w) @ R, cube, grid, 1.0, 0.0)
-        derivs.append((cp - cm) / (2.0 * step))
-    return cov0, derivs
-
-
-def angle_jacobian(R: np.ndarray, h: float = 1e-7) -> np.ndarray:
-    """d(phi, theta, gamma) / d omega at R (as :func:`solver.crb.crb_image`)."""
-    from solver.conventions import angles_from_rotation
-    from solver.crb import rotvec_matrix
-    from solver.metrics import wrap_angle
-
-    K = np.zeros((3, 3))
-    for k in range(3):
-        w = np.zeros(3)
-        w[k] = h
-        d = (np.array(angles_from_rotation(rotvec_matrix(w) @ R))
-             - np.array(angles_from_rotation(rotvec_matrix(-w) @ R)))
-        d[0] = wrap_angle(d[0])
-        d[2] = wrap_angle(d[2], 2.0 * np.pi / 3.0)
-        K[:, k] = d / (2.0 * h)
-    return K
-
-
 def noise_terms(sensor: Any) -> dict[str, float]:
-    """Per-pixel noise of a sensor in electrons: read (with DSNU), dark, PRNU, quantisation."""
+    """Per-pixel noise of a sensor in electrons for :func:`solver.crb.fisher_bound`.
+
+    Read (with DSNU), dark, PRNU (a fraction), quantisation step.
+    """
     return {
         "read_e": math.hypot(sensor.dark_noise_e, sensor.dsnu_e),
         "dark_e": sensor.dark_current_e_per_s * sensor.exposure_time_s,
@@ -295,69 +262,7 @@ def noise_terms(sensor: Any) -> dict[str, float]:
     }
 
 
-def bound(R: np.ndarray, cov0: np.ndarray, derivs: list[np.ndarray], bright_e: float,
-          read_e: float = 0.0, dark_e: float = 0.0, prnu: float = 0.0, quant_e: float = 0.0,
-          blur_sigma_px: float = 0.0) -> dict[str, float]:
-    """Cramér–Rao bound (radians) of one pose: per angle, geodesic and normal equivalents.
-
-    Pixel means ``bright_e * coverage + dark_e`` (blurred by the PSF when ``blur_sigma_px``),
-    Gaussian noise of variance ``mean + read_e^2 + (prnu * signal)^2 + quant_e^2 / 12``, the
-    levels as nuisance parameters. With ``prnu = 0`` and no blur this is
-    :func:`solver.crb.crb_image` (a test pins it). ``phi`` is NaN below theta = 1 degree, where
-    its error is not scored.
-    """
-    from solver.conventions import angles_from_rotation
-
-    images = [cov0, *derivs]
-    if blur_sigma_px > 0:
-        from cornersim.sensor.psf import convolve_separable, gaussian_taps
-
-        taps = gaussian_taps(blur_sigma_px)
-        images = [convolve_separable(im.astype(np.float64), taps) for im in images]
-    c = images[0]
-    signal = bright_e * c
-    var = signal + dark_e + read_e**2 + (prnu * signal) ** 2 + quant_e**2 / 12.0
-    w = 1.0 / np.maximum(var, 1e-9).ravel()
-    D = np.stack([bright_e * d.ravel() for d in images[1:]] + [c.ravel(), np.ones(c.size)])
-    F = (D * w[None, :]) @ D.T
-    cov_w = np.linalg.inv(F)[:3, :3]
-    K = angle_jacobian(R)
-    cov_a = K @ cov_w @ K.T
-    n = R[:, 2]
-    theta = float(angles_from_rotation(R)[1])
-    sig = np.sqrt(np.maximum(np.diag(cov_a), 0.0))
-    return {
-        "phi": float(sig[0]) if theta >= np.deg2rad(1.0) else float("nan"),
-        "theta": float(sig[1]),
-        "gamma": float(sig[2]),
-        "geodesic": float(np.sqrt(np.trace(cov_w))),
-        "normal": float(np.sqrt(max(np.trace(cov_w) - n @ cov_w @ n, 0.0))),
-    }
-
-
 # -- scoring ------------------------------------------------------------------------------------
-
-def score(R_true: np.ndarray, record: dict[str, Any]) -> dict[str, float]:
-    """Errors (radians) of one solve record against the truth; NaN phi below 1 degree."""
-    from solver.conventions import angles_from_rotation
-    from solver.metrics import angle_errors, geodesic_error, normal_error
-
-    R_est = np.asarray(record["rotation"], float)
-    est = tuple(np.deg2rad([record["phi_deg"], record["theta_deg"], record["gamma_deg"]]))
-    errs = angle_errors(angles_from_rotation(R_true), est)
-    return {"geodesic": float(geodesic_error(R_true, R_est)),
-            "normal": float(normal_error(R_true, R_est)),
-            **{k: float(errs[k]) for k in ("theta", "phi", "gamma")}}
-
-
-def _rms_arcsec(rows: list[dict[str, float]]) -> dict[str, float | None]:
-    out: dict[str, float | None] = {}
-    for m in METRICS:
-        v = np.array([r[m] for r in rows], float)
-        v = v[np.isfinite(v)]
-        out[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
-    return out
-
 
 def log_slope(x: list[float], y: list[float | None]) -> float | None:
     """Least-squares slope of log y against log x over the finite, positive points."""
@@ -390,6 +295,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
     from cornersim.render import RenderParams, render
     from cornersim.sensor import apply_sensor
     from solver.conventions import rotation_matrix
+    from solver.crb import fisher_bound, image_jacobian
     from solver.cube_corner import CubeCorner
     from solver.pixel_grid import PixelGrid
     from solver.solve import SolveOptions, solve_array
@@ -433,31 +339,31 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             dn, _ = apply_sensor(img, clean, 0)
             rec = solve_array(dn, opts, quantization_step=0.0)
             if rec["status"] == "ok":
-                bias_rows.append(score(R, rec))
+                bias_rows.append(record_errors(R, rec))
             else:
                 bias_fail.append({"index": i, "error": rec["error"]})
             grid = PixelGrid(W, W, p, centre[0], centre[1])
-            cov0, derivs = image_derivatives(R, cube, grid)
+            jac = image_jacobian(R, grid, cube)
             for k, rule in enumerate(RULES):
                 sensor = sensors[rule]
                 dn, _ = apply_sensor(img, sensor, frame_seed(cfg.seed, i, p, k))
                 rec = solve_array(dn, opts)
                 if rec["status"] == "ok":
-                    errs[rule].append(score(R, rec))
+                    errs[rule].append(record_errors(R, rec))
                 else:
                     fails[rule].append({"index": i, "error": rec["error"]})
                 a_e = level * sensor.electrons_at_unit_irradiance
                 bright[rule].append(a_e)
-                bounds[rule].append(bound(R, cov0, derivs, a_e, **noise_terms(sensor),
-                                          blur_sigma_px=float(cfg.psf_sigma_px)))
-            del img, dn, cov0, derivs
+                bounds[rule].append(fisher_bound(jac, a_e, **noise_terms(sensor),
+                                                 blur=float(cfg.psf_sigma_px)).sigmas())
+            del img, dn, jac
             done += 1
             el = time.perf_counter() - t0
             say(f"  [{done}/{total}] p = {p:g} mm ({W} px) pose {i}: "
                 f"elapsed {el:.0f} s, eta {el / done * (total - done):.0f} s")
         entry: dict[str, Any] = {
             "pixel_mm": p, "width_px": W, "field_mm": W * p,
-            "bias": {"rms_arcsec": _rms_arcsec(bias_rows), "n": len(bias_rows),
+            "bias": {"rms_arcsec": rms_arcsec(bias_rows), "n": len(bias_rows),
                      "failures": bias_fail},
             "rules": {},
         }
@@ -468,7 +374,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                 v = np.array([b[m] for b in b_rows], float)
                 v = v[np.isfinite(v)]
                 crb[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
-            rms = _rms_arcsec(errs[rule])
+            rms = rms_arcsec(errs[rule])
             ratio = (rms["geodesic"] / crb["geodesic"]
                      if rms["geodesic"] is not None and crb["geodesic"] else None)
             entry["rules"][rule] = {
