@@ -5,8 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from cornersim.study.seed_figures import gamma_sensitivity, seed_figures, sensitivity
+from cornersim.study.seed_figures import ARCSEC, gamma_sensitivity, seed_figures, sensitivity
+from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
+from solver.forward import returned_polygon_batch
+from solver.seed_method import seed_features
 
 
 def test_seed_figures_written_with_their_numbers(tmp_path):
@@ -22,10 +25,25 @@ def test_seed_figures_written_with_their_numbers(tmp_path):
 
 
 def test_sensitivity_matches_a_finite_difference_of_the_exact_model():
-    # Delta is the change of the two edge distances per arcsecond of tilt: ~1e-5 mm-scale.
+    # Delta is the change of the two edge distances x_p (lower side) and y_p (150-degree
+    # side) per arcsecond of tilt. Recompute it from the exact model: the forward model's
+    # polygon at the seed's angle psi = 90 deg + gamma - phi (gamma = 0) and at one
+    # arcsecond more tilt. The two agree to the rounding of the edge distances (~1e-14 mm,
+    # test_seed_method) over a Delta of ~4e-5 mm: 1e-6 relative leaves room for nothing else.
     cube = CubeCorner()
-    d = sensitivity(cube, np.deg2rad(10.0), np.deg2rad(20.0))
-    assert 3e-5 < d < 5e-5
+    psi = np.deg2rad(np.array([10.0, 35.0, 50.0]))
+    theta = np.deg2rad(np.array([20.0, 5.0, 40.0]))
+
+    def edge_distances(t):
+        R = rotation_matrix(0.5 * np.pi - psi, t, np.zeros_like(t))
+        f = seed_features(returned_polygon_batch(R, cube.l, cube.n))
+        return f["x_p"], f["y_p"]
+
+    (x0, y0), (x1, y1) = edge_distances(theta), edge_distances(theta + ARCSEC)
+    exact = np.hypot(x1 - x0, y1 - y0)
+    np.testing.assert_allclose(sensitivity(cube, psi, theta), exact, rtol=1e-6)
+    # The seed's scale: a few 1e-5 mm per arcsecond (its mean "about 5e-5").
+    assert np.all((1e-5 < exact) & (exact < 1e-4))
 
 
 def test_gamma_sensitivity_is_near_one():

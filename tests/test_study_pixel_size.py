@@ -12,7 +12,7 @@ import pytest
 from cornersim.errors import CornersimError
 from cornersim.study import pixel_size as ps
 from solver.conventions import rotation_matrix
-from solver.crb import crb_image
+from solver.crb import crb_image, fisher_bound, image_jacobian
 from solver.cube_corner import CubeCorner
 from solver.pixel_grid import PixelGrid
 
@@ -28,18 +28,28 @@ def _grid(p: float, field: float = 4.0) -> PixelGrid:
     return PixelGrid(n, n, p, float(c[0]), float(c[1]))
 
 
-def test_bound_equals_solver_crb_without_prnu():
-    # With no PRNU and no blur, the study's bound is solver.crb.crb_image: same model, same
-    # derivatives; only round-off differs.
-    grid = _grid(0.04)
-    cov0, derivs = ps.image_derivatives(POSE, CUBE, grid)
-    mine = ps.bound(POSE, cov0, derivs, 5000.0, read_e=3.0, dark_e=0.5, quant_e=2.0)
-    ref = crb_image(POSE, grid, 5000.0, CUBE, dark_e=0.5, read_noise_e=3.0, quant_step_e=2.0)
+def test_study_bound_uses_the_sensor_noise_and_psf():
+    # The study's bound is solver.crb.fisher_bound with the sensor's noise terms; its optics
+    # are the sensor's Gaussian PSF (sampled taps, mirror edges), so passing that PSF as an
+    # operator gives the same bound to round-off.
+    from cornersim.sensor.psf import convolve_separable, gaussian_taps
+
+    sensor = ps.sensor_for(ps.base_sensor(ps.StudyConfig()), "electrons_per_pixel", 0.04, 0.08)
+    noise = ps.noise_terms(sensor)
+    assert noise["prnu"] == sensor.prnu_percent / 100.0
+    assert noise["quant_e"] == pytest.approx(1.0 / sensor.system_gain_dn_per_e)
+    jac = image_jacobian(POSE, _grid(0.04), CUBE)
+    for sigma in (0.75, 1.3):
+        mine = fisher_bound(jac, 5000.0, **noise, blur=sigma)
+        ref = fisher_bound(jac, 5000.0, **noise,
+                           blur=lambda im, s=sigma: convolve_separable(im, gaussian_taps(s)))
+        np.testing.assert_allclose(mine.cov_rotvec, ref.cov_rotvec, rtol=1e-10)
+    # Without PRNU and blur it is the image bound of solver.crb.crb_image.
+    ref = crb_image(POSE, _grid(0.04), 5000.0, CUBE, dark_e=0.5, read_noise_e=3.0,
+                    quant_step_e=2.0)
+    mine = fisher_bound(jac, 5000.0, read_e=3.0, dark_e=0.5, quant_e=2.0).sigmas()
     np.testing.assert_allclose([mine["phi"], mine["theta"], mine["gamma"]], ref.sigma_angles,
-                               rtol=1e-6)
-    assert mine["geodesic"] == pytest.approx(ref.geodesic_rms, rel=1e-6)
-    # The normal moves under rotations about axes normal to it only: its bound is smaller.
-    assert 0 < mine["normal"] < mine["geodesic"]
+                               rtol=1e-10)
 
 
 def test_bound_scaling_exponents():
@@ -48,18 +58,57 @@ def test_bound_scaling_exponents():
     # polygon's corners make the finite-size images not exactly self-similar, so allow 0.1
     # (a wrong exponent would be off by 0.5 or more).
     ps_ = [0.02, 0.04, 0.08]
-    fixed, shot = [], []
+    fixed, shot, read = [], [], []
     for p in ps_:
-        cov0, derivs = ps.image_derivatives(POSE, CUBE, _grid(p))
-        fixed.append(ps.bound(POSE, cov0, derivs, 1e4)["geodesic"])
-        shot.append(ps.bound(POSE, cov0, derivs, 1e4 * (p / 0.08) ** 2)["geodesic"])
+        jac = image_jacobian(POSE, _grid(p), CUBE)
+        fixed.append(fisher_bound(jac, 1e4).geodesic_rms)
+        shot.append(fisher_bound(jac, 1e4 * (p / 0.08) ** 2).geodesic_rms)
+        read.append(fisher_bound(jac, 1e4 * (p / 0.08) ** 2, read_e=10.0).geodesic_rms)
     assert ps.log_slope(ps_, fixed) == pytest.approx(1.5, abs=0.1)
     assert ps.log_slope(ps_, shot) == pytest.approx(0.5, abs=0.1)
     # Read noise matters where the charge is small: it raises the small-pixel bound, so the
     # slope under constant photons falls.
-    read = [ps.bound(POSE, *ps.image_derivatives(POSE, CUBE, _grid(p)),
-                     1e4 * (p / 0.08) ** 2, read_e=10.0)["geodesic"] for p in ps_]
     assert ps.log_slope(ps_, read) < ps.log_slope(ps_, shot) - 0.05
+
+
+def test_solver_meets_the_study_bound_on_many_frames():
+    # The study's bound (its sensor's noise terms, its lit-pixel charge) against the solver's
+    # geodesic RMS over 40 noise frames of one pose at the smallest pitch, where the solver's
+    # corner exclusions cost least. The RMS of 40 frames x ~1.9 degrees of freedom has a
+    # relative standard error of 1 / sqrt(2 * 40 * 1.9) = 0.08: the ratio lies above
+    # 1 - 3 * 0.08 - 0.05 (the bound's Gaussian approximations) = 0.71, so a bound twice too
+    # large (ratio ~0.58) fails. Above: the statistics (+0.24), the corner exclusions and the
+    # noise-free floor (~0.5 arcsec against a 1.35 arcsec bound) allow up to 1.6.
+    from cornersim.render import RenderParams, render
+    from cornersim.scoring import record_errors
+    from cornersim.sensor import apply_sensor
+    from solver.solve import SolveOptions, solve_array
+
+    p, n_frames = 0.02, 40
+    cfg = ps.StudyConfig(sizes_mm=(p, 0.08), n=1, l=3.0, seed=3, refine=32)
+    poses = ps.study_poses(cfg)
+    field, centres = ps.layout(cfg, poses)
+    pose, centre, W = poses[0], centres[0], ps.width_px(field, p)
+    R = rotation_matrix(*np.deg2rad(pose))
+    img, _ = render(RenderParams(phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2],
+                                 l=cfg.l, n=cfg.index, pixel_mm=p, width=W, height=W,
+                                 center=centre, refine=cfg.refine))
+    sensor = ps.sensor_for(ps.base_sensor(cfg), "electrons_per_pixel", p, 0.08)
+    cube = CubeCorner(cfg.l, cfg.index)
+    level = float(np.median(img[img > 0.5 * float(img.max())]))
+    bound = fisher_bound(image_jacobian(R, PixelGrid(W, W, p, *centre), cube),
+                         level * sensor.electrons_at_unit_irradiance, **ps.noise_terms(sensor))
+    opts = SolveOptions(pixel_mm=p, center_x=centre[0], center_y=centre[1], cube=cube)
+    geo = []
+    for k in range(n_frames):
+        rec = solve_array(apply_sensor(img, sensor, ps.frame_seed(cfg.seed, k, p, 0))[0], opts)
+        assert rec["status"] == "ok", rec["error"]
+        geo.append(record_errors(R, rec)["geodesic"])
+    c = bound.cov_rotvec
+    dof = np.trace(c) ** 2 / np.trace(c @ c)
+    lowest = 1.0 - 3.0 / np.sqrt(2.0 * n_frames * dof) - 0.05
+    ratio = np.sqrt(np.mean(np.square(geo))) / bound.geodesic_rms
+    assert lowest < ratio < 1.6, (ratio, lowest)
 
 
 def test_exposure_rules_and_seeds():
