@@ -216,11 +216,11 @@ def solve_stages(dn: NDArray, options: Any, quantization_step: float | None = No
 
 def score_stage(R_true: NDArray[np.float64], record: dict[str, Any]) -> dict[str, float] | None:
     """Errors of a record against the truth, radians (None when the record is not ``"ok"``)."""
-    from cornersim.study.pixel_size import score
+    from cornersim.scoring import record_errors
 
     if record.get("status") != "ok":
         return None
-    return score(R_true, record)
+    return record_errors(R_true, record)
 
 
 # -- the composition ----------------------------------------------------------------------------
