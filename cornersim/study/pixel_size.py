@@ -80,7 +80,6 @@ from cornersim.render import DEFAULT_REFINE
 from cornersim.schema import Field, param
 from cornersim.scoring import METRICS, rms_arcsec
 from solver.cube_corner import DEFAULT_N
-from solver.solve import ARCSEC
 
 #: The two exposure rules, in report order.
 RULES = ("electrons_per_pixel", "photons_per_mm2")
@@ -359,12 +358,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             "rules": {},
         }
         for rule in RULES:
-            b_rows = bounds[rule]
-            crb: dict[str, float | None] = {}
-            for m in ("phi", "theta", "gamma", "geodesic", "normal"):
-                v = np.array([b[m] for b in b_rows], float)
-                v = v[np.isfinite(v)]
-                crb[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
+            crb = rms_arcsec(bounds[rule], ("phi", "theta", "gamma", "geodesic", "normal"))
             rms = rms_arcsec(errs[rule])
             ratio = (rms["geodesic"] / crb["geodesic"]
                      if rms["geodesic"] is not None and crb["geodesic"] else None)
