@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from cornersim import coatings
+from solver.cube_corner import DEFAULT_N
 
 #: Name under which the integrator is registered with Mitsuba.
 PLUGIN_NAME = "cornersim_specular"
@@ -126,7 +127,7 @@ def _define_class() -> type:
 
         def __init__(self, props: mi.Properties) -> None:
             super().__init__(props)
-            self.n = float(props.get("n", 1.51))
+            self.n = float(props.get("n", DEFAULT_N))
             self.metal = bool(props.get("metal", False))
             self.metal_eta = float(props.get("metal_eta", 0.0))
             self.metal_k = float(props.get("metal_k", 0.0))

@@ -24,6 +24,7 @@ from cornersim.integrator import (
 )
 from cornersim.label import SCHEMA, ideal_polygon_label
 from solver.conventions import rotation_matrix
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 from solver.pixel_grid import PixelGrid
 
 #: Variants tried, in order, when none is requested.
@@ -50,7 +51,7 @@ class RenderParams:
     theta_deg: float = 0.0
     gamma_deg: float = 0.0
     t: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    l: float = 12.1  # noqa: E741
+    l: float = DEFAULT_L_MM  # noqa: E741
     n: float | None = None
     glass: str | None = None
     wavelength_nm: float = DEFAULT_WAVELENGTH_NM
@@ -137,7 +138,7 @@ class RenderParams:
         """Refractive index of the glass at the working wavelength."""
         if self.glass is not None:
             return get_glass(self.glass).index(self.wavelength_nm)
-        return 1.51 if self.n is None else float(self.n)
+        return DEFAULT_N if self.n is None else float(self.n)
 
     def rotation(self) -> NDArray[np.float64]:
         """Body-to-world rotation of the pose."""

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.cube_corner import edge_directions
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, edge_directions
 
 #: Height (mm) of the orthographic camera above the cube corner's top.
 CAMERA_CLEARANCE_MM = 10.0
@@ -66,8 +66,8 @@ class SceneSpec:
 
     R: NDArray[np.float64]
     t: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    l: float = 12.1  # noqa: E741
-    n: float = 1.51
+    l: float = DEFAULT_L_MM  # noqa: E741
+    n: float = DEFAULT_N
     metal_index: complex | None = None
     ar: bool = False
     width: int = 1024

@@ -18,10 +18,10 @@ import numpy as np
 from cornersim.atomic import write_text_atomic
 from cornersim.dataset import layout
 from cornersim.errors import CornersimError
-from solver.conventions import angles_from_rotation
+from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
 from solver.cube_corner import CubeCorner
 from solver.metrics import angle_errors, geodesic_error, normal_error
-from solver.solve import ARCSEC, METHODS, SolveOptions, solve_files
+from solver.solve import METHODS, SolveOptions, solve_files
 
 METRICS = ("geodesic", "normal", "theta", "phi", "gamma")
 REPORT = "report.md"
@@ -92,10 +92,10 @@ def score(labels: list[dict[str, Any]], records: list[dict[str, Any]]) -> list[d
             R_est = np.asarray(rec["rotation"], float)
             est = np.deg2rad([rec["phi_deg"], rec["theta_deg"], rec["gamma_deg"]])
             errs = angle_errors((phi_t, theta_t, gamma_t), tuple(est))
-            row["geodesic_arcsec"] = float(geodesic_error(R_true, R_est)) * ARCSEC
-            row["normal_arcsec"] = float(normal_error(R_true, R_est)) * ARCSEC
+            row["geodesic_arcsec"] = float(geodesic_error(R_true, R_est)) * ARCSEC_PER_RAD
+            row["normal_arcsec"] = float(normal_error(R_true, R_est)) * ARCSEC_PER_RAD
             for k in ("theta", "phi", "gamma"):
-                v = float(errs[k]) * ARCSEC
+                v = float(errs[k]) * ARCSEC_PER_RAD
                 row[f"{k}_arcsec"] = None if np.isnan(v) else v
         rows.append(row)
     return rows

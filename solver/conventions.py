@@ -23,6 +23,11 @@ SYMMETRY_ANGLE = 2.0 * np.pi / 3.0
 #: 1e-12 rad is far below any measurable tilt and well above the rounding of R's entries.
 THETA_ZERO = 1e-12
 
+#: Radians in one arcsecond (multiply an angle in arcseconds by it to get radians).
+RAD_PER_ARCSEC = np.pi / (180.0 * 3600.0)
+#: Arcseconds in one radian (multiply an angle in radians by it to get arcseconds).
+ARCSEC_PER_RAD = 180.0 * 3600.0 / np.pi
+
 
 def rot_z(angle: ArrayLike) -> NDArray[np.float64]:
     """Rotation matrices about +z by ``angle`` (radians), shape ``(..., 3, 3)``."""

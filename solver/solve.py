@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.conventions import rotation_matrix
+from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
@@ -40,7 +40,6 @@ from solver.measure import PolygonMeasurement, measure_polygon
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper")
-ARCSEC = 180.0 * 3600.0 / np.pi
 
 
 @dataclass(frozen=True)
@@ -119,7 +118,7 @@ def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges,
         "gamma_deg": float(np.rad2deg(gamma)),
         "rotation": np.asarray(R, float).tolist(), "normal": np.asarray(R)[:, 2].tolist(),
         "sigma_arcsec": {
-            k: (None if sigma is None else _num(sigma[i] * ARCSEC))
+            k: (None if sigma is None else _num(sigma[i] * ARCSEC_PER_RAD))
             for i, k in enumerate(("phi", "theta", "gamma"))
         },
         "residual_px": _num(residual_px), "edges_used": int(edges), "note": note,

@@ -6,6 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from solver.conventions import (
+    RAD_PER_ARCSEC,
     angles_from_rotation,
     canonical_gamma,
     entrance_normal,
@@ -18,7 +19,6 @@ from solver.cube_corner import CubeCorner, edge_directions
 from solver.metrics import angle_errors, geodesic_error, normal_error
 
 DEG = np.pi / 180.0
-ARCSEC = DEG / 3600.0
 
 phis = st.floats(0.0, 359.999)
 thetas = st.floats(0.0, 89.0)
@@ -146,16 +146,17 @@ def test_body_frame():
 
 def test_geodesic_error_known_answer():
     R = rotation_matrix(10 * DEG, 20 * DEG, 5 * DEG)
-    tweak = rotation_matrix(0.0, 3 * ARCSEC, 0.0)  # 3 arcsec about y
-    assert geodesic_error(R, R @ tweak) == pytest.approx(3 * ARCSEC, rel=1e-9)
+    tweak = rotation_matrix(0.0, 3 * RAD_PER_ARCSEC, 0.0)  # 3 arcsec about y
+    assert geodesic_error(R, R @ tweak) == pytest.approx(3 * RAD_PER_ARCSEC, rel=1e-9)
     assert geodesic_error(R, R @ rot_z(120 * DEG)) == pytest.approx(0.0, abs=1e-15)
     assert geodesic_error(R, R @ rot_z(60 * DEG)) == pytest.approx(60 * DEG, rel=1e-12)
 
 
 def test_normal_error_known_answer():
     a = rotation_matrix(0.0, 10 * DEG, 0.0)
-    b = rotation_matrix(0.0, 10 * DEG + 2 * ARCSEC, 45 * DEG)  # roll does not move the normal
-    assert normal_error(a, b) == pytest.approx(2 * ARCSEC, rel=1e-6)
+    # The roll does not move the normal.
+    b = rotation_matrix(0.0, 10 * DEG + 2 * RAD_PER_ARCSEC, 45 * DEG)
+    assert normal_error(a, b) == pytest.approx(2 * RAD_PER_ARCSEC, rel=1e-6)
 
 
 def test_angle_errors():

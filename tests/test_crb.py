@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from _solver_images import BRIGHT_E, GAIN_E_PER_DN, READ_E, ideal_image, sensor_image
 
+from solver.conventions import RAD_PER_ARCSEC
 from solver.crb import crb_image, rotvec_matrix
 from solver.cube_corner import CubeCorner
 from solver.invert import invert_lines
@@ -14,7 +15,6 @@ from solver.metrics import angle_errors, geodesic_error
 from solver.seed_method import solve_paper
 from solver.solve import features_of
 
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 SMALL = CubeCorner(l=3.0)  # a small cube corner keeps the default tests fast
 
 
@@ -64,7 +64,7 @@ def _noisy_trial(angles_deg, cube, n_images, seed):
 
 def test_noisy_small_cube_near_the_bound():
     out = _noisy_trial((40.0, 15.0, 5.0), SMALL, 12, 3)
-    assert out["geo"] < 1.0 * ARCSEC * 4  # the small cube's polygon is 4x smaller
+    assert out["geo"] < 1.0 * RAD_PER_ARCSEC * 4  # the small cube's polygon is 4x smaller
     assert out["geo"] < 1.5 * 1.6 * out["crb_geo"]  # 12 images: loose statistical margin
 
 
@@ -73,7 +73,7 @@ def test_noisy_small_cube_near_the_bound():
                                         (130.0, 35.0, -50.0), (320.0, 45.0, 10.0)])
 def test_noisy_default_cube_within_1p5_crb(angles_deg):
     out = _noisy_trial(angles_deg, CubeCorner(), 40, 99)
-    assert out["geo"] < 1.0 * ARCSEC
+    assert out["geo"] < 1.0 * RAD_PER_ARCSEC
     assert out["geo"] < 1.5 * out["crb_geo"]
     for k in ("phi", "theta", "gamma"):
         assert out[k] < 1.5 * out["crb_" + k], (k, out)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.conventions import rotation_matrix
+from solver.conventions import RAD_PER_ARCSEC, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon_batch
 from solver.invert import (
@@ -21,8 +21,6 @@ from solver.invert import (
     theta_from_centroid_radius,
 )
 from solver.metrics import geodesic_error
-
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 def _poses(seed: int, n: int, theta_max_deg: float = 50.0):
@@ -90,7 +88,7 @@ def test_round_trip_exact_lines_hexagons_and_parallelograms():
     n_par = np.sum(b.active.sum(1) == 4)
     assert n_par > 100  # parallelograms are covered
     assert np.all(res.status[ok] == OK)
-    assert np.max(geodesic_error(R[ok], res.R[ok])) < 1e-6 * ARCSEC
+    assert np.max(geodesic_error(R[ok], res.R[ok])) < 1e-6 * RAD_PER_ARCSEC
     assert np.all(res.gamma[ok] >= -np.pi / 3) and np.all(res.gamma[ok] < np.pi / 3)
 
 
@@ -104,7 +102,7 @@ def test_noisy_lines_covariance_is_honest():
     # Predicted geodesic variance from the angle covariance, via theta: compare theta alone.
     z = (res.theta - theta) / res.sigma[:, 1]
     assert 0.9 < np.std(z) < 1.1
-    assert np.sqrt(np.mean(err**2)) < 2 * ARCSEC
+    assert np.sqrt(np.mean(err**2)) < 2 * RAD_PER_ARCSEC
 
 
 def test_theta_near_zero_is_flagged_and_still_right():
@@ -113,7 +111,7 @@ def test_theta_near_zero_is_flagged_and_still_right():
     feats = LineFeatures(feats.angle, feats.offset, feats.cov * 1e6, feats.valid)
     res = invert_lines(feats)
     assert np.all(res.status == THETA_ZERO)
-    assert np.max(geodesic_error(R, res.R)) < 0.01 * ARCSEC
+    assert np.max(geodesic_error(R, res.R)) < 0.01 * RAD_PER_ARCSEC
 
 
 def test_tilt_sign_ambiguity_with_free_translation():
@@ -133,12 +131,12 @@ def test_tilt_sign_ambiguity_with_free_translation():
     res = invert_lines(feats, t_xy=None)
     assert np.all(res.status == AMBIGUOUS_TILT)
     err = np.minimum(geodesic_error(R, res.R), geodesic_error(Rm, res.R))
-    assert np.max(err) < 1e-3 * ARCSEC
+    assert np.max(err) < 1e-3 * RAD_PER_ARCSEC
     # Where the true offset is small against the centroid shift C(theta), the smaller-|t|
     # rule picks the truth.
     clear = centroid_radius(theta, 12.1, 1.51) > 2.0 * np.linalg.norm(t, axis=1)
     assert clear.sum() > 30
-    assert np.max(geodesic_error(R[clear], res.R[clear])) < 1e-3 * ARCSEC
+    assert np.max(geodesic_error(R[clear], res.R[clear])) < 1e-3 * RAD_PER_ARCSEC
 
 
 def test_bad_input_and_misfit():
@@ -160,7 +158,7 @@ def test_known_translation(t):
     feats, _ = _features(R, np.broadcast_to(t, (200, 2)))
     res = invert_lines(feats, t_xy=t)
     assert np.all(res.status == OK)
-    assert np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+    assert np.max(geodesic_error(R, res.R)) < 1e-6 * RAD_PER_ARCSEC
 
 
 def _shuffled_correlated(seed, n, t=None):
@@ -196,8 +194,8 @@ def test_fast_path_agrees_with_general_path(t):
     ok = slow.ok
     assert ok.sum() > 0.9 * n
     # The same least-squares minimum (both converged far below the noise), same covariance.
-    assert np.max(geodesic_error(fast.R[ok], slow.R[ok])) < 1e-3 * ARCSEC
-    assert np.sqrt(np.mean(geodesic_error(R[ok], fast.R[ok]) ** 2)) < 2 * ARCSEC
+    assert np.max(geodesic_error(fast.R[ok], slow.R[ok])) < 1e-3 * RAD_PER_ARCSEC
+    assert np.sqrt(np.mean(geodesic_error(R[ok], fast.R[ok]) ** 2)) < 2 * RAD_PER_ARCSEC
     np.testing.assert_allclose(fast.sigma[ok], slow.sigma[ok], rtol=1e-3)
     np.testing.assert_allclose(fast.chi2[ok], slow.chi2[ok], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(fast.residual_mm[ok], slow.residual_mm[ok], rtol=1e-4,
@@ -233,5 +231,5 @@ def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     assert not np.any(res.ok[far])
     rest = np.setdiff1d(np.flatnonzero(b.valid), odd)
     assert np.all(res.status[rest] == OK)
-    assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * ARCSEC
+    assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * RAD_PER_ARCSEC
     assert np.all(np.isnan(res.phi[~res.ok])) and np.all(np.isfinite(res.phi[res.ok]))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from _solver_images import ideal_image, random_angles, sensor_image
 
+from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.invert import OK, invert_lines
@@ -14,8 +15,6 @@ from solver.measure import edge_profile, measure_polygon
 from solver.metrics import geodesic_error
 from solver.raster import coverage
 from solver.solve import features_of
-
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 17.0, 45.0, 71.0])
@@ -70,7 +69,7 @@ def test_worked_example_lines_from_the_ideal_image():
 def test_ideal_images_within_0p05_arcsec(angles_deg):
     m, res, R = _solve_ideal(angles_deg)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
 
 
 def test_ideal_parallelogram():
@@ -79,7 +78,7 @@ def test_ideal_parallelogram():
         m, res, R = _solve_ideal(ang)
         if m.n_edges == 4:
             assert res.status[0] == OK
-            assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+            assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
             return
     pytest.fail("no parallelogram among the poses tried")
 
@@ -92,7 +91,7 @@ def test_ideal_images_random_poses():
         m, res, R = _solve_ideal(ang)
         assert res.status[0] == OK, ang
         worst = max(worst, geodesic_error(R, res.R[0]))
-    assert worst < 0.05 * ARCSEC
+    assert worst < 0.05 * RAD_PER_ARCSEC
 
 
 def test_noisy_images_quick():
@@ -102,9 +101,9 @@ def test_noisy_images_quick():
     res = invert_lines(features_of(ms), scale_mm=grid.pixel_mm)
     assert np.all(res.status == OK)
     err = geodesic_error(R, res.R)
-    assert np.sqrt(np.mean(err**2)) < 1.0 * ARCSEC
+    assert np.sqrt(np.mean(err**2)) < 1.0 * RAD_PER_ARCSEC
     # The propagated sigmas are of the size of the errors.
-    assert np.all(res.sigma < 1.0 * ARCSEC)
+    assert np.all(res.sigma < 1.0 * RAD_PER_ARCSEC)
 
 
 def test_dark_frame_and_scale_do_not_matter():
@@ -114,7 +113,7 @@ def test_dark_frame_and_scale_do_not_matter():
     m = measure_polygon(1234.5 * cov + dark, grid, dark_frame=dark)
     res = invert_lines(features_of([m]), CubeCorner(l=4.0), scale_mm=grid.pixel_mm)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
 
 
 def _exact_blurred_image(angles_deg, cube, pixel_mm, sigma_px, ss=8):
@@ -151,4 +150,4 @@ def test_exact_blurred_small_polygons(angles_deg, sigma_px):
     m = measure_polygon(2700.0 * img + 100.0, grid, blur_sigma_px=sigma_px)
     res = invert_lines(features_of([m]), cube, scale_mm=grid.pixel_mm)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from solver.conventions import rotation_matrix
+from solver.conventions import RAD_PER_ARCSEC, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon_batch
 from solver.metrics import geodesic_error
@@ -18,7 +18,6 @@ from solver.seed_method import (
 )
 
 DEG = np.pi / 180.0
-ARCSEC = DEG / 3600.0
 CUBE = CubeCorner(12.1, 1.51)
 
 
@@ -69,8 +68,8 @@ def test_seed_example_is_recovered_with_its_iteration_count():
     sol = solve_seed_features(x_p, y_p, 0.0, CUBE)
     assert sol.ok
     # Bisection to a 1-arcsec bracket: the midpoint is within half of it.
-    assert abs(sol.psi - 10 * DEG) <= 0.5 * ARCSEC
-    assert abs(sol.theta_raw - 20 * DEG) <= 0.5 * ARCSEC
+    assert abs(sol.psi - 10 * DEG) <= 0.5 * RAD_PER_ARCSEC
+    assert abs(sol.theta_raw - 20 * DEG) <= 0.5 * RAD_PER_ARCSEC
     # 19 halvings of the 90-degree bracket per bisection: 19^2 = 361 (the seed: ~340, counting
     # log2(100 * 3600)^2 for a 100-degree bracket).
     assert bisection_steps(SEED_BRACKET, SEED_TOLERANCE) == 19
@@ -84,7 +83,7 @@ def test_seed_example_pose_in_project_conventions():
     sol = solve_paper(batch.line_angle, batch.line_distance, CUBE, centroid=batch.centroid)
     assert sol.ok[0]
     R_est = rotation_matrix(sol.phi, sol.theta, sol.gamma)[0]
-    assert geodesic_error(R, R_est) < 1.0 * ARCSEC
+    assert geodesic_error(R, R_est) < 1.0 * RAD_PER_ARCSEC
 
 
 def test_unlabelled_hexagons_are_solved_to_the_bisection_tolerance():
@@ -97,7 +96,7 @@ def test_unlabelled_hexagons_are_solved_to_the_bisection_tolerance():
     assert np.all(sol.ok)
     err = geodesic_error(R[hexagon], rotation_matrix(sol.phi, sol.theta, sol.gamma))
     # Each bisection stops within half an arcsec; the two errors combine into the rotation.
-    assert np.max(err) < 1.0 * ARCSEC
+    assert np.max(err) < 1.0 * RAD_PER_ARCSEC
 
 
 def test_shape_alone_leaves_the_half_turn_open():

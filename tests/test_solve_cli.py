@@ -12,6 +12,7 @@ import pytest
 from _solver_images import ideal_image, sensor_image
 
 from solver.cli import main
+from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
 from solver.metrics import geodesic_error
 from solver.solve import SolveOptions, solve_array, solve_features
@@ -19,7 +20,6 @@ from solver.solve import SolveOptions, solve_array, solve_features
 KEYS = {"image", "status", "error", "method", "phi_deg", "theta_deg", "gamma_deg", "rotation",
         "normal", "sigma_arcsec", "residual_px", "edges_used", "note"}
 SMALL = CubeCorner(l=3.0)
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +59,10 @@ def test_ok_images_exit_0_and_contract(images, capsys):
         assert rec["status"] == "ok" and rec["error"] is None and rec["method"] == "lsq"
         assert set(rec["sigma_arcsec"]) == {"phi", "theta", "gamma"}
         R = np.array(rec["rotation"])
-        assert geodesic_error(images["R"], R) < 4 * ARCSEC
+        assert geodesic_error(images["R"], R) < 4 * RAD_PER_ARCSEC
         np.testing.assert_allclose(rec["normal"], R[:, 2])
         assert -60.0 <= rec["gamma_deg"] < 60.0 and rec["edges_used"] in (4, 6)
-    assert geodesic_error(images["R"], np.array(recs[1]["rotation"])) < 0.05 * ARCSEC
+    assert geodesic_error(images["R"], np.array(recs[1]["rotation"])) < 0.05 * RAD_PER_ARCSEC
 
 
 def test_failed_image_exit_1(images, capsys):
@@ -104,7 +104,7 @@ def test_usage_errors_exit_2(argv, capsys):
 def test_free_translation_option(images, capsys):
     rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--free-translation",)))
     assert rc == 0
-    assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * ARCSEC
+    assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * RAD_PER_ARCSEC
 
 
 def test_python_api_arrays(images):
@@ -116,7 +116,7 @@ def test_python_api_arrays(images):
 
     b = returned_polygon_batch(np.stack([R, R]), 3.0, 1.51)
     res = solve_features(b.line_angle, b.line_offset, cube=SMALL)
-    assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+    assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * RAD_PER_ARCSEC
 
 
 def test_note_carries_non_fatal_statuses(images, capsys, tmp_path):

@@ -10,6 +10,7 @@ import time
 
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
+from solver.cube_corner import DEFAULT_L_MM
 
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
@@ -29,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--center-y", type=float, default=0.0, metavar="MM")
     p.add_argument("--tx", type=float, default=0.0, metavar="MM", help="apex position x")
     p.add_argument("--ty", type=float, default=0.0, metavar="MM", help="apex position y")
-    p.add_argument("--l", type=float, default=12.1, metavar="MM", help="apex to entrance face")
+    p.add_argument("--l", type=float, default=DEFAULT_L_MM, metavar="MM",
+                   help="apex to entrance face")
     glass = p.add_mutually_exclusive_group()
     glass.add_argument("--n", type=float, default=None, metavar="N", help="refractive index")
     glass.add_argument("--glass", default=None, metavar="NAME",

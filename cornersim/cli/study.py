@@ -6,6 +6,8 @@ import argparse
 import importlib
 import json
 
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``study`` and its studies."""
@@ -15,8 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s = studies.add_parser("seed-figures", help="the seed paper's figures 6-10, corrected model")
     s.add_argument("--out", default="seed_figures", metavar="DIR",
                    help="output folder (default ./seed_figures)")
-    s.add_argument("--l", type=float, default=12.1, metavar="MM", help="apex distance, mm")
-    s.add_argument("--n", type=float, default=1.51, help="refractive index")
+    s.add_argument("--l", type=float, default=DEFAULT_L_MM, metavar="MM", help="apex distance, mm")
+    s.add_argument("--n", type=float, default=DEFAULT_N, help="refractive index")
     s.set_defaults(func=_run_seed_figures)
     try:
         pixel_size = importlib.import_module("cornersim.study.pixel_size")

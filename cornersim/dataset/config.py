@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from cornersim.errors import CornersimError
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "description": Key(str, "", None, "free text"),
     },
     "cube": {
-        "l_mm": Key((int, float), 12.1, _positive, "apex to entrance face, mm"),
-        "n": Key((int, float), 1.51, lambda n: math.isfinite(n) and n > 1,
+        "l_mm": Key((int, float), DEFAULT_L_MM, _positive, "apex to entrance face, mm"),
+        "n": Key((int, float), DEFAULT_N, lambda n: math.isfinite(n) and n > 1,
                  "refractive index (ignored when glass is set)"),
         "glass": Key(str, "", None, "named glass with a dispersion formula, '' for n"),
         "wavelength_nm": Key((int, float), 632.8, _positive, "wavelength, nm"),

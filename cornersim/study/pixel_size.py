@@ -76,7 +76,8 @@ import numpy as np
 
 from cornersim.errors import CornersimError
 from cornersim.integrator import DEFAULT_REFINE
-from solver.solve import ARCSEC
+from solver.conventions import ARCSEC_PER_RAD
+from solver.cube_corner import DEFAULT_N
 
 #: The two exposure rules, in report order.
 RULES = ("electrons_per_pixel", "photons_per_mm2")
@@ -116,7 +117,7 @@ class StudyConfig:
     sizes_mm: tuple[float, ...] = DEFAULT_SIZES
     n: int = 12
     l: float = 4.0  # noqa: E741
-    index: float = 1.51
+    index: float = DEFAULT_N
     field_mm: float | None = None
     theta_max_deg: float = 20.0
     seed: int = 0
@@ -355,7 +356,7 @@ def _rms_arcsec(rows: list[dict[str, float]]) -> dict[str, float | None]:
     for m in METRICS:
         v = np.array([r[m] for r in rows], float)
         v = v[np.isfinite(v)]
-        out[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
+        out[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC_PER_RAD) if v.size else None
     return out
 
 
@@ -467,7 +468,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             for m in ("phi", "theta", "gamma", "geodesic", "normal"):
                 v = np.array([b[m] for b in b_rows], float)
                 v = v[np.isfinite(v)]
-                crb[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
+                crb[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC_PER_RAD) if v.size else None
             rms = _rms_arcsec(errs[rule])
             ratio = (rms["geodesic"] / crb["geodesic"]
                      if rms["geodesic"] is not None and crb["geodesic"] else None)

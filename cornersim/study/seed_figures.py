@@ -18,6 +18,7 @@ import numpy as np
 
 from cornersim.atomic import write_json_atomic
 from cornersim.study.plotting import new_figure, save_figure
+from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
 from solver.seed_method import (
     SEED_BRACKET,
@@ -27,14 +28,12 @@ from solver.seed_method import (
     solve_seed_features,
 )
 
-ARCSEC = np.deg2rad(1.0 / 3600.0)
-
 
 def sensitivity(cube: CubeCorner, phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """The seed's ``Delta(phi, theta)``: change of (x_p, y_p) per arcsecond of tilt, mm."""
-    dx = corrected_X(phi, theta + ARCSEC, cube) - corrected_X(phi, theta, cube)
+    dx = corrected_X(phi, theta + RAD_PER_ARCSEC, cube) - corrected_X(phi, theta, cube)
     a = np.deg2rad(120.0) - phi
-    dy = corrected_X(a, theta + ARCSEC, cube) - corrected_X(a, theta, cube)
+    dy = corrected_X(a, theta + RAD_PER_ARCSEC, cube) - corrected_X(a, theta, cube)
     return np.hypot(dx, dy)
 
 
@@ -43,7 +42,7 @@ def gamma_sensitivity(gamma: np.ndarray, phi: float = np.deg2rad(10.0),
     """The seed's ``Delta_gamma``: change of gamma_p (radians) per arcsecond of roll."""
     def gp(g):
         return np.arctan(np.tan(phi + g) * np.cos(theta))
-    return gp(gamma + ARCSEC) - gp(gamma)
+    return gp(gamma + RAD_PER_ARCSEC) - gp(gamma)
 
 
 def seed_figures(out_dir: str | Path, cube: CubeCorner | None = None,
@@ -56,7 +55,7 @@ def seed_figures(out_dir: str | Path, cube: CubeCorner | None = None,
         ``mean_delta_mm_per_arcsec`` over [0, 60 deg]^2, ``bisection_steps`` of the seed's
         double bisection, and the recovered example angles in degrees.
     """
-    cube = cube or CubeCorner(12.1, 1.51)
+    cube = cube or CubeCorner()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ex_phi, ex_theta = np.deg2rad(10.0), np.deg2rad(20.0)
@@ -100,7 +99,7 @@ def seed_figures(out_dir: str | Path, cube: CubeCorner | None = None,
     save_figure(fig, out / "fig9_delta.png")
 
     gamma = np.deg2rad(np.linspace(-15.0, 75.0, grid_points))
-    dg = gamma_sensitivity(gamma) / ARCSEC
+    dg = gamma_sensitivity(gamma) / RAD_PER_ARCSEC
     fig = new_figure()
     ax = fig.add_subplot()
     ax.plot(np.rad2deg(gamma), dg)

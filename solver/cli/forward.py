@@ -33,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="world x of the apex, mm (default 0)")
     p.add_argument("--center-y", type=float, default=0.0, metavar="MM",
                    help="world y of the apex, mm (default 0)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    p.add_argument("--json", action="store_true",
+                   help="accepted for compatibility: the output is always one JSON object")
     p.set_defaults(func=run)
 
 

@@ -11,7 +11,6 @@ import json
 import math
 
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, CubeCorner
-from solver.errors import SolverError
 
 
 def _positive(text: str) -> float:
@@ -64,7 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--free-translation", action="store_true",
                    help="fit the apex position too (then the tilt sign is ambiguous: the "
                    "solution with the smaller apex offset is reported)")
-    p.add_argument("--json", action="store_true", help="JSON lines output (the default)")
+    p.add_argument("--json", action="store_true",
+                   help="accepted for compatibility: the output is always JSON lines")
     p.set_defaults(func=run)
 
 
@@ -72,12 +72,10 @@ def run(args: argparse.Namespace) -> int:
     """Solve every image; print one JSON line each; 0 if all ok, 1 if any failed."""
     from solver.solve import SolveOptions, solve_files
 
-    try:
-        cube = CubeCorner(l=args.l, n=args.n)
-        options = SolveOptions(args.pixel_size, args.center_x, args.center_y, cube, args.method,
-                               args.free_translation, args.blur, args.dark)
-    except SolverError:
-        raise  # the framework prints it and exits 2
+    # A SolverError here (bad l, n, ...) is printed by solver.cli.main, which exits 2.
+    cube = CubeCorner(l=args.l, n=args.n)
+    options = SolveOptions(args.pixel_size, args.center_x, args.center_y, cube, args.method,
+                           args.free_translation, args.blur, args.dark)
     all_ok = True
     for rec in solve_files(args.images, options):
         all_ok &= rec["status"] == "ok"
