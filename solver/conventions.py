@@ -69,6 +69,39 @@ def rotation_matrix(phi: ArrayLike, theta: ArrayLike, gamma: ArrayLike) -> NDArr
     return rot_z(phi) @ rot_y(theta) @ rot_z(gamma - phi)
 
 
+def rotation_matrix_batch(
+    phi: ArrayLike, theta: ArrayLike, gamma: ArrayLike
+) -> NDArray[np.float64]:
+    """:func:`rotation_matrix` of a batch of poses in closed form (faster; equal to rounding).
+
+    Parameters
+    ----------
+    phi, theta, gamma : array_like, shape (N,)
+        Tilt azimuth, tilt and roll in radians.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        ``Rz(phi) Ry(theta) Rz(psi)`` with ``psi = gamma - phi``, entry by entry.
+    """
+    phi, theta, gamma = (np.asarray(a, float) for a in (phi, theta, gamma))
+    cf, sf = np.cos(phi), np.sin(phi)
+    cth, sth = np.cos(theta), np.sin(theta)
+    psi = gamma - phi
+    cps, sps = np.cos(psi), np.sin(psi)
+    R = np.empty(phi.shape + (3, 3))
+    R[..., 0, 0] = cf * cth * cps - sf * sps
+    R[..., 0, 1] = -cf * cth * sps - sf * cps
+    R[..., 0, 2] = cf * sth
+    R[..., 1, 0] = sf * cth * cps + cf * sps
+    R[..., 1, 1] = -sf * cth * sps + cf * cps
+    R[..., 1, 2] = sf * sth
+    R[..., 2, 0] = -sth * cps
+    R[..., 2, 1] = sth * sps
+    R[..., 2, 2] = cth
+    return R
+
+
 def entrance_normal(phi: ArrayLike, theta: ArrayLike) -> NDArray[np.float64]:
     """World direction of the entrance face's outward normal, shape ``(..., 3)``."""
     phi, theta = np.broadcast_arrays(np.asarray(phi, float), np.asarray(theta, float))

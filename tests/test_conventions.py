@@ -14,6 +14,7 @@ from solver.conventions import (
     rot_z,
     rotation_from_quaternion,
     rotation_matrix,
+    rotation_matrix_batch,
 )
 from solver.cube_corner import CubeCorner, edge_directions
 from solver.metrics import angle_errors, geodesic_error, normal_error
@@ -33,6 +34,14 @@ def test_worked_example_rotation():
     )
     R = rotation_matrix(10 * DEG, 20 * DEG, 0.0)
     np.testing.assert_allclose(R, expected, atol=5e-7, rtol=0)
+
+
+def test_batched_rotation_is_rotation_matrix():
+    rng = np.random.default_rng(np.random.SeedSequence(31))
+    phi, theta, gamma = (rng.uniform(-4.0, 4.0, 500) for _ in range(3))
+    # Same product, entries in closed form: equal to a few rounding errors.
+    np.testing.assert_allclose(rotation_matrix_batch(phi, theta, gamma),
+                               rotation_matrix(phi, theta, gamma), atol=1e-15)
 
 
 def test_rotation_is_the_documented_product():

@@ -180,15 +180,16 @@ def _shuffled_correlated(seed, n, t=None):
 
 @pytest.mark.parametrize("t", [(0.0, 0.0), (0.3, -0.2)])
 def test_fast_path_agrees_with_general_path(t):
-    from solver.invert import _invert_block, _invert_block_fast
+    from solver.invert.fast import invert_fast
+    from solver.invert.general import invert_general
 
     n = 3000
     feats, b, R = _shuffled_correlated(7, n, np.broadcast_to(t, (n, 2)))
     assert np.sum(b.active.sum(1) == 4) > 100
-    _, acc = _invert_block_fast(feats, CubeCorner(), t, 1e-8, True, 1.0)
+    _, acc = invert_fast(feats, CubeCorner(), t, 1e-8, True, 1.0)
     assert np.all(acc[b.valid])  # the fast path proves every ordinary row
     fast = invert_lines(feats, t_xy=t)
-    slow = _invert_block(feats, CubeCorner(), np.broadcast_to(t, (n, 2)), 40, 1e-8, True, 1.0)
+    slow = invert_general(feats, CubeCorner(), np.broadcast_to(t, (n, 2)), 40, 1e-8, True, 1.0)
     np.testing.assert_array_equal(fast.status, slow.status)
     np.testing.assert_array_equal(fast.edges_used, slow.edges_used)
     ok = slow.ok
@@ -209,8 +210,10 @@ def test_fast_path_agrees_with_general_path(t):
 
 def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     import solver.invert as inv
+    import solver.invert.inversion as driver
+    from solver.invert.general import invert_general
 
-    monkeypatch.setattr(inv, "FAST_CHUNK", 64)  # several blocks, odd rows in each
+    monkeypatch.setattr(driver, "FAST_CHUNK", 64)  # several blocks, odd rows in each
     n = 300
     feats, b, R = _shuffled_correlated(8, n)
     ang, off, cov, valid = (a.copy() for a in (feats.angle, feats.offset, feats.cov,
@@ -225,7 +228,7 @@ def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     off[far] *= 1.1  # lines of a larger cube: misfit
     feats2 = LineFeatures(ang, off, cov, valid)
     res = inv.invert_lines(feats2, scale_mm=0.02)
-    ref = inv._invert_block(feats2, CubeCorner(), np.zeros((n, 2)), 40, 1e-8, True, 0.02)
+    ref = invert_general(feats2, CubeCorner(), np.zeros((n, 2)), 40, 1e-8, True, 0.02)
     np.testing.assert_array_equal(res.status, ref.status)
     assert np.all(res.status[three] == BAD_INPUT)
     assert not np.any(res.ok[far])
@@ -233,3 +236,24 @@ def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     assert np.all(res.status[rest] == OK)
     assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * RAD_PER_ARCSEC
     assert np.all(np.isnan(res.phi[~res.ok])) and np.all(np.isfinite(res.phi[res.ok]))
+
+
+def test_line_parity_is_the_slab_side():
+    # cos(mu_j + psi) = parity_j cos(beta_j + psi) for every psi: the fast path relies on it.
+    from solver.invert.line_model import BETA, MU, PARITY
+
+    np.testing.assert_allclose(np.cos(MU), PARITY * np.cos(BETA), atol=1e-15)
+    np.testing.assert_allclose(np.sin(MU), PARITY * np.sin(BETA), atol=1e-15)
+
+
+def test_general_path_in_chunks_equals_one_block(monkeypatch):
+    # A free apex takes the general path; blocks of rows are solved independently.
+    import solver.invert.inversion as driver
+
+    feats, _ = _features(rotation_matrix(*_poses(12, 90)[:3]))
+    whole = invert_lines(feats, t_xy=None)
+    assert np.all(whole.status == AMBIGUOUS_TILT)
+    monkeypatch.setattr(driver, "CHUNK", 32)
+    parts = invert_lines(feats, t_xy=None)
+    np.testing.assert_array_equal(parts.status, whole.status)
+    np.testing.assert_array_equal(parts.R, whole.R)

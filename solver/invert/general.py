@@ -1,0 +1,70 @@
+"""The general path: any 4 or 6 lines, apex position known or free, matching re-checked."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from solver.cube_corner import CubeCorner
+from solver.invert.features import LineFeatures, line_weights
+from solver.invert.finalise import finalise
+from solver.invert.least_squares import fit, normal_equations, safe_inverse
+from solver.invert.matching import init_free_t, init_known_t, slots_from_pose, to_slots
+from solver.invert.result import BAD_INPUT, NO_CONVERGENCE, OK, InversionResult
+
+#: Re-matching rounds: refit the rows whose matching changed at the solution at most this often.
+MATCH_ROUNDS = 3
+
+
+def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int, tol: float,
+                   misfit_check: bool, scale_mm: float) -> InversionResult:
+    """:func:`solver.invert.invert_lines` on one block of rows by the general path.
+
+    ``t_xy`` is the known apex, shape (2,) or (N, 2), or None to fit it.
+    """
+    l, n = cube.l, cube.n  # noqa: E741
+    N, m = features.angle.shape
+    free_t = t_xy is None
+    W, valid = line_weights(features.cov, features.valid)
+    feats = LineFeatures(np.where(valid, features.angle, 0.0),
+                         np.where(valid, features.offset, 0.0), features.cov, valid)
+    if free_t:
+        t = None
+        P, j, ok = init_free_t(feats, l, n)
+    else:
+        t = np.broadcast_to(np.asarray(t_xy, float), (N, 2)).copy()
+        P, j, ok = init_known_t(feats, t, l, n)
+    j = np.where(ok[:, None], j, -1)
+    p = P.shape[1]
+    Pfit = P.copy()
+    iters = np.zeros(N, dtype=int)
+    conv = np.zeros(N, dtype=bool)
+    cost = np.full(N, np.inf)
+    J = (np.zeros((N, 6, p)), np.zeros((N, 6, p)))
+    e = (np.zeros((N, 6)), np.zeros((N, 6)))
+    sl = to_slots(feats, W, j)
+    rows = np.flatnonzero(ok)
+    for _round in range(MATCH_ROUNDS):
+        if rows.size == 0:
+            break
+        tr = None if t is None else t[rows]
+        Pr, cr, Jr, er, it, cv = fit(Pfit[rows], sl.rows(rows), l, n, free_t, tr, max_iter, tol)
+        Pfit[rows], cost[rows] = Pr, cr
+        for full, part in zip(J + e, Jr + er, strict=True):
+            full[rows] = part
+        iters[rows] += it
+        conv[rows] = cv
+        # Re-match the lines at the solution; refit the rows whose matching changed.
+        phi = np.arctan2(Pr[:, 1], Pr[:, 0])
+        th = np.hypot(Pr[:, 0], Pr[:, 1])
+        new_j, conflict = slots_from_pose(feats.angle[rows], valid[rows], phi, th, Pr[:, 2] - phi)
+        changed = np.any(new_j != j[rows], axis=1) & ~conflict
+        rows = rows[changed]
+        if rows.size:
+            j[rows] = new_j[changed]
+            sl = to_slots(feats, W, j)
+    status = np.where(ok, np.where(conv, OK, NO_CONVERGENCE), BAD_INPUT)
+    H, _ = normal_equations(J, sl.W)
+    return finalise(
+        Pfit, Pfit[:, 3:5] if free_t else t, safe_inverse(H), cost, np.sum(e[1] ** 2, 1),
+        sl.use.sum(1), status, l, n, misfit_check, scale_mm,
+        line_index=np.where(ok[:, None] & valid, j, -1), iterations=iters, free_t=free_t)

@@ -1,0 +1,116 @@
+"""Results of an inversion: status codes, their messages and :class:`InversionResult`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: Status codes of an inversion (index into :data:`STATUS_TEXT`).
+OK = 0
+THETA_ZERO = 1  # a valid result whose tilt is consistent with 0: phi is undefined
+AMBIGUOUS_TILT = 2  # free apex position: the mirror pose fits as well (result still valid)
+BAD_INPUT = 3
+NO_APERTURE = 4
+MISFIT = 5
+NO_CONVERGENCE = 6
+
+STATUS_TEXT = {
+    OK: "ok",
+    THETA_ZERO: "tilt consistent with zero: phi is undefined (reported as fitted)",
+    AMBIGUOUS_TILT: "apex position free: the mirror pose (phi + 180, theta, gamma + 60 deg) "
+    "fits equally; the one with the smaller apex offset is reported",
+    BAD_INPUT: "need 4 or 6 finite edge lines in opposite pairs",
+    NO_APERTURE: "no orientation of this cube corner returns light with these edges",
+    MISFIT: "the edges do not fit the cube-corner model (residual too large: wrong pixel "
+    "size, l, n or image centre, or not a cube-corner image)",
+    NO_CONVERGENCE: "the least-squares fit did not converge",
+}
+
+#: Statuses whose orientation is valid.
+GOOD_STATUSES = (OK, THETA_ZERO, AMBIGUOUS_TILT)
+
+#: Misfit test: chi^2 per degree of freedom above this AND rms residual above 1/20 of the
+#: pixel size (``scale_mm``).
+MISFIT_CHI2 = 50.0
+#: Fraction of ``scale_mm`` the RMS offset residual must exceed for a misfit.
+MISFIT_MIN_MM_FRACTION = 0.05
+
+
+@dataclass
+class InversionResult:
+    """Orientation estimates of a batch (radians, mm).
+
+    Attributes
+    ----------
+    phi, theta, gamma : ndarray, shape (N,)
+        Canonical angles (gamma in [-60, 60) deg); NaN where the status is not good.
+    R : ndarray, shape (N, 3, 3)
+    normal : ndarray, shape (N, 3)
+        Entrance normal ``R @ z``.
+    cov : ndarray, shape (N, 3, 3)
+        Covariance of ``(phi, theta, gamma)`` propagated from the lines' covariances.
+    t_xy : ndarray, shape (N, 2)
+        Apex position (given or fitted), mm.
+    residual_mm : ndarray, shape (N,)
+        RMS over the used lines of the offset residual (mm, perpendicular to the line).
+    chi2 : ndarray, shape (N,)
+        Weighted sum of squared residuals; ``dof`` its degrees of freedom.
+    edges_used : ndarray of int, shape (N,)
+    line_index : ndarray of int, shape (N, m)
+        Model line ``j`` matched to each measured line (-1 where unused).
+    iterations : ndarray of int, shape (N,)
+    status : ndarray of int, shape (N,)
+        One of the module's status codes; :meth:`message` gives the text.
+    """
+
+    phi: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    gamma: NDArray[np.float64]
+    R: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    t_xy: NDArray[np.float64]
+    residual_mm: NDArray[np.float64]
+    chi2: NDArray[np.float64]
+    dof: NDArray[np.int_]
+    edges_used: NDArray[np.int_]
+    line_index: NDArray[np.int_]
+    iterations: NDArray[np.int_]
+    status: NDArray[np.int_]
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        """Where the orientation is valid."""
+        return np.isin(self.status, GOOD_STATUSES)
+
+    @property
+    def sigma(self) -> NDArray[np.float64]:
+        """Standard deviations of ``(phi, theta, gamma)``, radians, shape (N, 3)."""
+        return np.sqrt(np.maximum(np.diagonal(self.cov, axis1=-2, axis2=-1), 0.0))
+
+    def message(self, i: int) -> str:
+        """Human-readable status of entry ``i``."""
+        return STATUS_TEXT[int(self.status[i])]
+
+    @classmethod
+    def empty(cls, n: int, m: int) -> InversionResult:
+        """Uninitialised arrays for ``n`` rows of ``m`` measured lines (filled block-wise)."""
+        return cls(
+            phi=np.empty(n), theta=np.empty(n), gamma=np.empty(n), R=np.empty((n, 3, 3)),
+            normal=np.empty((n, 3)), cov=np.empty((n, 3, 3)), t_xy=np.empty((n, 2)),
+            residual_mm=np.empty(n), chi2=np.empty(n), dof=np.empty(n, int),
+            edges_used=np.empty(n, int), line_index=np.empty((n, m), int),
+            iterations=np.empty(n, int), status=np.empty(n, int))
+
+
+#: The per-row array fields of :class:`InversionResult` (all but ``extra``).
+RESULT_FIELDS = tuple(f.name for f in fields(InversionResult) if f.name != "extra")
+
+
+def concatenate(parts: list[InversionResult]) -> InversionResult:
+    """Rows of several results, in order."""
+    return InversionResult(**{f: np.concatenate([getattr(r, f) for r in parts])
+                              for f in RESULT_FIELDS})
