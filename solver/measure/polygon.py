@@ -1,0 +1,105 @@
+"""Finding the returned-light polygon: levels, the bright region's hull, its long edges."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.errors import SolverError
+
+
+def levels(img: NDArray[np.float32]) -> tuple[float, float, NDArray[np.uint8]]:
+    """Threshold (image units) and the binary mask of the bright area."""
+    sub = img[:: max(1, img.shape[0] // 256), :: max(1, img.shape[1] // 256)]
+    lo, hi = np.percentile(sub, [1.0, 99.5])
+    if not hi > lo:
+        raise SolverError("no returned-light polygon: the image is uniform (blank or saturated)")
+    thr = 0.5 * (lo + hi)
+    mask = (img > thr).astype(np.uint8)
+    return float(thr), float(hi - lo), mask
+
+
+def _simplify(hull: NDArray[np.float64], min_len: float) -> NDArray[np.float64]:
+    """Vertices of the hull's long edges: drop short edges, merge nearly collinear ones."""
+    pts = hull
+    for _ in range(3):
+        k = len(pts)
+        if k < 3:
+            break
+        nxt = np.roll(pts, -1, axis=0)
+        seg = nxt - pts
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        ang = np.arctan2(seg[:, 1], seg[:, 0])
+        # Lines of the long edges, then vertices where consecutive long lines meet.
+        keep = length >= min_len
+        if keep.sum() < 3:
+            return pts[:0]
+        idx = np.flatnonzero(keep)
+        merged: list[list[int]] = []
+        for i in idx:
+            if merged:
+                j = merged[-1][-1]
+                d = np.abs(np.angle(np.exp(1j * (ang[i] - ang[j]))))
+                if d < np.deg2rad(4.0):
+                    merged[-1].append(i)
+                    continue
+            merged.append([i])
+        if len(merged) > 1:
+            d = np.abs(np.angle(np.exp(1j * (ang[merged[0][0]] - ang[merged[-1][-1]]))))
+            if d < np.deg2rad(4.0):
+                merged[0] = merged.pop() + merged[0]
+        lines = []
+        for grp in merged:
+            p0 = pts[grp[0]]
+            p1 = nxt[grp[-1]]
+            lines.append((p0, p1))
+        verts = []
+        for i in range(len(lines)):
+            (a0, a1), (b0, b1) = lines[i], lines[(i + 1) % len(lines)]
+            da, db = a1 - a0, b1 - b0
+            den = da[0] * db[1] - da[1] * db[0]
+            if abs(den) < 1e-9:
+                verts.append(a1)
+                continue
+            tpar = ((b0[0] - a0[0]) * db[1] - (b0[1] - a0[1]) * db[0]) / den
+            verts.append(a0 + tpar * da)
+        new = np.array(verts)
+        if len(new) == len(pts) and np.allclose(new, pts):
+            break
+        pts = new
+    return pts
+
+
+def find_polygon(img: NDArray[np.float32], mask: NDArray[np.uint8]) -> NDArray[np.float64]:
+    """Rough polygon (continuous pixel coordinates (u, v), counter-clockwise in the world)."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        raise SolverError("no returned-light polygon: no bright region")
+    areas = np.array([cv2.contourArea(c) for c in contours])
+    order = np.argsort(areas)[::-1]
+    big = contours[order[0]]
+    if areas[order[0]] < 64:
+        raise SolverError("no returned-light polygon: the bright region is too small")
+    if len(order) > 1 and areas[order[1]] > 0.05 * areas[order[0]]:
+        raise SolverError(
+            "more than one bright region: not a single cube-corner image (pure noise?)"
+        )
+    x, y, w, h = cv2.boundingRect(big)
+    H, W = mask.shape
+    if x <= 0 or y <= 0 or x + w >= W or y + h >= H:
+        raise SolverError("the polygon is cut by the image border (clipped): enlarge the image "
+                          "or re-centre it")
+    hull = cv2.convexHull(big)[:, 0, :].astype(float) + 0.5  # pixel centres
+    hull_area = cv2.contourArea(hull.astype(np.float32))
+    if hull_area <= 0 or areas[order[0]] < 0.9 * hull_area:
+        raise SolverError("the bright region is not a convex polygon: not a cube-corner image")
+    approx = cv2.approxPolyDP(hull.astype(np.float32)[:, None, :], 1.5, True)[:, 0, :]
+    approx = approx.astype(float)
+    # In (u, v) with v down, OpenCV's hull order is clockwise on screen = ccw in the world?
+    # Make it counter-clockwise in world coordinates (x = u, y = -v).
+    xy = np.stack([approx[:, 0], -approx[:, 1]], -1)
+    area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    if area < 0:
+        approx = approx[::-1]
+    return _simplify(approx, 8.0)
