@@ -1,7 +1,7 @@
 """solver: measure the returned-light polygon of a cube corner and invert it to orientation.
 
-Stands alone on numpy, scipy and OpenCV (it never imports mitsuba, drjit or cornersim), so it runs on
-real camera images on any machine. Angles are radians in the Python API and degrees at the
+Stands alone on numpy, scipy and OpenCV (it never imports mitsuba, drjit or cornersim), so it
+runs on real camera images on any machine. Angles are radians in the Python API and degrees at the
 command line and in JSON; lengths are millimetres.
 """
 

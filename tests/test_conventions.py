@@ -26,14 +26,11 @@ thetas = st.floats(0.0, 89.0)
 gammas = st.floats(-60.0, 59.999)
 
 
-def test_worked_example_rotation():
+def test_worked_example_rotation(worked_example):
     # CONVENTIONS.md prints R to 6 decimals: agreement to half a unit in the last place.
-    expected = np.array(
-        [[0.941511, -0.010313, 0.336824], [-0.010313, 0.998182, 0.059391],
-         [-0.336824, -0.059391, 0.939693]]
-    )
-    R = rotation_matrix(10 * DEG, 20 * DEG, 0.0)
-    np.testing.assert_allclose(R, expected, atol=5e-7, rtol=0)
+    R = rotation_matrix(*worked_example.angles_rad)
+    np.testing.assert_allclose(R, worked_example.rotation, atol=worked_example.rotation_atol,
+                               rtol=0)
 
 
 def test_batched_rotation_is_rotation_matrix():

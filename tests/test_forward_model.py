@@ -106,19 +106,16 @@ def test_returned_rays_are_inverted_through_the_centroid(pose):
     assert np.all(result.exit_direction[other, 2] < 1 - 1e-6)
 
 
-def test_worked_example():
+def test_worked_example(worked_example):
     # CONVENTIONS.md: centroid to 6 decimals, normals to 4, distances to 6.
-    poly = returned_polygon(rotation_matrix(10 * DEG, 20 * DEG, 0.0), CubeCorner(12.1, 1.51))
+    we = worked_example
+    poly = returned_polygon(rotation_matrix(*we.angles_rad), CubeCorner(we.l_mm, we.n))
     assert poly.n_edges == 6
-    np.testing.assert_allclose(poly.centroid, [1.471615, 0.259485], atol=5e-7)
+    np.testing.assert_allclose(poly.centroid, we.centroid_mm, atol=we.mm_atol)
     angles = np.sort(np.rad2deg(poly.edge_normal_angles))
-    np.testing.assert_allclose(
-        angles, [28.8817, 89.3724, 151.7444, 208.8817, 269.3724, 331.7444], atol=5e-5
-    )
+    np.testing.assert_allclose(angles, we.normal_deg, atol=we.deg_atol)
     order = np.argsort(poly.edge_normal_angles)
-    np.testing.assert_allclose(
-        poly.edge_distances[order][:3], [10.597426, 8.051312, 6.165321], atol=5e-7
-    )
+    np.testing.assert_allclose(poly.edge_distances[order][:3], we.distances_mm, atol=we.mm_atol)
     # Central symmetry: opposite edges at the same distance.
     np.testing.assert_allclose(poly.edge_distances[order][3:], poly.edge_distances[order][:3],
                                atol=1e-12)

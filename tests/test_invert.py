@@ -70,13 +70,16 @@ def test_line_model_jacobian_matches_differences():
         np.testing.assert_allclose(lm.d_offset[k], (lp.offset - lq.offset) / (2 * h), atol=1e-6)
 
 
-def test_centroid_radius_inverse_and_worked_example():
+def test_centroid_radius_inverse_and_worked_example(worked_example):
     th = np.deg2rad(np.linspace(0, 80, 200))
     r = centroid_radius(th, 12.1, 1.51)
     assert np.all(np.diff(r) > 0)
     np.testing.assert_allclose(theta_from_centroid_radius(r, 12.1, 1.51), th, atol=1e-12)
-    # docs/conventions.md worked example: centroid (1.471615, 0.259485) at (10, 20, 0) deg
-    assert abs(centroid_radius(np.deg2rad(20.0), 12.1, 1.51) - np.hypot(1.471615, 0.259485)) < 2e-6
+    # CONVENTIONS.md worked example: |centroid| = C(theta); both centroid coordinates are
+    # rounded to 5e-7 mm, so their norm to sqrt(2) * 5e-7 < 1e-6 mm.
+    we = worked_example
+    C = centroid_radius(we.angles_rad[1], we.l_mm, we.n)
+    assert abs(C - np.hypot(*we.centroid_mm)) < np.sqrt(2.0) * we.mm_atol
 
 
 def test_round_trip_exact_lines_hexagons_and_parallelograms():

@@ -51,14 +51,16 @@ def _solve_ideal(angles_deg, cube=None):
     return m, res, R
 
 
-def test_worked_example_lines_from_the_ideal_image():
-    m, res, R = _solve_ideal((10.0, 20.0, 0.0))
+def test_worked_example_lines_from_the_ideal_image(worked_example):
+    m, res, R = _solve_ideal(worked_example.angles_deg)
     poly = returned_polygon(R)
     assert m.n_edges == 6
     np.testing.assert_allclose(m.line_angles, np.sort(poly.edge_normal_angles), atol=1e-10)
     order = np.argsort(poly.edge_normal_angles)
     np.testing.assert_allclose(m.line_distances, poly.edge_distances[order], atol=1e-9)
-    np.testing.assert_allclose(m.centroid, [1.471615, 0.259485], atol=1e-6)
+    # Measured centroid within the document's rounding plus the measurement's 1e-9 mm.
+    np.testing.assert_allclose(m.centroid, worked_example.centroid_mm,
+                               atol=worked_example.mm_atol + 1e-9)
     assert res.status[0] == OK
 
 

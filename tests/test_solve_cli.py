@@ -23,10 +23,10 @@ SMALL = CubeCorner(l=3.0)
 
 
 @pytest.fixture(scope="module")
-def images(tmp_path_factory):
+def images(tmp_path_factory, worked_example):
     d = tmp_path_factory.mktemp("img")
     rng = np.random.default_rng(np.random.SeedSequence(5))
-    cov, grid, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    cov, grid, R = ideal_image(worked_example.angles_deg, SMALL)
     png = d / "pose.png"
     cv2.imwrite(str(png), sensor_image(cov, rng))
     exr = d / "pose.exr"
@@ -74,10 +74,11 @@ def test_failed_image_exit_1(images, capsys):
     assert "no such file" in recs[2]["error"]
 
 
-def test_paper_method_recovers_the_worked_pose(images, capsys):
+def test_paper_method_recovers_the_worked_pose(images, capsys, worked_example):
     rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--method", "paper")))
     assert rc == 0 and recs[0]["method"] == "paper"
-    assert abs(recs[0]["phi_deg"] - 10.0) < 0.01 and abs(recs[0]["theta_deg"] - 20.0) < 0.01
+    phi, theta, _ = worked_example.angles_deg
+    assert abs(recs[0]["phi_deg"] - phi) < 0.01 and abs(recs[0]["theta_deg"] - theta) < 0.01
     assert recs[0]["sigma_arcsec"]["phi"] is None
 
 
@@ -107,9 +108,9 @@ def test_free_translation_option(images, capsys):
     assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * RAD_PER_ARCSEC
 
 
-def test_python_api_arrays(images):
+def test_python_api_arrays(images, worked_example):
     g = images["grid"]
-    cov, _, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    cov, _, R = ideal_image(worked_example.angles_deg, SMALL)
     rec = solve_array(cov, SolveOptions(g.pixel_mm, g.center_x, g.center_y, SMALL))
     assert rec["status"] == "ok"
     from solver.forward import returned_polygon_batch

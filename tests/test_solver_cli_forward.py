@@ -13,14 +13,16 @@ def run_solver(*args):
                           text=True, timeout=60)
 
 
-def test_forward_json_contract():
-    out = run_solver("forward", "--phi", "10", "--theta", "20", "--gamma", "0", "--json")
+def test_forward_json_contract(worked_example):
+    phi, theta, gamma = (repr(a) for a in worked_example.angles_deg)
+    out = run_solver("forward", "--phi", phi, "--theta", theta, "--gamma", gamma, "--json")
     assert out.returncode == 0, out.stderr
     obj = json.loads(out.stdout)
     assert set(obj) == {"vertices_mm", "centroid_mm", "edges", "area_mm2"}
     assert len(obj["vertices_mm"]) == 6 and len(obj["edges"]) == 6
     assert set(obj["edges"][0]) == {"normal_deg", "distance_mm"}
-    np.testing.assert_allclose(obj["centroid_mm"], [1.471615, 0.259485], atol=5e-7)
+    np.testing.assert_allclose(obj["centroid_mm"], worked_example.centroid_mm,
+                               atol=worked_example.mm_atol)
     v = np.array(obj["vertices_mm"])
     signed_area = 0.5 * np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
     assert signed_area == pytest.approx(obj["area_mm2"], rel=1e-12)  # > 0: counter-clockwise
