@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from solver.conventions import angles_from_rotation
+from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
 from solver.metrics import angle_errors, geodesic_error, normal_error
-from solver.solve import ARCSEC
 
 #: The scored errors, in report order.
 METRICS = ("geodesic", "normal", "theta", "phi", "gamma")
@@ -64,7 +63,7 @@ def rms_arcsec(rows: Iterable[Mapping[str, float]],
     for m in metrics:
         v = np.array([r[m] for r in rows], float)
         v = v[np.isfinite(v)]
-        out[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC) if v.size else None
+        out[m] = float(np.sqrt(np.mean(v**2)) * ARCSEC_PER_RAD) if v.size else None
     return out
 
 

@@ -19,9 +19,9 @@ from cornersim.atomic import write_text_atomic
 from cornersim.dataset import layout
 from cornersim.errors import CornersimError
 from cornersim.scoring import METRICS, error_stats, record_errors
-from solver.conventions import angles_from_rotation
+from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
 from solver.cube_corner import CubeCorner
-from solver.solve import ARCSEC, METHODS, SolveOptions, solve_files
+from solver.solve import METHODS, SolveOptions, solve_files
 
 REPORT = "report.md"
 ERRORS_CSV = "errors.csv"
@@ -89,7 +89,7 @@ def score(labels: list[dict[str, Any]], records: list[dict[str, Any]]) -> list[d
         row["residual_px"] = rec["residual_px"]
         if rec["status"] == "ok":
             for m, err in record_errors(R_true, rec).items():
-                v = err * ARCSEC
+                v = err * ARCSEC_PER_RAD
                 row[f"{m}_arcsec"] = None if np.isnan(v) else v
         rows.append(row)
     return rows

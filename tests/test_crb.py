@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from _solver_images import BRIGHT_E, GAIN_E_PER_DN, READ_E, ideal_image, sensor_image
 
+from solver.conventions import RAD_PER_ARCSEC
 from solver.crb import crb_image, fisher_bound, image_jacobian, optics_operator
 from solver.cube_corner import CubeCorner
 from solver.invert import invert_lines
@@ -14,7 +15,6 @@ from solver.metrics import angle_errors, geodesic_error
 from solver.seed_method import solve_paper
 from solver.solve import features_of
 
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 SMALL = CubeCorner(l=3.0)  # a small cube corner keeps the default tests fast
 
 
@@ -83,7 +83,7 @@ def _noisy_trial(angles_deg, cube, n_images, seed):
 def test_noisy_small_cube_near_the_bound():
     n_images = 48
     out = _noisy_trial((40.0, 15.0, 5.0), SMALL, n_images, 3)
-    assert out["geo"] < 1.0 * ARCSEC * 4  # the small cube's polygon is 4x smaller
+    assert out["geo"] < 1.0 * RAD_PER_ARCSEC * 4  # the small cube's polygon is 4x smaller
     assert out["geo"] < 1.5 * 1.6 * out["crb_geo"]  # loose statistical margin
     # 48 images x ~2 degrees of freedom: the solver must not beat the bound (a bound twice
     # too large fails here: the ratio would be ~0.55).
@@ -95,7 +95,7 @@ def test_noisy_small_cube_near_the_bound():
                                         (130.0, 35.0, -50.0), (320.0, 45.0, 10.0)])
 def test_noisy_default_cube_within_1p5_crb(angles_deg):
     out = _noisy_trial(angles_deg, CubeCorner(), 40, 99)
-    assert out["geo"] < 1.0 * ARCSEC
+    assert out["geo"] < 1.0 * RAD_PER_ARCSEC
     assert _lowest_ratio(40 * out["dof_geo"]) * out["crb_geo"] < out["geo"] < 1.5 * out["crb_geo"]
     for k in ("phi", "theta", "gamma"):
         assert _lowest_ratio(40) * out["crb_" + k] < out[k] < 1.5 * out["crb_" + k], (k, out)

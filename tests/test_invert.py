@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.conventions import rotation_matrix
+from solver.conventions import RAD_PER_ARCSEC, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon_batch
 from solver.invert import (
@@ -21,8 +21,6 @@ from solver.invert import (
     theta_from_centroid_radius,
 )
 from solver.metrics import geodesic_error
-
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 def _poses(seed: int, n: int, theta_max_deg: float = 50.0):
@@ -72,13 +70,16 @@ def test_line_model_jacobian_matches_differences():
         np.testing.assert_allclose(lm.d_offset[k], (lp.offset - lq.offset) / (2 * h), atol=1e-6)
 
 
-def test_centroid_radius_inverse_and_worked_example():
+def test_centroid_radius_inverse_and_worked_example(worked_example):
     th = np.deg2rad(np.linspace(0, 80, 200))
     r = centroid_radius(th, 12.1, 1.51)
     assert np.all(np.diff(r) > 0)
     np.testing.assert_allclose(theta_from_centroid_radius(r, 12.1, 1.51), th, atol=1e-12)
-    # docs/conventions.md worked example: centroid (1.471615, 0.259485) at (10, 20, 0) deg
-    assert abs(centroid_radius(np.deg2rad(20.0), 12.1, 1.51) - np.hypot(1.471615, 0.259485)) < 2e-6
+    # CONVENTIONS.md worked example: |centroid| = C(theta); both centroid coordinates are
+    # rounded to 5e-7 mm, so their norm to sqrt(2) * 5e-7 < 1e-6 mm.
+    we = worked_example
+    C = centroid_radius(we.angles_rad[1], we.l_mm, we.n)
+    assert abs(C - np.hypot(*we.centroid_mm)) < np.sqrt(2.0) * we.mm_atol
 
 
 def test_round_trip_exact_lines_hexagons_and_parallelograms():
@@ -90,7 +91,7 @@ def test_round_trip_exact_lines_hexagons_and_parallelograms():
     n_par = np.sum(b.active.sum(1) == 4)
     assert n_par > 100  # parallelograms are covered
     assert np.all(res.status[ok] == OK)
-    assert np.max(geodesic_error(R[ok], res.R[ok])) < 1e-6 * ARCSEC
+    assert np.max(geodesic_error(R[ok], res.R[ok])) < 1e-6 * RAD_PER_ARCSEC
     assert np.all(res.gamma[ok] >= -np.pi / 3) and np.all(res.gamma[ok] < np.pi / 3)
 
 
@@ -104,7 +105,7 @@ def test_noisy_lines_covariance_is_honest():
     # Predicted geodesic variance from the angle covariance, via theta: compare theta alone.
     z = (res.theta - theta) / res.sigma[:, 1]
     assert 0.9 < np.std(z) < 1.1
-    assert np.sqrt(np.mean(err**2)) < 2 * ARCSEC
+    assert np.sqrt(np.mean(err**2)) < 2 * RAD_PER_ARCSEC
 
 
 def test_theta_near_zero_is_flagged_and_still_right():
@@ -113,7 +114,7 @@ def test_theta_near_zero_is_flagged_and_still_right():
     feats = LineFeatures(feats.angle, feats.offset, feats.cov * 1e6, feats.valid)
     res = invert_lines(feats)
     assert np.all(res.status == THETA_ZERO)
-    assert np.max(geodesic_error(R, res.R)) < 0.01 * ARCSEC
+    assert np.max(geodesic_error(R, res.R)) < 0.01 * RAD_PER_ARCSEC
 
 
 def test_tilt_sign_ambiguity_with_free_translation():
@@ -133,12 +134,12 @@ def test_tilt_sign_ambiguity_with_free_translation():
     res = invert_lines(feats, t_xy=None)
     assert np.all(res.status == AMBIGUOUS_TILT)
     err = np.minimum(geodesic_error(R, res.R), geodesic_error(Rm, res.R))
-    assert np.max(err) < 1e-3 * ARCSEC
+    assert np.max(err) < 1e-3 * RAD_PER_ARCSEC
     # Where the true offset is small against the centroid shift C(theta), the smaller-|t|
     # rule picks the truth.
     clear = centroid_radius(theta, 12.1, 1.51) > 2.0 * np.linalg.norm(t, axis=1)
     assert clear.sum() > 30
-    assert np.max(geodesic_error(R[clear], res.R[clear])) < 1e-3 * ARCSEC
+    assert np.max(geodesic_error(R[clear], res.R[clear])) < 1e-3 * RAD_PER_ARCSEC
 
 
 def test_bad_input_and_misfit():
@@ -160,7 +161,7 @@ def test_known_translation(t):
     feats, _ = _features(R, np.broadcast_to(t, (200, 2)))
     res = invert_lines(feats, t_xy=t)
     assert np.all(res.status == OK)
-    assert np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+    assert np.max(geodesic_error(R, res.R)) < 1e-6 * RAD_PER_ARCSEC
 
 
 def _shuffled_correlated(seed, n, t=None):
@@ -182,22 +183,23 @@ def _shuffled_correlated(seed, n, t=None):
 
 @pytest.mark.parametrize("t", [(0.0, 0.0), (0.3, -0.2)])
 def test_fast_path_agrees_with_general_path(t):
-    from solver.invert import _invert_block, _invert_block_fast
+    from solver.invert.fast import invert_fast
+    from solver.invert.general import invert_general
 
     n = 3000
     feats, b, R = _shuffled_correlated(7, n, np.broadcast_to(t, (n, 2)))
     assert np.sum(b.active.sum(1) == 4) > 100
-    _, acc = _invert_block_fast(feats, CubeCorner(), t, 1e-8, True, 1.0)
+    _, acc = invert_fast(feats, CubeCorner(), t, 1e-8, True, 1.0)
     assert np.all(acc[b.valid])  # the fast path proves every ordinary row
     fast = invert_lines(feats, t_xy=t)
-    slow = _invert_block(feats, CubeCorner(), np.broadcast_to(t, (n, 2)), 40, 1e-8, True, 1.0)
+    slow = invert_general(feats, CubeCorner(), np.broadcast_to(t, (n, 2)), 40, 1e-8, True, 1.0)
     np.testing.assert_array_equal(fast.status, slow.status)
     np.testing.assert_array_equal(fast.edges_used, slow.edges_used)
     ok = slow.ok
     assert ok.sum() > 0.9 * n
     # The same least-squares minimum (both converged far below the noise), same covariance.
-    assert np.max(geodesic_error(fast.R[ok], slow.R[ok])) < 1e-3 * ARCSEC
-    assert np.sqrt(np.mean(geodesic_error(R[ok], fast.R[ok]) ** 2)) < 2 * ARCSEC
+    assert np.max(geodesic_error(fast.R[ok], slow.R[ok])) < 1e-3 * RAD_PER_ARCSEC
+    assert np.sqrt(np.mean(geodesic_error(R[ok], fast.R[ok]) ** 2)) < 2 * RAD_PER_ARCSEC
     np.testing.assert_allclose(fast.sigma[ok], slow.sigma[ok], rtol=1e-3)
     np.testing.assert_allclose(fast.chi2[ok], slow.chi2[ok], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(fast.residual_mm[ok], slow.residual_mm[ok], rtol=1e-4,
@@ -211,8 +213,10 @@ def test_fast_path_agrees_with_general_path(t):
 
 def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     import solver.invert as inv
+    import solver.invert.inversion as driver
+    from solver.invert.general import invert_general
 
-    monkeypatch.setattr(inv, "FAST_CHUNK", 64)  # several blocks, odd rows in each
+    monkeypatch.setattr(driver, "FAST_CHUNK", 64)  # several blocks, odd rows in each
     n = 300
     feats, b, R = _shuffled_correlated(8, n)
     ang, off, cov, valid = (a.copy() for a in (feats.angle, feats.offset, feats.cov,
@@ -227,11 +231,32 @@ def test_fast_path_hands_odd_rows_to_the_general_path(monkeypatch):
     off[far] *= 1.1  # lines of a larger cube: misfit
     feats2 = LineFeatures(ang, off, cov, valid)
     res = inv.invert_lines(feats2, scale_mm=0.02)
-    ref = inv._invert_block(feats2, CubeCorner(), np.zeros((n, 2)), 40, 1e-8, True, 0.02)
+    ref = invert_general(feats2, CubeCorner(), np.zeros((n, 2)), 40, 1e-8, True, 0.02)
     np.testing.assert_array_equal(res.status, ref.status)
     assert np.all(res.status[three] == BAD_INPUT)
     assert not np.any(res.ok[far])
     rest = np.setdiff1d(np.flatnonzero(b.valid), odd)
     assert np.all(res.status[rest] == OK)
-    assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * ARCSEC
+    assert np.max(geodesic_error(res.R[rest], ref.R[rest])) < 1e-3 * RAD_PER_ARCSEC
     assert np.all(np.isnan(res.phi[~res.ok])) and np.all(np.isfinite(res.phi[res.ok]))
+
+
+def test_line_parity_is_the_slab_side():
+    # cos(mu_j + psi) = parity_j cos(beta_j + psi) for every psi: the fast path relies on it.
+    from solver.invert.line_model import BETA, MU, PARITY
+
+    np.testing.assert_allclose(np.cos(MU), PARITY * np.cos(BETA), atol=1e-15)
+    np.testing.assert_allclose(np.sin(MU), PARITY * np.sin(BETA), atol=1e-15)
+
+
+def test_general_path_in_chunks_equals_one_block(monkeypatch):
+    # A free apex takes the general path; blocks of rows are solved independently.
+    import solver.invert.inversion as driver
+
+    feats, _ = _features(rotation_matrix(*_poses(12, 90)[:3]))
+    whole = invert_lines(feats, t_xy=None)
+    assert np.all(whole.status == AMBIGUOUS_TILT)
+    monkeypatch.setattr(driver, "CHUNK", 32)
+    parts = invert_lines(feats, t_xy=None)
+    np.testing.assert_array_equal(parts.status, whole.status)
+    np.testing.assert_array_equal(parts.R, whole.R)

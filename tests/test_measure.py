@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from _solver_images import ideal_image, random_angles, sensor_image
 
+from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.invert import OK, invert_lines
@@ -14,8 +15,6 @@ from solver.measure import edge_profile, measure_polygon
 from solver.metrics import geodesic_error
 from solver.raster import coverage
 from solver.solve import features_of
-
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 17.0, 45.0, 71.0])
@@ -52,14 +51,16 @@ def _solve_ideal(angles_deg, cube=None):
     return m, res, R
 
 
-def test_worked_example_lines_from_the_ideal_image():
-    m, res, R = _solve_ideal((10.0, 20.0, 0.0))
+def test_worked_example_lines_from_the_ideal_image(worked_example):
+    m, res, R = _solve_ideal(worked_example.angles_deg)
     poly = returned_polygon(R)
     assert m.n_edges == 6
     np.testing.assert_allclose(m.line_angles, np.sort(poly.edge_normal_angles), atol=1e-10)
     order = np.argsort(poly.edge_normal_angles)
     np.testing.assert_allclose(m.line_distances, poly.edge_distances[order], atol=1e-9)
-    np.testing.assert_allclose(m.centroid, [1.471615, 0.259485], atol=1e-6)
+    # Measured centroid within the document's rounding plus the measurement's 1e-9 mm.
+    np.testing.assert_allclose(m.centroid, worked_example.centroid_mm,
+                               atol=worked_example.mm_atol + 1e-9)
     assert res.status[0] == OK
 
 
@@ -70,7 +71,7 @@ def test_worked_example_lines_from_the_ideal_image():
 def test_ideal_images_within_0p05_arcsec(angles_deg):
     m, res, R = _solve_ideal(angles_deg)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
 
 
 def test_ideal_parallelogram():
@@ -79,7 +80,7 @@ def test_ideal_parallelogram():
         m, res, R = _solve_ideal(ang)
         if m.n_edges == 4:
             assert res.status[0] == OK
-            assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+            assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
             return
     pytest.fail("no parallelogram among the poses tried")
 
@@ -92,7 +93,7 @@ def test_ideal_images_random_poses():
         m, res, R = _solve_ideal(ang)
         assert res.status[0] == OK, ang
         worst = max(worst, geodesic_error(R, res.R[0]))
-    assert worst < 0.05 * ARCSEC
+    assert worst < 0.05 * RAD_PER_ARCSEC
 
 
 def test_noisy_images_quick():
@@ -102,9 +103,9 @@ def test_noisy_images_quick():
     res = invert_lines(features_of(ms), scale_mm=grid.pixel_mm)
     assert np.all(res.status == OK)
     err = geodesic_error(R, res.R)
-    assert np.sqrt(np.mean(err**2)) < 1.0 * ARCSEC
+    assert np.sqrt(np.mean(err**2)) < 1.0 * RAD_PER_ARCSEC
     # The propagated sigmas are of the size of the errors.
-    assert np.all(res.sigma < 1.0 * ARCSEC)
+    assert np.all(res.sigma < 1.0 * RAD_PER_ARCSEC)
 
 
 def test_dark_frame_and_scale_do_not_matter():
@@ -114,7 +115,7 @@ def test_dark_frame_and_scale_do_not_matter():
     m = measure_polygon(1234.5 * cov + dark, grid, dark_frame=dark)
     res = invert_lines(features_of([m]), CubeCorner(l=4.0), scale_mm=grid.pixel_mm)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC
 
 
 def _exact_blurred_image(angles_deg, cube, pixel_mm, sigma_px, ss=8):
@@ -151,4 +152,4 @@ def test_exact_blurred_small_polygons(angles_deg, sigma_px):
     m = measure_polygon(2700.0 * img + 100.0, grid, blur_sigma_px=sigma_px)
     res = invert_lines(features_of([m]), cube, scale_mm=grid.pixel_mm)
     assert res.status[0] == OK
-    assert geodesic_error(R, res.R[0]) < 0.05 * ARCSEC
+    assert geodesic_error(R, res.R[0]) < 0.05 * RAD_PER_ARCSEC

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from cornersim.study.seed_figures import ARCSEC, gamma_sensitivity, seed_figures, sensitivity
-from solver.conventions import rotation_matrix
+from cornersim.study.seed_figures import gamma_sensitivity, seed_figures, sensitivity
+from solver.conventions import RAD_PER_ARCSEC, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon_batch
 from solver.seed_method import seed_features
@@ -39,7 +39,7 @@ def test_sensitivity_matches_a_finite_difference_of_the_exact_model():
         f = seed_features(returned_polygon_batch(R, cube.l, cube.n))
         return f["x_p"], f["y_p"]
 
-    (x0, y0), (x1, y1) = edge_distances(theta), edge_distances(theta + ARCSEC)
+    (x0, y0), (x1, y1) = edge_distances(theta), edge_distances(theta + RAD_PER_ARCSEC)
     exact = np.hypot(x1 - x0, y1 - y0)
     np.testing.assert_allclose(sensitivity(cube, psi, theta), exact, rtol=1e-6)
     # The seed's scale: a few 1e-5 mm per arcsecond (its mean "about 5e-5").

@@ -12,6 +12,7 @@ import pytest
 from _solver_images import ideal_image, sensor_image
 
 from solver.cli import main
+from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
 from solver.metrics import geodesic_error
 from solver.solve import SolveOptions, solve_array, solve_features
@@ -19,14 +20,13 @@ from solver.solve import SolveOptions, solve_array, solve_features
 KEYS = {"image", "status", "error", "method", "phi_deg", "theta_deg", "gamma_deg", "rotation",
         "normal", "sigma_arcsec", "residual_px", "edges_used", "note"}
 SMALL = CubeCorner(l=3.0)
-ARCSEC = np.deg2rad(1.0 / 3600.0)
 
 
 @pytest.fixture(scope="module")
-def images(tmp_path_factory):
+def images(tmp_path_factory, worked_example):
     d = tmp_path_factory.mktemp("img")
     rng = np.random.default_rng(np.random.SeedSequence(5))
-    cov, grid, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    cov, grid, R = ideal_image(worked_example.angles_deg, SMALL)
     png = d / "pose.png"
     cv2.imwrite(str(png), sensor_image(cov, rng))
     exr = d / "pose.exr"
@@ -59,10 +59,10 @@ def test_ok_images_exit_0_and_contract(images, capsys):
         assert rec["status"] == "ok" and rec["error"] is None and rec["method"] == "lsq"
         assert set(rec["sigma_arcsec"]) == {"phi", "theta", "gamma"}
         R = np.array(rec["rotation"])
-        assert geodesic_error(images["R"], R) < 4 * ARCSEC
+        assert geodesic_error(images["R"], R) < 4 * RAD_PER_ARCSEC
         np.testing.assert_allclose(rec["normal"], R[:, 2])
         assert -60.0 <= rec["gamma_deg"] < 60.0 and rec["edges_used"] in (4, 6)
-    assert geodesic_error(images["R"], np.array(recs[1]["rotation"])) < 0.05 * ARCSEC
+    assert geodesic_error(images["R"], np.array(recs[1]["rotation"])) < 0.05 * RAD_PER_ARCSEC
 
 
 def test_failed_image_exit_1(images, capsys):
@@ -74,10 +74,11 @@ def test_failed_image_exit_1(images, capsys):
     assert "no such file" in recs[2]["error"]
 
 
-def test_paper_method_recovers_the_worked_pose(images, capsys):
+def test_paper_method_recovers_the_worked_pose(images, capsys, worked_example):
     rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--method", "paper")))
     assert rc == 0 and recs[0]["method"] == "paper"
-    assert abs(recs[0]["phi_deg"] - 10.0) < 0.01 and abs(recs[0]["theta_deg"] - 20.0) < 0.01
+    phi, theta, _ = worked_example.angles_deg
+    assert abs(recs[0]["phi_deg"] - phi) < 0.01 and abs(recs[0]["theta_deg"] - theta) < 0.01
     assert recs[0]["sigma_arcsec"]["phi"] is None
 
 
@@ -104,19 +105,19 @@ def test_usage_errors_exit_2(argv, capsys):
 def test_free_translation_option(images, capsys):
     rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--free-translation",)))
     assert rc == 0
-    assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * ARCSEC
+    assert geodesic_error(images["R"], np.array(recs[0]["rotation"])) < 0.05 * RAD_PER_ARCSEC
 
 
-def test_python_api_arrays(images):
+def test_python_api_arrays(images, worked_example):
     g = images["grid"]
-    cov, _, R = ideal_image((10.0, 20.0, 0.0), SMALL)
+    cov, _, R = ideal_image(worked_example.angles_deg, SMALL)
     rec = solve_array(cov, SolveOptions(g.pixel_mm, g.center_x, g.center_y, SMALL))
     assert rec["status"] == "ok"
     from solver.forward import returned_polygon_batch
 
     b = returned_polygon_batch(np.stack([R, R]), 3.0, 1.51)
     res = solve_features(b.line_angle, b.line_offset, cube=SMALL)
-    assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * ARCSEC
+    assert np.all(res.ok) and np.max(geodesic_error(R, res.R)) < 1e-6 * RAD_PER_ARCSEC
 
 
 def test_note_carries_non_fatal_statuses(images, capsys, tmp_path):

@@ -63,6 +63,7 @@ import numpy as np
 from cornersim.render.chain import INF, Faces, Optics, collect, trace
 from cornersim.render.refine import DEFAULT_REFINE, DenseLevel, flag_cells, refine_cells
 from cornersim.render.splat import accumulate
+from solver.cube_corner import DEFAULT_N
 
 #: Name under which the integrator is registered with Mitsuba.
 PLUGIN_NAME = "cornersim_specular"
@@ -121,7 +122,7 @@ def _define_class() -> type:
             if intersect not in ("planes", "mesh"):
                 raise ValueError(f"intersect must be 'planes' or 'mesh', not {intersect!r}")
             self.optics = Optics(
-                n=float(props.get("n", 1.51)),
+                n=float(props.get("n", DEFAULT_N)),
                 metal=bool(props.get("metal", False)),
                 metal_eta=float(props.get("metal_eta", 0.0)),
                 metal_k=float(props.get("metal_k", 0.0)),

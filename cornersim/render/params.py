@@ -17,6 +17,7 @@ from cornersim.render.glass import DEFAULT_WAVELENGTH_NM, get_glass
 from cornersim.render.integrator import DEFAULT_ACCEPTANCE_DEG, DEFAULT_ROUND_TRIPS
 from cornersim.render.refine import DEFAULT_REFINE, refine_factors
 from solver.conventions import rotation_matrix
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
 #: Integrators the renderer offers.
 INTEGRATORS = ("specular", "path")
@@ -40,7 +41,7 @@ class RenderParams:
     theta_deg: float = 0.0
     gamma_deg: float = 0.0
     t: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    l: float = 12.1  # noqa: E741
+    l: float = DEFAULT_L_MM  # noqa: E741
     n: float | None = None
     glass: str | None = None
     wavelength_nm: float = DEFAULT_WAVELENGTH_NM
@@ -127,7 +128,7 @@ class RenderParams:
         """Refractive index of the glass at the working wavelength."""
         if self.glass is not None:
             return get_glass(self.glass).index(self.wavelength_nm)
-        return 1.51 if self.n is None else float(self.n)
+        return DEFAULT_N if self.n is None else float(self.n)
 
     def rotation(self) -> NDArray[np.float64]:
         """Body-to-world rotation of the pose."""

@@ -585,7 +585,7 @@ def register(studies: argparse._SubParsersAction) -> None:
                    help=f"apex-to-entrance-face distance, mm (default {StudyConfig.l:g}: small "
                         "enough for 0.005 mm pixels on 2 cores)")
     s.add_argument("--index", type=float, default=StudyConfig.index, metavar="N",
-                   help="refractive index (default 1.51)")
+                   help=f"refractive index (default {DEFAULT_N:g})")
     s.add_argument("--field-mm", type=float, default=None, metavar="MM",
                    help="side of the square field, mm (default: the smallest that holds every "
                         "pose's polygon at the largest pitch)")
