@@ -1,0 +1,128 @@
+"""The optical system: a telecentric lens whose stop sets an object-side numerical aperture."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from solver.errors import SolverError
+
+#: Default object-side numerical aperture, ``sin(0.5 deg)``.
+DEFAULT_NA = math.sin(math.radians(0.5))
+
+#: Default wavelength, nm (He-Ne).
+DEFAULT_WAVELENGTH_NM = 632.8
+
+ILLUMINATIONS = ("incoherent", "coherent")
+
+#: Edge-slope Gaussian constants: sigma = C * lambda / NA (see :attr:`gaussian_sigma_mm`).
+_SIGMA_INCOHERENT = 3.0 * math.pi / (16.0 * math.sqrt(2.0 * math.pi))
+_SIGMA_COHERENT = 1.0 / (2.0 * math.sqrt(2.0 * math.pi))
+
+
+class OpticsError(SolverError):
+    """Bad optical parameters: the message is one line, fit to show a user."""
+
+
+@dataclass(frozen=True)
+class OpticalSystem:
+    """Diffraction-limited telecentric imaging with a circular stop.
+
+    Parameters
+    ----------
+    na : float
+        Object-side numerical aperture, in (0, 1).
+    wavelength_nm : float
+        Vacuum wavelength, nm (> 0; object space is air, n = 1).
+    illumination : str
+        ``'incoherent'`` (LED: intensities add, transfer = OTF) or ``'coherent'`` (laser:
+        fields add, transfer = amplitude transfer function, detected intensity ``|E|^2``).
+    defocus : bool
+        Honour depth maps (defocus across a tilted face); ``False`` images every point in focus.
+    paraxial : bool
+        Use the paraxial defocus phase ``k z rho^2 NA^2 / 2`` instead of the exact
+        ``k z (1 - sqrt(1 - rho^2 NA^2))``; they differ by ``k z rho^4 NA^4 / 8`` rad
+        (7e-6 rad per mm of defocus at the defaults).
+    slice_phase_rad : float
+        Largest pupil-edge phase error (rad) tolerated when the image stage gives a group of
+        points one common defocus (depth slicing); sets :attr:`depth_step_mm`. In (0, 1].
+    """
+
+    na: float = DEFAULT_NA
+    wavelength_nm: float = DEFAULT_WAVELENGTH_NM
+    illumination: str = "incoherent"
+    defocus: bool = True
+    paraxial: bool = False
+    slice_phase_rad: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.na, int | float) and 0.0 < self.na < 1.0):
+            raise OpticsError(f"numerical aperture must be in (0, 1), got {self.na!r}")
+        wl = self.wavelength_nm
+        if not (isinstance(wl, int | float) and math.isfinite(wl) and wl > 0.0):
+            raise OpticsError(f"wavelength must be a finite number of nm > 0, got {wl!r}")
+        if self.illumination not in ILLUMINATIONS:
+            raise OpticsError(f"illumination must be one of {', '.join(ILLUMINATIONS)}, "
+                              f"got {self.illumination!r}")
+        sp = self.slice_phase_rad
+        if not (isinstance(sp, int | float) and 0.0 < sp <= 1.0):
+            raise OpticsError(f"slice phase must be in (0, 1] rad, got {sp!r}")
+
+    @property
+    def coherent(self) -> bool:
+        """True for coherent (laser) illumination."""
+        return self.illumination == "coherent"
+
+    @property
+    def wavelength_mm(self) -> float:
+        """Wavelength, mm."""
+        return self.wavelength_nm * 1e-6
+
+    @property
+    def wavenumber(self) -> float:
+        """``k = 2 pi / lambda``, rad/mm."""
+        return 2.0 * math.pi / self.wavelength_mm
+
+    @property
+    def pupil_cutoff(self) -> float:
+        """Frequency of the pupil edge ``NA / lambda``, cycles/mm (the coherent cutoff)."""
+        return self.na / self.wavelength_mm
+
+    @property
+    def cutoff(self) -> float:
+        """Cutoff frequency of the transfer function, cycles/mm.
+
+        ``2 NA / lambda`` for incoherent light (OTF), ``NA / lambda`` for coherent (ATF).
+        The detected intensity has the band ``2 NA / lambda`` in both cases.
+        """
+        return (1.0 if self.coherent else 2.0) * self.pupil_cutoff
+
+    @property
+    def depth_of_focus_mm(self) -> float:
+        """Diffraction depth of focus ``lambda / (2 NA^2)``, mm (object space)."""
+        return self.wavelength_mm / (2.0 * self.na**2)
+
+    @property
+    def gaussian_sigma_mm(self) -> float:
+        """Gaussian-equivalent blur sigma, mm: the Gaussian ESF with the same slope at the edge.
+
+        Incoherent: the in-focus LSF peak is ``8 k NA / (3 pi^2)``, so
+        ``sigma = 3 pi lambda / (16 sqrt(2 pi) NA) = 0.2350 lambda / NA``. Coherent: the
+        intensity ESF slope at the edge is ``2 NA / lambda`` (on a 0-to-1 step), so
+        ``sigma = lambda / (2 sqrt(2 pi) NA) = 0.1995 lambda / NA``.
+        """
+        c = _SIGMA_COHERENT if self.coherent else _SIGMA_INCOHERENT
+        return c * self.wavelength_mm / self.na
+
+    @property
+    def edge_phase_per_mm(self) -> float:
+        """Defocus phase at the pupil edge per mm of defocus, rad/mm."""
+        if self.paraxial:
+            return 0.5 * self.wavenumber * self.na**2
+        return self.wavenumber * (1.0 - math.sqrt(1.0 - self.na**2))
+
+    @property
+    def depth_step_mm(self) -> float:
+        """Depth-slice thickness, mm: points within half of it of the slice centre get a
+        pupil-edge phase error of at most :attr:`slice_phase_rad`."""
+        return 2.0 * self.slice_phase_rad / self.edge_phase_per_mm
