@@ -107,3 +107,16 @@ def test_coherent_atf_is_the_phased_circ_and_paraxial_error_is_as_stated():
     diff = defocus_phase(rho, z, SYS) - defocus_phase(rho, z, par)
     expect = -SYS.wavenumber * z * rho**4 * SYS.na**4 / 8
     np.testing.assert_allclose(diff / expect, 1.0, rtol=0, atol=1e-4)
+
+
+def test_defocus_sign_is_forward_angular_spectrum_propagation():
+    # z > 0: the point lies farther from the lens, so its field travels +z to the focus
+    # plane: the angular spectrum gains exp(i k_z z), k_z = 2 pi sqrt(1/lambda^2 - f^2);
+    # the ATF is that propagator without the piston exp(i k z).
+    sysc = OpticalSystem(illumination="coherent")
+    f = np.linspace(0.0, 1.0, 50) * sysc.pupil_cutoff
+    z = 7.0
+    kz = 2 * np.pi * np.sqrt(1 / sysc.wavelength_mm**2 - f**2)
+    # k z ~ 7e4 rad: the round-off of the phase difference is ~1e-11 rad.
+    np.testing.assert_allclose(coherent_atf(f, sysc, z), np.exp(1j * (kz - sysc.wavenumber) * z),
+                               rtol=0, atol=1e-9)
