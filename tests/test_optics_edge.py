@@ -143,6 +143,12 @@ def test_pixel_integrated_esf_is_the_box_mean(esf_inc, fill):
     inside, outside = esf_inc.pixel(np.array([edge - a / 2 - 1e-9, edge - a / 2 + 1e-9]),
                                     pitch, fill)
     assert outside == pytest.approx(inside, abs=1e-7)
+    # Its x-derivative (for Gauss-Newton edge fits) against a central difference of the
+    # antiderivative form: step 1e-6 mm, truncation ~h^2 ESF''' ~ 1e-8, round-off ~1e-10.
+    h = 1e-6
+    num = (esf_inc.pixel(x + h, pitch, fill) - esf_inc.pixel(x - h, pitch, fill)) / (2 * h)
+    np.testing.assert_allclose(esf_inc.pixel_derivative(x, pitch, fill), num, rtol=0,
+                               atol=1e-6)
 
 
 def test_bad_table_and_pixel_arguments(esf_inc):

@@ -31,7 +31,8 @@ def test_system_defaults_and_derived_quantities():
 
 
 @pytest.mark.parametrize("kwargs", [
-    {"na": 0.0}, {"na": 1.0}, {"wavelength_nm": -1.0}, {"wavelength_nm": float("nan")},
+    {"na": 0.0}, {"na": 1.0}, {"na": True}, {"na": "0.01"},
+    {"wavelength_nm": -1.0}, {"wavelength_nm": float("nan")},
     {"illumination": "laser"}, {"slice_phase_rad": 0.0}, {"slice_phase_rad": 2.0},
 ])
 def test_bad_parameters_give_one_line_errors(kwargs):

@@ -126,6 +126,8 @@ class EdgeSpread:
 
     def __init__(self, system: OpticalSystem, z: float = 0.0, x_max: float | None = None,
                  step: float | None = None) -> None:
+        if not math.isfinite(z):
+            raise OpticsError(f"defocus must be a finite number of mm, got {z!r}")
         lam_na = system.wavelength_mm / system.na
         x_max = 100.0 * lam_na + 2.0 * abs(z) * system.na if x_max is None else float(x_max)
         step = lam_na / 64.0 if step is None else float(step)
@@ -197,6 +199,13 @@ class EdgeSpread:
             out[far] = self._tail(x[far])[1]
         return out
 
+    def _box(self, pitch: float, fill_factor: float) -> float:
+        if not (math.isfinite(pitch) and pitch > 0):
+            raise OpticsError(f"pixel pitch must be > 0 mm, got {pitch!r}")
+        if not (0.0 < fill_factor <= 1.0):
+            raise OpticsError(f"fill factor must be in (0, 1], got {fill_factor!r}")
+        return pitch * math.sqrt(fill_factor)
+
     def pixel(self, x: ArrayLike, pitch: float, fill_factor: float = 1.0) -> NDArray[np.float64]:
         """Mean ESF over a pixel's active width centred at ``x`` mm.
 
@@ -209,17 +218,20 @@ class EdgeSpread:
         fill_factor : float
             Active area fraction in (0, 1]; the active width is ``pitch * sqrt(fill_factor)``.
         """
-        if not (math.isfinite(pitch) and pitch > 0):
-            raise OpticsError(f"pixel pitch must be > 0 mm, got {pitch!r}")
-        if not (0.0 < fill_factor <= 1.0):
-            raise OpticsError(f"fill factor must be in (0, 1], got {fill_factor!r}")
-        a = pitch * math.sqrt(fill_factor)
+        a = self._box(pitch, fill_factor)
         x = np.asarray(x, dtype=np.float64)
-        out = (self._anti(x + 0.5 * a) - self._anti(x - 0.5 * a)) / a
+        out = np.asarray((self._anti(x + 0.5 * a) - self._anti(x - 0.5 * a)) / a)
         far = np.abs(x) + 0.5 * a > self.x_max
         if far.any():
             n = 16 + 8 * int(math.ceil(2.0 * a * self.system.pupil_cutoff))
-            t, w = roots_legendre(n)
+            t, w = np.polynomial.legendre.leggauss(n)
             pts = x[far][:, None] + 0.5 * a * t[None, :]
             out[far] = 0.5 * (self.value(pts) @ w)
         return out
+
+    def pixel_derivative(self, x: ArrayLike, pitch: float,
+                         fill_factor: float = 1.0) -> NDArray[np.float64]:
+        """``d pixel(x) / dx`` = ``(ESF(x + a/2) - ESF(x - a/2)) / a``, 1/mm (for edge fits)."""
+        a = self._box(pitch, fill_factor)
+        x = np.asarray(x, dtype=np.float64)
+        return (self.value(x + 0.5 * a) - self.value(x - 0.5 * a)) / a

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from solver.errors import SolverError
@@ -22,6 +23,11 @@ _SIGMA_COHERENT = 1.0 / (2.0 * math.sqrt(2.0 * math.pi))
 
 class OpticsError(SolverError):
     """Bad optical parameters: the message is one line, fit to show a user."""
+
+
+def _real(value: object) -> bool:
+    """A real number (numpy scalars included), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -56,16 +62,16 @@ class OpticalSystem:
     slice_phase_rad: float = 0.05
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.na, int | float) and 0.0 < self.na < 1.0):
+        if not (_real(self.na) and 0.0 < self.na < 1.0):
             raise OpticsError(f"numerical aperture must be in (0, 1), got {self.na!r}")
         wl = self.wavelength_nm
-        if not (isinstance(wl, int | float) and math.isfinite(wl) and wl > 0.0):
+        if not (_real(wl) and math.isfinite(wl) and wl > 0.0):
             raise OpticsError(f"wavelength must be a finite number of nm > 0, got {wl!r}")
         if self.illumination not in ILLUMINATIONS:
             raise OpticsError(f"illumination must be one of {', '.join(ILLUMINATIONS)}, "
                               f"got {self.illumination!r}")
         sp = self.slice_phase_rad
-        if not (isinstance(sp, int | float) and 0.0 < sp <= 1.0):
+        if not (_real(sp) and 0.0 < sp <= 1.0):
             raise OpticsError(f"slice phase must be in (0, 1] rad, got {sp!r}")
 
     @property
