@@ -106,9 +106,10 @@ class EdgeSpread:
 
     The ESF and its exact derivative are computed by :func:`esf_exact`-style quadrature on
     ``|x| <= x_max`` at spacing ``step`` and joined by a cubic Hermite spline (interpolation
-    error ``~ step^4 max|ESF''''| / 384``: below 1e-8 at the default ``lambda / (64 NA)``).
+    error ``~ step^4 max|ESF''''| / 384``: 4e-8 incoherent, 7e-8 coherent at the default
+    ``lambda / (64 NA)``).
     Beyond ``x_max`` the leading asymptote of the module docstring is used (its error there is
-    below 1e-6 at the default ``x_max``). The pixel-integrated ESF is the mean over a centred
+    below 1e-7 at the default ``x_max``). The pixel-integrated ESF is the mean over a centred
     box of width ``pitch * sqrt(fill_factor)`` (the fill factor is an area fraction and the
     active area a centred square), from the spline's exact antiderivative.
 
