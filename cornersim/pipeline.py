@@ -72,7 +72,7 @@ class SampleSpec:
     ----------
     render : cornersim.render.RenderParams
         Pose, cube, camera grid and renderer settings.
-    optics : None
+    optics : solver.optics.OpticalSystem or None
         The imaging optics; ``None`` is the ideal geometric image.
     exposures : tuple of Exposure
         Frames to sense from the one render (none: stop after the optics).
@@ -155,19 +155,74 @@ def render_stage(params: Any) -> tuple[NDArray[np.float32], dict[str, Any]]:
     return render(params)
 
 
-def optics_stage(irradiance: NDArray[np.float32], optics: Any = None) -> NDArray[np.float32]:
-    """The imaging optics. ``None``: the ideal geometric image, returned unchanged.
+def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
+    """The render parameters the optics stage needs, and the supersampling factor ``k``.
 
-    Raises
-    ------
-    CornersimError
-        For an optics description this stage does not know.
+    Ideal optics (``None``) render on the camera's grid (``k = 1``). Diffraction optics render
+    the returned light ``k x k`` finer (:func:`cornersim.optics.supersampling_factor`), with the
+    renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both.
     """
-    from cornersim.errors import CornersimError
+    if optics is None:
+        return params, 1
+    import dataclasses
 
+    from cornersim.optics import supersampling_factor
+
+    k = supersampling_factor(optics, params.pixel_mm)
+    fine = dataclasses.replace(
+        params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
+        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg)
+    return fine, k
+
+
+def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: Any = None,
+                 k: int = 1) -> NDArray[np.float32]:
+    """The imaging optics: the irradiance at the camera's pixels.
+
+    Parameters
+    ----------
+    irradiance : ndarray, shape (H k, W k)
+        The rendered returned light (mean irradiance per sub-pixel).
+    optics : solver.optics.OpticalSystem or None
+        ``None``: the ideal geometric image, returned unchanged. Else diffraction at the stop
+        (incoherent OTF, or for coherent light the amplitude transfer on the field
+        ``sqrt(irradiance)``: the primary return of a perfect corner is a plane wave), defocus
+        across the tilted entrance face (:func:`solver.optics.defocus_map`) when
+        ``optics.defocus``, and integration over each pixel's active area
+        (``optics.fill_factor``); docs/optics.md.
+    params : cornersim.render.RenderParams
+        The camera's render parameters (pose, cube, pixel grid); needed with optics.
+    k : int
+        Sub-pixels per pixel of ``irradiance`` (from :func:`optics_grid`).
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W)
+        Irradiance, 1.0 = the whole beam returned losslessly; round-off below 0 is set to 0.
+    """
     if optics is None:
         return irradiance
-    raise CornersimError(f"unknown optics {optics!r}: only the ideal geometric image (None)")
+    from cornersim.optics import form_image
+    from solver.cube_corner import CubeCorner
+    from solver.optics import defocus_map
+    from solver.pixel_grid import PixelGrid
+
+    grid = PixelGrid(int(params.width), int(params.height), params.pixel_mm,
+                     float(params.center[0]), float(params.center[1]))
+    depth = None
+    if optics.defocus:
+        depth = defocus_map(grid, k, params.rotation(), CubeCorner(params.l, params.index()),
+                            params.t, optics.focus_mm)
+    field = np.sqrt(irradiance.astype(np.float64)) if optics.coherent else irradiance
+    image = form_image(field, optics, params.pixel_mm, k, depth, optics.fill_factor)
+    return np.maximum(image, 0.0).astype(np.float32)
+
+
+def optics_label(optics: Any = None, k: int = 1) -> dict[str, Any]:
+    """The label's ``"optics"`` block."""
+    if optics is None:
+        return {"model": "ideal"}
+    return {"model": "diffraction", **optics.to_dict(), "supersampling": int(k)}
 
 
 def sense_stage(irradiance: NDArray[np.float32], exposure: Exposure
@@ -235,9 +290,18 @@ def run_sample(spec: SampleSpec) -> SampleResult:
     R = pose_stage(spec.render)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    irradiance, label = render_stage(spec.render)
+    render_params, k = optics_grid(spec.render, spec.optics)
+    irradiance, label = render_stage(render_params)
     t1 = time.perf_counter()
-    irradiance = optics_stage(irradiance, spec.optics)
+    irradiance = optics_stage(irradiance, spec.optics, spec.render, k)
+    if spec.optics is not None:
+        import dataclasses
+
+        from cornersim.render import make_label
+
+        camera = dataclasses.replace(spec.render, acceptance_deg=spec.optics.acceptance_deg)
+        label = make_label(camera, label["variant"])
+        label["optics"] = optics_label(spec.optics, k)
     t2 = time.perf_counter()
     timing["render"], timing["optics"] = t1 - t0, t2 - t1
     result = SampleResult(R=R, irradiance=irradiance, label=label, timing_s=timing)

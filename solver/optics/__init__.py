@@ -4,6 +4,7 @@ Pure numpy/scipy. Lengths are millimetres (object space), wavelengths nanometres
 public parameters, spatial frequencies cycles/mm. See docs/optics.md for the formulas.
 """
 
+from solver.optics.depth import apex_exit_world, defocus_map, face_defocus_mm
 from solver.optics.edge import EdgeSpread, esf_exact, lsf_exact
 from solver.optics.system import OpticalSystem, OpticsError
 from solver.optics.transfer import (
@@ -17,6 +18,9 @@ from solver.optics.transfer import (
 
 __all__ = [
     "EdgeSpread",
+    "apex_exit_world",
+    "defocus_map",
+    "face_defocus_mm",
     "OpticalSystem",
     "OpticsError",
     "coherent_atf",

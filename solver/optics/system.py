@@ -16,6 +16,9 @@ DEFAULT_WAVELENGTH_NM = 632.8
 
 ILLUMINATIONS = ("incoherent", "coherent")
 
+#: Largest focus offset from ``B`` accepted, mm.
+MAX_FOCUS_MM = 1000.0
+
 #: Edge-slope Gaussian constants: sigma = C * lambda / NA (see :attr:`gaussian_sigma_mm`).
 _SIGMA_INCOHERENT = 3.0 * math.pi / (16.0 * math.sqrt(2.0 * math.pi))
 _SIGMA_COHERENT = 1.0 / (2.0 * math.sqrt(2.0 * math.pi))
@@ -52,6 +55,12 @@ class OpticalSystem:
     slice_phase_rad : float
         Largest pupil-edge phase error (rad) tolerated when the image stage gives a group of
         points one common defocus (depth slicing); sets :attr:`depth_step_mm`. In (0, 1].
+    focus_mm : float
+        World ``z`` of the best-focus plane relative to the point ``B`` where the apex ray
+        crosses the entrance face, mm (0: focused through ``B``; > 0 nearer the lens).
+    fill_factor : float
+        Active area fraction of a camera pixel, (0, 1]: a centred square of side
+        ``p sqrt(fill_factor)``.
     """
 
     na: float = DEFAULT_NA
@@ -60,6 +69,8 @@ class OpticalSystem:
     defocus: bool = True
     paraxial: bool = False
     slice_phase_rad: float = 0.05
+    focus_mm: float = 0.0
+    fill_factor: float = 1.0
 
     def __post_init__(self) -> None:
         if not (_real(self.na) and 0.0 < self.na < 1.0):
@@ -73,6 +84,25 @@ class OpticalSystem:
         sp = self.slice_phase_rad
         if not (_real(sp) and 0.0 < sp <= 1.0):
             raise OpticsError(f"slice phase must be in (0, 1] rad, got {sp!r}")
+        if not (_real(self.focus_mm) and math.isfinite(self.focus_mm)
+                and abs(self.focus_mm) <= MAX_FOCUS_MM):
+            raise OpticsError(f"focus must be a finite offset within +-{MAX_FOCUS_MM:g} mm, "
+                              f"got {self.focus_mm!r}")
+        ff = self.fill_factor
+        if not (_real(ff) and 0.0 < ff <= 1.0):
+            raise OpticsError(f"fill factor must be in (0, 1], got {ff!r}")
+
+    @property
+    def acceptance_deg(self) -> float:
+        """The stop as the renderer's acceptance half-angle, ``asin(NA)`` in degrees."""
+        return math.degrees(math.asin(self.na))
+
+    def to_dict(self) -> dict:
+        """The system as plain JSON-ready values (for labels)."""
+        return {"na": float(self.na), "wavelength_nm": float(self.wavelength_nm),
+                "illumination": self.illumination, "defocus": bool(self.defocus),
+                "paraxial": bool(self.paraxial), "slice_phase_rad": float(self.slice_phase_rad),
+                "focus_mm": float(self.focus_mm), "fill_factor": float(self.fill_factor)}
 
     @property
     def coherent(self) -> bool:

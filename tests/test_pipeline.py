@@ -1,0 +1,179 @@
+"""The one pipeline (cornersim.pipeline): stage order, the optics stage, its label block.
+
+Real renders with Mitsuba at small sizes; the optics stage is judged against the ideal image of
+the same pose (energy, centroid) and the defocus map against the geometry of the tilted face.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cornersim.pipeline import STAGES, Exposure, SampleSpec, optics_grid, run_sample
+from cornersim.render import RenderParams
+from solver.conventions import rotation_matrix
+from solver.cube_corner import CubeCorner
+from solver.forward import returned_polygon
+from solver.optics import OpticalSystem, apex_exit_world, face_defocus_mm
+from solver.pixel_grid import PixelGrid
+
+L_MM = 2.0
+POSE = (10.0, 20.0, 0.0)
+
+
+def _params(width=96, pixel=0.05, pose=POSE) -> RenderParams:
+    R = rotation_matrix(*np.deg2rad(pose))
+    c = returned_polygon(R, CubeCorner(L_MM)).centroid
+    return RenderParams(phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2], l=L_MM,
+                        pixel_mm=pixel, width=width, height=width,
+                        center=(float(c[0]), float(c[1])))
+
+
+def test_stage_order_is_the_documented_one():
+    assert STAGES == ("pose", "scene", "render", "optics", "sense", "measure", "invert", "score")
+
+
+def test_ideal_optics_renders_on_the_camera_grid():
+    params = _params()
+    assert optics_grid(params, None) == (params, 1)
+
+
+def test_diffraction_renders_finer_with_the_stop_as_acceptance():
+    params = _params()
+    system = OpticalSystem(na=0.0087)
+    fine, k = optics_grid(params, system)
+    # k = ceil(2 * 4 NA p / lambda) = ceil(5.50) at 0.05 mm (cornersim.optics docs).
+    assert k == 6
+    assert (fine.width, fine.height) == (96 * k, 96 * k)
+    assert fine.pixel_mm == pytest.approx(0.05 / k, rel=1e-15)
+    assert fine.acceptance_deg == pytest.approx(math.degrees(math.asin(0.0087)), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def ideal_and_diffraction():
+    params = _params()
+    ideal = run_sample(SampleSpec(render=params))
+    system = OpticalSystem(defocus=False)
+    diff = run_sample(SampleSpec(render=params, optics=system))
+    return params, ideal, diff, system
+
+
+def test_diffraction_conserves_the_returned_power(ideal_and_diffraction):
+    _, ideal, diff, _ = ideal_and_diffraction
+    # The frame holds the polygon with a margin of >= 0.3 mm; the incoherent PSF's power beyond
+    # r is ~ 2 lambda / (pi^2 NA r) (docs/optics.md), so at most ~2 % of the power near the
+    # border spills out of the frame; over the whole polygon the loss is well below 1 %.
+    ratio = diff.irradiance.sum() / ideal.irradiance.sum()
+    assert 0.99 < ratio <= 1.0 + 1e-6
+
+
+def test_diffraction_keeps_the_centroid(ideal_and_diffraction):
+    _, ideal, diff, _ = ideal_and_diffraction
+
+    def centroid(img):
+        v, u = np.indices(img.shape)
+        return np.array([(u * img).sum(), (v * img).sum()]) / img.sum()
+
+    # A real, even PSF moves no centroid; what spills out of the frame can, by at most the
+    # spilled fraction times the frame's half-width (< 1e-2 * 48 px); measured ~1e-3 px.
+    assert np.max(np.abs(centroid(ideal.irradiance) - centroid(diff.irradiance))) < 0.02
+
+
+def test_diffraction_blurs_the_edges(ideal_and_diffraction):
+    _, ideal, diff, _ = ideal_and_diffraction
+    # The ideal image has only box-pixel edges (values strictly between 0 and the level in one
+    # pixel per edge row); the Airy blur (sigma ~ 17 um = 0.34 px) spreads every edge over a
+    # few pixels, so more pixels are partly lit.
+    def partial(img):
+        level = np.median(img[img > 0.5 * img.max()])
+        return int(np.count_nonzero((img > 0.02 * level) & (img < 0.98 * level)))
+
+    assert partial(diff.irradiance) > 1.5 * partial(ideal.irradiance)
+
+
+def test_label_describes_the_camera_and_the_optics(ideal_and_diffraction):
+    params, ideal, diff, system = ideal_and_diffraction
+    assert diff.label["pixel_mm"] == params.pixel_mm
+    assert (diff.label["width"], diff.label["height"]) == (96, 96)
+    assert diff.label["ideal_polygon"] == ideal.label["ideal_polygon"]
+    assert diff.label["acceptance_deg"] == pytest.approx(system.acceptance_deg, rel=1e-12)
+    assert diff.label["optics"] == {"model": "diffraction", **system.to_dict(),
+                                    "supersampling": 6}
+
+
+def test_frames_are_sensed_solved_and_scored():
+    params = _params()
+    res = run_sample(SampleSpec(
+        render=params, exposures=(Exposure("ideal", 0, quantization_step=0.0),
+                                  Exposure("default", 3)),
+        solve=__import__("solver.solve", fromlist=["SolveOptions"]).SolveOptions(
+            params.pixel_mm, params.center[0], params.center[1], CubeCorner(L_MM))))
+    assert [f.record["status"] for f in res.frames] == ["ok", "ok"]
+    assert set(res.frames[0].errors) == {"geodesic", "normal", "theta", "phi", "gamma"}
+    assert set(res.timing_s) == {"render", "optics", "sense", "solve"}
+
+
+# -- the defocus map ----------------------------------------------------------------------------
+
+def test_defocus_is_zero_at_b_and_the_focus_offset_shifts_it():
+    R = rotation_matrix(*np.deg2rad([30.0, 25.0, 10.0]))
+    cube = CubeCorner(12.1, 1.51)
+    B = apex_exit_world(R, cube)
+    assert face_defocus_mm(B[0], B[1], R, cube) == pytest.approx(0.0, abs=1e-12)
+    # Focus 1.5 mm nearer the lens than B: B lies 1.5 mm behind the focus plane.
+    assert face_defocus_mm(B[0], B[1], R, cube, focus_mm=1.5) == pytest.approx(1.5, abs=1e-12)
+
+
+def test_defocus_grows_away_from_the_lens_along_the_tilt():
+    # The face's normal N = R e_z leans towards azimuth phi; moving by s along (cos phi, sin phi)
+    # from B goes down the face (away from the lens, +z in the world) by s tan(theta): the
+    # defocus (> 0 farther from the lens) grows by s tan(theta); across it, nothing changes.
+    phi, theta = np.deg2rad(30.0), np.deg2rad(25.0)
+    R = rotation_matrix(phi, theta, 0.2)
+    cube = CubeCorner(12.1, 1.51)
+    B = apex_exit_world(R, cube)
+    s = 3.0
+    along = B[:2] + s * np.array([np.cos(phi), np.sin(phi)])
+    across = B[:2] + s * np.array([-np.sin(phi), np.cos(phi)])
+    assert face_defocus_mm(*along, R, cube) == pytest.approx(s * np.tan(theta), rel=1e-12)
+    assert face_defocus_mm(*across, R, cube) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_defocus_is_the_distance_to_the_actual_face_plane():
+    # Independent geometry: the face point above (x, y) from the body-frame plane z_b = l.
+    R = rotation_matrix(*np.deg2rad([200.0, 35.0, -20.0]))
+    t = np.array([0.3, -0.2, 5.0])
+    cube = CubeCorner(7.0, 1.6)
+    B = apex_exit_world(R, cube, t)
+    rng = np.random.default_rng(np.random.SeedSequence(7))
+    for x, y in rng.uniform(-4, 4, (5, 2)):
+        # Solve R^T (w - t) . e_z = l for w = (x, y, z).
+        n = R[:, 2]
+        z = t[2] + (cube.l - n[0] * (x - t[0]) - n[1] * (y - t[1])) / n[2]
+        assert np.dot(R.T @ (np.array([x, y, z]) - t), [0, 0, 1]) == pytest.approx(cube.l)
+        assert face_defocus_mm(x, y, R, cube, t, focus_mm=0.7) == pytest.approx(
+            B[2] + 0.7 - z, abs=1e-12)
+
+
+def test_defocus_map_follows_the_pixel_grid():
+    from solver.optics import defocus_map
+
+    R = rotation_matrix(*np.deg2rad([0.0, 20.0, 0.0]))  # tilt towards +x
+    cube = CubeCorner(4.0)
+    grid = PixelGrid(8, 6, 0.1, 0.5, -0.2)
+    z = defocus_map(grid, 2, R, cube)
+    assert z.shape == (12, 16)
+    # Columns grow with +x: the defocus rises along a row by d tan(theta) per sub-pixel.
+    assert np.allclose(np.diff(z, axis=1), 0.05 * np.tan(np.deg2rad(20.0)), atol=1e-12)
+    assert np.allclose(np.diff(z, axis=0), 0.0, atol=1e-12)
+
+
+def test_optics_system_rejects_bad_focus_and_fill():
+    from solver.optics import OpticsError
+
+    with pytest.raises(OpticsError, match="focus"):
+        OpticalSystem(focus_mm=float("nan"))
+    with pytest.raises(OpticsError, match="fill factor"):
+        OpticalSystem(fill_factor=0.0)
+    assert dataclasses.asdict(OpticalSystem())["fill_factor"] == 1.0
