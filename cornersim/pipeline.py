@@ -301,7 +301,7 @@ def run_sample(spec: SampleSpec) -> SampleResult:
 
         camera = dataclasses.replace(spec.render, acceptance_deg=spec.optics.acceptance_deg)
         label = make_label(camera, label["variant"])
-        label["optics"] = optics_label(spec.optics, k)
+    label["optics"] = optics_label(spec.optics, k)
     t2 = time.perf_counter()
     timing["render"], timing["optics"] = t1 - t0, t2 - t1
     result = SampleResult(R=R, irradiance=irradiance, label=label, timing_s=timing)

@@ -6,10 +6,13 @@ import argparse
 import datetime
 import os
 
+from cornersim.cli.optics_args import acceptance_deg, add_optics_arguments, optical_system, pixel_mm
 from cornersim.errors import CornersimError
-from cornersim.render import DEFAULT_REFINE
+from cornersim.render import DEFAULT_ACCEPTANCE_DEG, DEFAULT_REFINE
 from solver.cube_corner import DEFAULT_L_MM
 
+#: Default object-space pixel pitch, mm.
+DEFAULT_PIXEL_MM = 0.02
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
 
@@ -21,7 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--phi", type=float, required=True, metavar="DEG", help="tilt azimuth [0, 360)")
     p.add_argument("--theta", type=float, required=True, metavar="DEG", help="tilt [0, 90)")
     p.add_argument("--gamma", type=float, required=True, metavar="DEG", help="roll [-60, 60)")
-    p.add_argument("--pixel-size", type=float, default=0.02, metavar="MM")
+    p.add_argument("--pixel-size", type=float, default=None, metavar="MM",
+                   help="object-space pixel pitch (default 0.02)")
     p.add_argument("--width", type=int, default=1024, metavar="PX")
     p.add_argument("--height", type=int, default=1024, metavar="PX")
     p.add_argument("--center-x", type=float, default=0.0, metavar="MM")
@@ -38,8 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--coating", default="tir", choices=("tir", "silver", "aluminium"),
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
-    p.add_argument("--acceptance", type=float, default=0.5, metavar="DEG",
-                   help="acceptance half-angle of the telecentric stop")
+    add_optics_arguments(p)
     p.add_argument("--integrator", default="specular", choices=("specular", "path"))
     p.add_argument("--spp", type=int, default=None, metavar="N",
                    help="samples per pixel (specular: a square, default 1; path: default 64)")
@@ -77,11 +80,15 @@ def run(args: argparse.Namespace) -> int:
     from cornersim.render import RenderParams
 
     out = _check_output(args.out)
+    args.pixel_size_given = args.pixel_size is not None
+    if args.pixel_size is None:
+        args.pixel_size = DEFAULT_PIXEL_MM
     params = RenderParams(
         phi_deg=args.phi, theta_deg=args.theta, gamma_deg=args.gamma,
         t=(args.tx, args.ty, 0.0), l=args.l, n=args.n, glass=args.glass,
         wavelength_nm=args.wavelength, coating=args.coating, ar_coating=args.ar_coating,
-        acceptance_deg=args.acceptance, pixel_mm=args.pixel_size, width=args.width,
+        acceptance_deg=acceptance_deg(args, DEFAULT_ACCEPTANCE_DEG), pixel_mm=pixel_mm(args),
+        width=args.width,
         height=args.height, center=(args.center_x, args.center_y),
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
         beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine)
@@ -91,11 +98,12 @@ def run(args: argparse.Namespace) -> int:
         from cornersim.sensor import resolve_sensor
 
         exposures = (Exposure(sensor=resolve_sensor(args.sensor), seed=args.seed),)
-    result = run_sample(SampleSpec(render=params, exposures=exposures))
+    optics = optical_system(args, params.wavelength_nm, DEFAULT_ACCEPTANCE_DEG)
+    result = run_sample(SampleSpec(render=params, optics=optics, exposures=exposures))
     wall = result.timing_s["render"] + result.timing_s["optics"]
     _write_outputs(out, result)
     print(f"rendered {out} ({params.width}x{params.height}, {params.integrator}, "
-          f"{result.label['variant']}) in {wall:.3f} s")
+          f"{result.label['variant']}, optics {args.optics}) in {wall:.3f} s")
     _log(out, params, result.label, wall)
     return 0
 
