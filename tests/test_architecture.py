@@ -147,3 +147,64 @@ def test_sensor_modules_depend_one_way():
             deps |= {n.split(".")[2] for n in names if n.startswith("cornersim.sensor.")}
         found[name] = deps
     assert found == SENSOR_LAYERS
+
+
+CORNERSIM = SOLVER.parent / "cornersim"
+
+#: What each part of cornersim may import from cornersim (docs/architecture.md). The generic
+#: helpers import nothing above them; the stages (render, optics, sensor, scoring) import no
+#: other stage; only the pipeline composes them; the adapters (dataset, validate, study, cli)
+#: sit on top. Every part may import `solver`.
+CORNERSIM_LAYERS = {
+    "errors": set(),
+    "atomic": {"errors"},
+    "io": {"atomic", "errors"},
+    "schema": {"errors"},
+    "render": {"__version__", "errors", "io", "schema"},
+    "optics": {"errors"},
+    "sensor": {"errors", "io", "schema"},
+    "scoring": {"errors"},
+    "pipeline": {"errors", "optics", "render", "scoring", "sensor"},
+    "dataset": {"__version__", "atomic", "errors", "io", "optics", "pipeline", "render",
+                "schema", "sensor"},
+    "validate": {"atomic", "dataset", "errors", "io", "pipeline", "scoring", "sensor", "study"},
+    "study": {"atomic", "dataset", "errors", "io", "optics", "pipeline", "render", "schema",
+              "scoring", "sensor"},
+    "cli": None,  # the command line may import anything
+    "__main__": {"cli"},
+    "__init__": set(),
+}
+
+
+def _cornersim_imports() -> dict[str, set[str]]:
+    found: dict[str, set[str]] = {}
+    for path in CORNERSIM.rglob("*.py"):
+        rel = path.relative_to(CORNERSIM).parts
+        unit = rel[0].removesuffix(".py")
+        deps = found.setdefault(unit, set())
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+                if node.module == "cornersim":
+                    names = [f"cornersim.{a.name}" for a in node.names]
+            else:
+                continue
+            deps |= {n.split(".")[1] for n in names
+                     if n.startswith("cornersim.") and n.split(".")[1] != unit}
+    return found
+
+
+def test_cornersim_parts_import_only_their_layers():
+    found = _cornersim_imports()
+    assert set(found) <= set(CORNERSIM_LAYERS), "a new part: add it to docs/architecture.md"
+    bad = {unit: sorted(deps - CORNERSIM_LAYERS[unit]) for unit, deps in found.items()
+           if CORNERSIM_LAYERS[unit] is not None and deps - CORNERSIM_LAYERS[unit]}
+    assert bad == {}
+
+
+def test_the_stages_do_not_import_each_other():
+    stages = {"render", "optics", "sensor", "scoring"}
+    found = _cornersim_imports()
+    assert {unit: found[unit] & stages for unit in stages} == {unit: set() for unit in stages}
