@@ -3,7 +3,9 @@
 Data go to a temporary file in the destination's directory (same file system), are flushed
 and fsync'ed, then renamed over the final name with :func:`os.replace`. A crash or ``kill -9``
 can leave only a temporary file, whose name starts with :data:`TEMP_PREFIX`, never a partial
-final file. The file formats on top of it (EXR, images, the JSON policy) are in
+final file. The final file gets the mode an ordinary ``open(path, "w")`` would give it:
+``0o666`` less the process's umask (:func:`tempfile.mkstemp` alone makes it ``0o600``). The file
+formats on top of it (EXR, images, the JSON policy) are in
 :mod:`cornersim.io`.
 """
 
@@ -20,6 +22,27 @@ from cornersim.errors import CornersimError
 #: Prefix of temporary files; anything so named in an output folder is debris of a crash.
 TEMP_PREFIX = ".tmp-"
 
+#: Mode of a new file before the umask (what :func:`open` asks for).
+FILE_MODE = 0o666
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where the system allows.
+
+    Linux reports it in ``/proc/self/status``; elsewhere it is read by setting and restoring it
+    (:func:`os.umask` has no read-only form).
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o077)
+    os.umask(mask)
+    return mask
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -35,8 +58,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=path.suffix, dir=directory)
     except OSError as exc:
         raise CornersimError(f"cannot write {path}: {exc.strerror}") from None
-    os.close(fd)
     tmp_path = Path(tmp)
+    try:
+        os.fchmod(fd, FILE_MODE & ~current_umask())
+    finally:
+        os.close(fd)
     try:
         yield tmp_path
         with open(tmp_path, "rb+") as handle:

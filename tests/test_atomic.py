@@ -31,3 +31,19 @@ def test_remove_temporaries(tmp_path):
     (tmp_path / "keep.png").write_bytes(b"x")
     assert remove_temporaries(tmp_path) == 1
     assert [p.name for p in tmp_path.iterdir()] == ["keep.png"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_files_honour_the_umask(tmp_path, umask):
+    """A written file has mode 0o666 less the umask, like ``open(path, "w")`` gives."""
+    import os
+    import stat
+
+    old = os.umask(umask)
+    try:
+        write_json(tmp_path / "a.json", {})
+        (tmp_path / "plain.txt").write_text("x")
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE((tmp_path / "a.json").stat().st_mode)
+    assert mode == 0o666 & ~umask == stat.S_IMODE((tmp_path / "plain.txt").stat().st_mode)
