@@ -6,7 +6,8 @@
   naming the channels), its :class:`~solver.errors.SolverError` raised again as a
   :class:`~cornersim.errors.CornersimError` with the same one-line message.
 * Images (digital numbers): :func:`write_image` writes PNG (uint8/uint16) or TIFF
-  (uint8/uint16/float32) with OpenCV. Images are read with :func:`solver.image_io.read_image`.
+  (uint8/uint16/float32) with OpenCV; a PNG of fewer significant bits than its depth (a 12-bit
+  sensor in 16-bit PNG) gets an ``sBIT`` chunk (:mod:`cornersim.png`). Images are read with :func:`solver.image_io.read_image`.
 * JSON: one policy, :func:`json_text` / :func:`write_json`: keys sorted (equal objects give
   equal bytes), two-space indent, a final newline, and NaN or infinity refused with a
   one-line CornersimError (strict JSON; nothing is written).
@@ -106,8 +107,18 @@ def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:
         raise CornersimError(f"output folder {Path(path).parent} does not exist")
 
 
-def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
+def write_image(path: str | os.PathLike, image: np.ndarray,
+                significant_bits: int | None = None) -> None:
     """Write a DN image: PNG (uint8/uint16) or TIFF (uint8/uint16/float32), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    image : ndarray
+    significant_bits : int, optional
+        Bits per pixel that carry data (a sensor's ADC bits). A PNG whose bit depth is larger
+        gets an ``sBIT`` chunk saying so (:func:`cornersim.png.add_sbit`); the pixel values are
+        written unchanged. Ignored for TIFF and when equal to the PNG's depth.
 
     Raises
     ------
@@ -120,8 +131,19 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
     check_image_path(path, image.dtype)
     arr = np.ascontiguousarray(image)
 
+    depth = 8 * arr.dtype.itemsize
+    sbit = path.suffix.lower() == ".png" and significant_bits is not None \
+        and significant_bits < depth
+
     def write(tmp: Path) -> None:
-        if not cv2.imwrite(str(tmp), arr):
+        if sbit:
+            from cornersim.png import add_sbit
+
+            ok, encoded = cv2.imencode(".png", arr)
+            if not ok:
+                raise CornersimError(f"cannot write {path}: the .png encoder failed")
+            tmp.write_bytes(add_sbit(encoded.tobytes(), int(significant_bits)))
+        elif not cv2.imwrite(str(tmp), arr):
             raise CornersimError(f"cannot write {path}: the {path.suffix} encoder failed")
 
     try:

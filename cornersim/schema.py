@@ -29,6 +29,9 @@ from cornersim.errors import CornersimError
 #: Key of a dataclass field's metadata that holds its :class:`Field`.
 METADATA_KEY = "cornersim.schema"
 
+#: The forms of a distribution (a ``kind=dict`` Field): ``{form = value}``.
+DISTRIBUTIONS = ("fixed", "uniform", "normal", "choice")
+
 #: ``name`` argument of :func:`validate`: a format string with ``{key}``, or a callable.
 Namer = str | Callable[[str], str]
 
@@ -42,7 +45,10 @@ class Field:
     kind : type
         ``bool``, ``str``, ``int`` (an integral number, not a bool), ``float`` (any real number,
         not a bool; an int is accepted and made float by :func:`validate` on a mapping),
-        ``list`` or ``tuple`` (either sequence is accepted).
+        ``list`` or ``tuple`` (either sequence is accepted), or ``dict``: a *distribution*, a
+        table of one key, ``{fixed = x}``, ``{uniform = [a, b]}`` (a <= b), ``{normal = [mu,
+        sigma]}`` (sigma >= 0) or ``{choice = [x, ...]}``, whose values ``item`` checks (see
+        :data:`DISTRIBUTIONS`; a string ``item`` allows only ``fixed`` and ``choice``).
     default : Any
         Value filled in for a missing key (copied for lists).
     doc : str
@@ -97,6 +103,11 @@ class Field:
             text = "true or false"
         elif self.kind is str:
             text = "a non-empty string" if self.nonempty else "a string"
+        elif self.kind is dict:
+            forms = ("{fixed = x} or {choice = [x, ...]}" if self.item.kind is str else
+                     "{fixed = x}, {uniform = [a, b]}, {normal = [mu, sigma]} or "
+                     "{choice = [x, ...]}")
+            text = f"a distribution {forms}, x {self.item.describe()}"
         elif self.kind in (list, tuple):
             text = "a non-empty list" if self.nonempty else "a list"
             if self.unique:
@@ -136,7 +147,9 @@ class Field:
 
     def type_name(self) -> str:
         """Type for the docs table: ``bool``, ``str``, ``int``, ``float``, ``list of float``."""
-        if self.kind in (list, tuple):
+        if self.kind is dict:
+            name = f"distribution of {self.item.type_name()}"
+        elif self.kind in (list, tuple):
             name = "list" if self.item is None else f"list of {self.item.type_name()}"
         elif self.kind is float and (self.integer or self.power_of_two):
             name = "int"
@@ -252,6 +265,8 @@ def _offender(f: Field, value: Any) -> Any:
         return value
     if f.choices is not None and value not in f.choices:
         return value
+    if f.kind is dict:
+        return _distribution_offender(f, value)
     if f.kind in (list, tuple):
         return _sequence_offender(f, value)
     if f.kind is str:
@@ -272,6 +287,31 @@ def _sequence_offender(f: Field, value: Any) -> Any:
             return v
         seen.append(v)
     return _OK
+
+
+def _distribution_offender(f: Field, value: Mapping) -> Any:
+    """``_OK`` for a one-key table ``{form = arg}`` whose values ``f.item`` allows."""
+    if len(value) != 1 or next(iter(value)) not in DISTRIBUTIONS:
+        return value
+    ((form, arg),) = value.items()
+    item = f.item
+
+    def ok(v: Any) -> bool:
+        return _offender(item, v) is _OK
+
+    if form == "fixed":
+        good = ok(arg)
+    elif not isinstance(arg, list | tuple) or not arg:
+        good = False
+    elif form == "choice":
+        good = all(ok(v) for v in arg)
+    elif item.kind is str or len(arg) != 2:
+        good = False
+    elif form == "uniform":
+        good = ok(arg[0]) and ok(arg[1]) and arg[0] <= arg[1]
+    else:  # normal: [mu, sigma]
+        good = ok(arg[0]) and _offender(Field(kind=float, lo=0.0), arg[1]) is _OK
+    return _OK if good else value
 
 
 def _number_ok(f: Field, x: Any) -> bool:
@@ -304,6 +344,8 @@ def _is_kind(kind: type, value: Any) -> bool:
         return isinstance(value, numbers.Real)
     if kind in (list, tuple):
         return isinstance(value, list | tuple)
+    if kind is dict:
+        return isinstance(value, Mapping)
     return isinstance(value, kind)
 
 
@@ -326,12 +368,14 @@ def _toml(v: Any) -> str:
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
     text = _show(v)
     return text + ".0" if isinstance(v, float) and text.lstrip("-").isdigit() else text
 
 
 def _allowed(f: Field) -> str:
-    if f.kind in (list, tuple):
+    if f.kind in (list, tuple, dict):
         return _allowed(f.item) if f.item is not None else ""
     if f.choices is not None:
         return ", ".join(_show(c) for c in f.choices)

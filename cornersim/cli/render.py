@@ -109,7 +109,7 @@ def _write_outputs(out: str, result) -> None:
     try:
         for frame in result.frames:
             label["sensor"] = frame.sensor
-            write_image(base + ".png", frame.dn)
+            write_image(base + ".png", frame.dn, frame.sensor["parameters"].get("bits"))
             written.append(base + ".png")
         write_exr(out, result.irradiance, {"cornersim": "irradiance"})
         written.append(out)

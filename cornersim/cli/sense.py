@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     except CornersimError as exc:
         raise CornersimError(f"label {exc}") from None
 
-    write_image(out, image)
+    write_image(out, image, meta["parameters"].get("bits"))
     try:
         write_json(label_path, label)
     except BaseException:

@@ -2,7 +2,11 @@
 
 Every key is known, typed and range-checked; an unknown key or a bad value is a
 :class:`~cornersim.errors.CornersimError` naming the key (``section.key``). The validated config
-is a plain nested dict with every default filled in, which is what ``dataset.json`` records.
+is a plain nested dict with every default filled in, which is what ``dataset.json`` records,
+except for the keys added after the first dataset format (:data:`LATE_KEYS`): those are recorded
+only where they differ from their default, so a config that does not use them records the same
+``config.json`` bytes as before they existed and its datasets still resume. Read any key with
+:func:`setting`, which fills the default back in.
 """
 
 from __future__ import annotations
@@ -31,6 +35,16 @@ def _pose_list(x: list) -> bool:
 
 
 _TILT = {"lo": 0.0, "hi": 90.0, "hi_open": True, "unit": "deg"}
+_ANGLE = {"lo": -360.0, "hi": 360.0, "unit": "deg"}
+
+
+def _distribution(default: Any, doc: str, unit: str = "", **item: Any) -> Field:
+    """A per-sample random parameter (:data:`cornersim.schema.DISTRIBUTIONS`)."""
+    strings = item.pop("strings", False)
+    kind = str if strings or isinstance(default, str) else float
+    return Field(kind=dict, default=None if default == "" else {"fixed": default}, doc=doc,
+                 unit=unit, optional=default == "", item=Field(kind=kind, unit=unit, **item))
+
 
 #: Section -> key -> :class:`~cornersim.schema.Field`; section "" is the top level.
 SCHEMA: dict[str, dict[str, Field]] = {
@@ -39,6 +53,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "seed": Field(kind=int, default=0, doc="master seed", lo=0),
         "samples": Field(kind=int, default=24, doc="number of samples (overridden by -n)", lo=1),
         "description": Field(kind=str, default="", doc="free text"),
+        "license": Field(kind=str, default="", doc="licence of the dataset for its card "
+                         "(README.md), e.g. 'cc-by-4.0'; '' writes 'unknown'"),
     },
     "cube": {
         "l_mm": Field(kind=float, default=DEFAULT_L_MM, doc="apex to entrance face", unit="mm",
@@ -82,18 +98,55 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                 lo=0.0, lo_open=True),
     },
     "poses": {
-        "distribution": Field(kind=str, default="uniform", choices=("uniform", "grid", "list"),
-                              doc="how poses are drawn"),
+        "distribution": Field(kind=str, default="uniform",
+                              choices=("uniform", "so3", "grid", "list"),
+                              doc="how poses are drawn: uniform (normals uniform on the zone), "
+                              "so3 (rotations uniform on SO(3) where light returns), grid, list"),
         "theta_max_deg": Field(kind=float, default=45.0, **_TILT,
                                doc="uniform: largest tilt (normals uniform on the cap)"),
         "theta_min_deg": Field(kind=float, default=0.0, **_TILT, doc="uniform: smallest tilt"),
+        "phi_min_deg": Field(kind=float, default=0.0, **_ANGLE,
+                             doc="uniform, so3: smallest tilt azimuth"),
+        "phi_max_deg": Field(kind=float, default=360.0, **_ANGLE,
+                             doc="uniform, so3: largest tilt azimuth"),
+        "gamma_min_deg": Field(kind=float, default=-60.0, lo=-60.0, hi=60.0, unit="deg",
+                               doc="uniform, so3: smallest roll (canonical rolls are in "
+                               "[-60, 60))"),
+        "gamma_max_deg": Field(kind=float, default=60.0, lo=-60.0, hi=60.0, unit="deg",
+                               doc="uniform, so3: largest roll"),
         "phi_deg": Field(kind=list, default=[], unit="deg", doc="grid: azimuths"),
         "theta_deg": Field(kind=list, default=[], unit="deg", doc="grid: tilts"),
         "gamma_deg": Field(kind=list, default=[], unit="deg", doc="grid: rolls"),
         "list_deg": Field(kind=list, default=[], unit="deg",
                           doc="list: [[phi, theta, gamma], ...]"),
     },
+    "nuisance": {
+        "apex_x_mm": _distribution(0.0, "per-sample world x offset of the apex (t_x)", "mm",
+                                   lo=-1e3, hi=1e3),
+        "apex_y_mm": _distribution(0.0, "per-sample world y offset of the apex (t_y)", "mm",
+                                   lo=-1e3, hi=1e3),
+        "exposure_scale": _distribution(1.0, "per-sample factor on sensor.exposure_scale",
+                                        lo=0.0, lo_open=True, hi=1e6),
+        "sensor_preset": _distribution("", "per-sample sensor preset name or TOML path; "
+                                       "none: sensor.preset", strings=True, nonempty=True),
+    },
+    "preview": {
+        "outline": Field(kind=bool, default=False,
+                         doc="draw the ideal polygon's outline on previews/NNNNNN.png"),
+    },
 }
+
+#: Keys added after the first dataset format, recorded only where they differ from their
+#: default (so configs that do not use them keep their ``config.json`` bytes).
+LATE_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("license",),
+    "poses": ("phi_min_deg", "phi_max_deg", "gamma_min_deg", "gamma_max_deg"),
+    "nuisance": tuple(SCHEMA["nuisance"]),
+    "preview": tuple(SCHEMA["preview"]),
+}
+
+#: Sections made of late keys alone: left out of the record when they hold none.
+LATE_SECTIONS = ("nuisance", "preview")
 
 
 def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
@@ -119,7 +172,28 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
             out[section] = validate(raw.get(section, {}), keys,
                                     name=f"config key {section}.{{key}}")
     _check_poses(out["poses"])
-    return out
+    return _drop_late_defaults(out)
+
+
+def setting(config: dict[str, Any], section: str, key: str) -> Any:
+    """``config[section][key]`` (``section`` "" for the top level), or the schema's default.
+
+    Use it for the :data:`LATE_KEYS`, which a validated config holds only when not default.
+    """
+    values = config if section == "" else config.get(section, {})
+    return values[key] if key in values else SCHEMA[section][key].default
+
+
+def _drop_late_defaults(config: dict[str, Any]) -> dict[str, Any]:
+    for section, keys in LATE_KEYS.items():
+        values = config if section == "" else config[section]
+        for key in keys:
+            if values[key] == SCHEMA[section][key].default:
+                del values[key]
+    for section in LATE_SECTIONS:
+        if not config[section]:
+            del config[section]
+    return config
 
 
 def config_table() -> str:
@@ -130,8 +204,10 @@ def config_table() -> str:
 
 def _check_poses(poses: dict[str, Any]) -> None:
     kind = poses["distribution"]
-    if kind == "uniform" and poses["theta_min_deg"] > poses["theta_max_deg"]:
-        raise CornersimError("config key poses.theta_min_deg: larger than poses.theta_max_deg")
+    for angle in ("theta", "phi", "gamma"):
+        if kind in ("uniform", "so3") and poses[f"{angle}_min_deg"] > poses[f"{angle}_max_deg"]:
+            raise CornersimError(f"config key poses.{angle}_min_deg: larger than "
+                                 f"poses.{angle}_max_deg")
     if kind == "grid":
         for key in ("phi_deg", "theta_deg", "gamma_deg"):
             if not _angle_list(poses[key]):

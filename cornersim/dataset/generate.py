@@ -20,9 +20,10 @@ from tqdm import tqdm
 
 from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
+from cornersim.dataset.card import write_card
 from cornersim.dataset.engines import run_tasks
 from cornersim.dataset.poses import pose_count
-from cornersim.dataset.table import flatten_label, write_parquet
+from cornersim.dataset.table import label_row, write_parquet
 from cornersim.errors import CornersimError
 from cornersim.io import json_text, write_json
 
@@ -85,7 +86,7 @@ def write_tables(root: Path, n: int) -> list[dict[str, Any]]:
             labels.append(json.loads(path.read_text()))
         except (OSError, json.JSONDecodeError) as exc:
             raise CornersimError(f"sample {i} is incomplete ({path}): {exc}") from None
-    rows = [flatten_label(label) for label in labels]
+    rows = [label_row(label) for label in labels]
     lines = []
     for label, row in zip(labels, rows, strict=True):
         meta = {"file_name": label["sample"]["image"]}
@@ -144,6 +145,7 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
             bar.update()
     elapsed = time.perf_counter() - t0
     write_tables(root, n)
+    write_card(root, config, n)
     info = {
         "name": config["name"],
         "seed": config["seed"],

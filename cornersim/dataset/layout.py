@@ -9,6 +9,8 @@
       labels.parquet      every label column, one row per sample
       images/000000.png   sensor image (DN; .tif for a noise-free float32 sensor)
       linear/000000.exr   irradiance (float32)
+      previews/000000.png 8-bit tone-mapped quick look (for people; solvers read images/)
+      README.md           the dataset card (Hugging Face front matter, config, counts, columns)
       labels/000000.json  the sample's full label, written last: its presence marks a finished
                           sample
 """
@@ -20,6 +22,8 @@ from pathlib import Path
 IMAGES = "images"
 LINEAR = "linear"
 LABELS = "labels"
+PREVIEWS = "previews"
+CARD = "README.md"
 DATASET_JSON = "dataset.json"
 CONFIG_JSON = "config.json"
 METADATA_JSONL = "metadata.jsonl"
@@ -51,3 +55,8 @@ def linear_path(root: Path, index: int) -> Path:
 def label_path(root: Path, index: int) -> Path:
     """Label JSON of sample ``index``; it exists only once the sample is complete."""
     return root / LABELS / f"{stem(index)}.json"
+
+
+def preview_path(root: Path, index: int) -> Path:
+    """8-bit quick-look PNG of sample ``index``."""
+    return root / PREVIEWS / f"{stem(index)}.png"
