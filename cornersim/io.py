@@ -7,7 +7,8 @@
   :class:`~cornersim.errors.CornersimError` with the same one-line message.
 * Images (digital numbers): :func:`write_image` writes PNG (uint8/uint16) or TIFF
   (uint8/uint16/float32) with OpenCV; a PNG of fewer significant bits than its depth (a 12-bit
-  sensor in 16-bit PNG) gets an ``sBIT`` chunk (:mod:`cornersim.png`). Images are read with :func:`solver.image_io.read_image`.
+  sensor in 16-bit PNG) gets an ``sBIT`` chunk (:mod:`cornersim.png`). Images are read with
+  :func:`solver.image_io.read_image`.
 * JSON: one policy, :func:`json_text` / :func:`write_json`: keys sorted (equal objects give
   equal bytes), two-space indent, a final newline, and NaN or infinity refused with a
   one-line CornersimError (strict JSON; nothing is written).
