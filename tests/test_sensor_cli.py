@@ -45,6 +45,9 @@ def test_writes_16_bit_png_and_label(scene, tmp_path):
     assert label["sensor"]["parameters"]["name"] == "default"
     assert label["sensor"]["parameters"]["system_gain_dn_per_e"] == 0.38
     assert sorted(p.name for p in out.parent.iterdir()) == ["frame.json", "frame.png"]
+    from cornersim.png import read_sbit
+
+    assert read_sbit(out.read_bytes()) == (12,)  # 12 significant bits in the 16-bit PNG
     # same seed: the same bytes; another seed: another frame
     again = tmp_path / "again.png"
     assert sense(exr, "--out", again, "--seed", 3).returncode == 0
@@ -59,6 +62,9 @@ def test_8_bit_png_tiff_and_label_without_input_label(scene, tmp_path):
     png = tmp_path / "low.png"
     assert sense(exr, "--out", png, "--sensor", "lowcost8").returncode == 0
     assert cv2.imread(str(png), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+    from cornersim.png import read_sbit
+
+    assert read_sbit(png.read_bytes()) is None  # 8 bits fill the 8-bit PNG
     assert set(json.loads(png.with_suffix(".json").read_text())) == {"sensor"}
     tif = tmp_path / "ideal.tiff"
     res = sense(exr, "--out", tif, "--sensor", "ideal", "--exposure-scale", 2)

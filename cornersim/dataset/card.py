@@ -68,16 +68,24 @@ def card_text(root: Path, config: dict[str, Any], n: int) -> str:
     """The card of the dataset in ``root`` (its ``labels.parquet`` must exist)."""
     import pyarrow.parquet as pq
 
+    table = pq.read_table(root / layout.LABELS_PARQUET,
+                          columns=["sample_image", "sensor_dtype", "sensor_parameters_bits",
+                                   "sensor_max_dn"]).to_pydict()
     schema = pq.read_schema(root / layout.LABELS_PARQUET)
     first = json.loads(layout.label_path(root, 0).read_text())
-    suffix = Path(first["sample"]["image"]).suffix
+    suffixes = sorted({Path(name).suffix for name in table["sample_image"]})
+    suffix = "/".join(suffixes)
     licence = setting(config, "", "license") or "unknown"
-    sensor = first["sensor"]
+
+    def values(column: str) -> str:  # one value, or every value a sensor nuisance gave
+        return " or ".join(str(v) for v in sorted(set(table[column])))
+
     yaml = ["---", f"license: {licence}", f"pretty_name: {json.dumps(config['name'])}",
             "size_categories:", f"- {size_category(n)}",
             "tags:", "- synthetic", "- cube-corner", "- pose-estimation", "- cornersim",
             "configs:", "- config_name: default", "  data_files:", "  - split: train",
-            "    path:", f"    - {layout.IMAGES}/*{suffix}", f"    - {layout.METADATA_JSONL}",
+            "    path:", *(f"    - {layout.IMAGES}/*{x}" for x in suffixes),
+            f"    - {layout.METADATA_JSONL}",
             "dataset_info:", "  features:", "  - name: image", "    dtype: image"]
     for field in schema:
         yaml += _yaml_feature(field.name, hf_dtype(field.type), "  ")
@@ -92,9 +100,9 @@ generate`, with every sample's orientation as its label.
 
 - **Samples:** {n}, one split (`train`)
 - **Images:** `{layout.IMAGES}/NNNNNN{suffix}`, {first['width']} x {first['height']} px at \
-{first['pixel_mm']} mm per pixel in object space; {sensor['dtype']} digital numbers, \
-{sensor['parameters']['bits']} significant bits (0 to {sensor['max_dn']} DN; a 16-bit PNG of \
-fewer bits carries an `sBIT` chunk)
+{first['pixel_mm']} mm per pixel in object space; {values('sensor_dtype')} digital numbers, \
+{values('sensor_parameters_bits')} significant bits (0 to {values('sensor_max_dn')} DN; a PNG \
+of fewer bits than its depth carries an `sBIT` chunk)
 - **Irradiance:** `{layout.LINEAR}/NNNNNN.exr`, float32, 1.0 = the whole beam returned losslessly
 - **Previews:** `{layout.PREVIEWS}/NNNNNN.png`, 8-bit tone-mapped quick looks (not for solvers)
 - **Labels:** `{layout.LABELS}/NNNNNN.json` (full), `{layout.METADATA_JSONL}` (Hugging Face
