@@ -21,6 +21,7 @@ from tqdm import tqdm
 from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.engines import run_tasks
+from cornersim.dataset.manifest import MANIFEST, write_manifest
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
@@ -143,7 +144,7 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
                 stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
             bar.update()
     elapsed = time.perf_counter() - t0
-    write_tables(root, n)
+    write_manifest(root, write_tables(root, n))
     info = {
         "name": config["name"],
         "seed": config["seed"],
@@ -151,7 +152,8 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
         "config": config,
         "versions": versions(),
         "layout": {"images": layout.IMAGES, "linear": layout.LINEAR, "labels": layout.LABELS,
-                   "metadata": layout.METADATA_JSONL, "table": layout.LABELS_PARQUET},
+                   "metadata": layout.METADATA_JSONL, "table": layout.LABELS_PARQUET,
+                   "manifest": MANIFEST},
         "run": {
             "made_now": len(todo),
             "wall_s": round(elapsed, 3),

@@ -11,6 +11,7 @@
       linear/000000.exr   irradiance (float32)
       labels/000000.json  the sample's full label, written last: its presence marks a finished
                           sample
+      sha256sums.txt      SHA-256 of every file above but dataset.json (cornersim.dataset.manifest)
 """
 
 from __future__ import annotations

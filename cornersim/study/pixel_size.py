@@ -75,6 +75,7 @@ from typing import Any
 import numpy as np
 
 from cornersim import schema
+from cornersim.bounds import lit_level, noise_terms
 from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_REFINE
 from cornersim.schema import Field, param
@@ -233,21 +234,6 @@ def returned_polygon_from_batch(batch: Any) -> np.ndarray:
     return v[np.all(np.isfinite(v), axis=1)]
 
 
-# -- the bound ----------------------------------------------------------------------------------
-
-def noise_terms(sensor: Any) -> dict[str, float]:
-    """Per-pixel noise of a sensor in electrons for :func:`solver.crb.fisher_bound`.
-
-    Read (with DSNU), dark, PRNU (a fraction), quantisation step.
-    """
-    return {
-        "read_e": math.hypot(sensor.dark_noise_e, sensor.dsnu_e),
-        "dark_e": sensor.dark_current_e_per_s * sensor.exposure_time_s,
-        "prnu": sensor.prnu_percent / 100.0,
-        "quant_e": 1.0 / sensor.system_gain_dn_per_e,
-    }
-
-
 # -- scoring ------------------------------------------------------------------------------------
 
 def log_slope(x: list[float], y: list[float | None]) -> float | None:
@@ -327,8 +313,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                     refine=int(cfg.refine)),
                 exposures=exposures, solve=opts))
             img = sample.irradiance
-            lit = img[img > 0.5 * float(img.max())]
-            level = float(np.median(lit)) if lit.size else 0.0
+            level = lit_level(img)
             clean_frame, *rule_frames = sample.frames
             if clean_frame.errors is not None:
                 bias_rows.append(clean_frame.errors)

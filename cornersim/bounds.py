@@ -1,0 +1,87 @@
+"""The Cramér–Rao bound of a labelled sample: the sensor's noise terms and one bound per label.
+
+The bound is :mod:`solver.crb`'s (pixel coverage of the exact forward model, the levels ``A``
+and ``B`` as nuisance parameters, the apex position known, as the solver assumes) with the
+sample's own sensor: shot noise, read noise with DSNU, dark current, PRNU and quantisation. The
+light level ``A`` is the electrons of a lit pixel: the median of the lit part (above half the
+maximum) of the sample's irradiance, times the sensor's electrons at unit irradiance. Used by
+``cornersim validate``, ``cornersim score`` and the pixel-size study.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def noise_terms(sensor: Any) -> dict[str, float]:
+    """Per-pixel noise of a sensor in electrons for :func:`solver.crb.fisher_bound`.
+
+    Parameters
+    ----------
+    sensor : cornersim.sensor.SensorParams
+        The sensor as used (after any exposure scale).
+
+    Returns
+    -------
+    dict
+        ``read_e`` (read noise with DSNU, e- RMS), ``dark_e`` (dark electrons per pixel),
+        ``prnu`` (a fraction) and ``quant_e`` (quantisation step, e- per DN).
+    """
+    return {
+        "read_e": math.hypot(sensor.dark_noise_e, sensor.dsnu_e),
+        "dark_e": sensor.dark_current_e_per_s * sensor.exposure_time_s,
+        "prnu": sensor.prnu_percent / 100.0,
+        "quant_e": 1.0 / sensor.system_gain_dn_per_e,
+    }
+
+
+def lit_level(irradiance: NDArray) -> float:
+    """Median irradiance of the lit pixels (above half the maximum); 0 for a dark image."""
+    img = np.asarray(irradiance)
+    lit = img[img > 0.5 * float(img.max())] if img.size else img
+    return float(np.median(lit)) if lit.size else 0.0
+
+
+def label_bound(label: dict[str, Any], level: float, bound: bool = True) -> dict[str, Any]:
+    """The bound of one dataset sample from its label and its light level.
+
+    Parameters
+    ----------
+    label : dict
+        The sample's label (pose ``R``, ``pixel_mm``, ``width``, ``height``,
+        ``image_center_mm``, ``l_mm``, ``n``, the ``sensor`` block).
+    level : float
+        The lit level of the sample's irradiance (:func:`lit_level` of its linear EXR).
+    bound : bool
+        Compute the bound (False: only ``bright_e``, ``sigma`` None).
+
+    Returns
+    -------
+    dict
+        ``bright_e`` (electrons of a lit pixel) and ``sigma`` (the bounds scored like errors,
+        radians: ``phi`` (NaN below 1 degree of tilt), ``theta``, ``gamma``, ``geodesic``,
+        ``normal``), or ``sigma`` None where there is no bound: a noise-free sensor (no noise,
+        no finite bound) or an image with no lit pixel.
+    """
+    from cornersim.sensor import SensorParams
+    from cornersim.validate import blur_sigma_px
+    from solver.crb import fisher_bound, image_jacobian
+    from solver.cube_corner import CubeCorner
+    from solver.pixel_grid import PixelGrid
+
+    block = label["sensor"]
+    sensor = SensorParams(**block["parameters"])
+    bright_e = float(level) * float(block["electrons_at_unit_irradiance"])
+    if not bound or sensor.noise_free or not bright_e > 0:
+        return {"bright_e": bright_e, "sigma": None}
+    cx, cy = label["image_center_mm"]
+    grid = PixelGrid(int(label["width"]), int(label["height"]), float(label["pixel_mm"]),
+                     float(cx), float(cy))
+    jac = image_jacobian(np.asarray(label["R"], float), grid,
+                         CubeCorner(float(label["l_mm"]), float(label["n"])))
+    bound = fisher_bound(jac, bright_e, **noise_terms(sensor), blur=blur_sigma_px(block))
+    return {"bright_e": bright_e, "sigma": bound.sigmas()}
