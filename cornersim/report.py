@@ -281,6 +281,9 @@ def write_report(out: Path, created: bool, title: str, intro: str,
         return buf.getvalue()
 
     frame = pd.DataFrame(rows).rename(columns={"index": "sample_index"})
+    for col in frame.columns:  # typed float64 even where every value is None (NaN)
+        if col.endswith(("_arcsec", "_deg", "_px", "_e")):
+            frame[col] = frame[col].astype("float64")
     report = [f"# {title}", "", intro, "", "## Dataset", "",
               *(f"- {k}: {v}" for k, v in facts), "", "## Errors", "", table(summary), "",
               f"Per-sample errors: `{ERRORS_CSV}`, `{ERRORS_PARQUET}` (joins `labels.parquet` on "

@@ -16,7 +16,7 @@ from cornersim.errors import CornersimError
 
 #: Sub-command modules, in the order of the pipeline.
 #: Each module must exist: the solver's command line is ``python -m solver solve``.
-SUBCOMMAND_MODULES = ("render", "sense", "generate", "validate", "study", "demo")
+SUBCOMMAND_MODULES = ("render", "sense", "generate", "validate", "score", "study", "demo")
 
 
 class _Parser(argparse.ArgumentParser):
