@@ -16,6 +16,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+#: Standard deviation of the Gaussian closest to the Airy core, in units of lambda N.
+AIRY_GAUSSIAN_SIGMA = 0.42
+
+
+def blur_sigma_px(sensor: dict[str, Any] | None) -> float:
+    """The optics blur the solver's edge model should assume for a sensor block, pixels.
+
+    A Gaussian PSF is passed as it is; an Airy PSF as its closest Gaussian,
+    ``sigma = 0.42 lambda N`` (converted to pixels with the sensor's pixel pitch).
+    """
+    params = (sensor or {}).get("parameters", {})
+    if params.get("psf") == "gaussian":
+        return float(params.get("psf_sigma_px", 0.0))
+    if params.get("psf") == "airy":
+        sigma_mm = AIRY_GAUSSIAN_SIGMA * params["wavelength_nm"] * 1e-6 * params["f_number"]
+        return sigma_mm / params["pixel_pitch_mm"]
+    return 0.0
+
 
 def noise_terms(sensor: Any) -> dict[str, float]:
     """Per-pixel noise of a sensor in electrons for :func:`solver.crb.fisher_bound`.
@@ -68,7 +86,6 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True) -> dict
         no finite bound) or an image with no lit pixel.
     """
     from cornersim.sensor import SensorParams
-    from cornersim.validate import blur_sigma_px
     from solver.crb import fisher_bound, image_jacobian
     from solver.cube_corner import CubeCorner
     from solver.pixel_grid import PixelGrid

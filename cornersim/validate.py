@@ -11,28 +11,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+from cornersim.bounds import AIRY_GAUSSIAN_SIGMA, blur_sigma_px  # noqa: F401 - re-exported
 from cornersim.errors import CornersimError
 from cornersim.report import ERRORS_CSV, PLOTS, REPORT, table  # noqa: F401 - re-exported
 from solver.cube_corner import CubeCorner
 from solver.solve import METHODS, SolveOptions, solve_files
-
-#: Standard deviation of the Gaussian closest to the Airy core, in units of lambda N.
-AIRY_GAUSSIAN_SIGMA = 0.42
-
-
-def blur_sigma_px(sensor: dict[str, Any] | None) -> float:
-    """The optics blur the solver's edge model should assume for a sensor block, pixels.
-
-    A Gaussian PSF is passed as it is; an Airy PSF as its closest Gaussian,
-    ``sigma = 0.42 lambda N`` (converted to pixels with the sensor's pixel pitch).
-    """
-    params = (sensor or {}).get("parameters", {})
-    if params.get("psf") == "gaussian":
-        return float(params.get("psf_sigma_px", 0.0))
-    if params.get("psf") == "airy":
-        sigma_mm = AIRY_GAUSSIAN_SIGMA * params["wavelength_nm"] * 1e-6 * params["f_number"]
-        return sigma_mm / params["pixel_pitch_mm"]
-    return 0.0
 
 
 def _options(label: dict[str, Any], method: str) -> SolveOptions:

@@ -77,6 +77,10 @@ def load_labels(root: Path, n: int) -> list[dict[str, Any]]:
     """The ``n`` labels in index order, each checked for its index and angles."""
     from solver.conventions import rotation_matrix
 
+    found = sum(1 for _ in (root / layout.LABELS).glob("*.json"))
+    if found > n:
+        raise CornersimError(f"{root / layout.DATASET_JSON} says {n} samples; "
+                             f"{root / layout.LABELS} holds {found} labels")
     labels = []
     for i in range(n):
         path = layout.label_path(root, i)
@@ -105,8 +109,8 @@ def load_labels(root: Path, n: int) -> list[dict[str, Any]]:
 def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
     """Every sample's image and EXR read and have the label's size; return the lit levels."""
     from cornersim.bounds import lit_level
-    from cornersim.io import read_exr
     from solver.errors import SolverError
+    from solver.image_io import read_exr as solver_read_exr
     from solver.image_io import read_image
 
     out = []
@@ -121,7 +125,10 @@ def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
             pixels = read_image(image).pixels
         except SolverError as exc:
             raise CornersimError(f"{image} is corrupt: {exc}") from None
-        irradiance = read_exr(linear)
+        try:
+            irradiance = solver_read_exr(linear)
+        except SolverError as exc:
+            raise CornersimError(f"{linear} is corrupt or truncated ({exc})") from None
         for path, arr in ((image, pixels), (linear, irradiance)):
             if arr.shape != shape:
                 raise CornersimError(f"{path} is {arr.shape[1]} x {arr.shape[0]} pixels; its "

@@ -103,6 +103,9 @@ def verify_manifest(root: Path, labels: list[dict[str, Any]]) -> int | None:
         if name not in recorded:
             raise CornersimError(f"{root / name} is not in {MANIFEST}: the dataset changed "
                                  "after it was generated")
+    for name in sorted(set(recorded) - set(dataset_files(labels))):
+        raise CornersimError(f"{MANIFEST} lists {name}, which is not a file of the dataset's "
+                             f"{len(labels)} samples")
     for name, digest in sorted(recorded.items()):
         path = root / name
         if not path.is_file():
