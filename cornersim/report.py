@@ -18,16 +18,16 @@ folder gets, each file written atomically and ``report.md`` last:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import shutil
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cornersim.atomic import write_text_atomic, write_with_atomic
+from cornersim.atomic import atomic_path
 from cornersim.errors import CornersimError
 from cornersim.scoring import METRICS, error_stats, pose_errors
 from solver.conventions import angles_from_rotation
@@ -176,7 +176,8 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
     ]
 
 
-def _plots(out: Path, rows: list[dict[str, Any]]) -> None:
+def _plots(paths: list[Path], rows: list[dict[str, Any]]) -> None:
+    """The three plots, saved to ``paths`` (in :data:`PLOTS` order)."""
     from matplotlib.ticker import NullFormatter
 
     from cornersim.study.plotting import new_figure, save_figure
@@ -190,14 +191,14 @@ def _plots(out: Path, rows: list[dict[str, Any]]) -> None:
     ax = fig.add_subplot()
     ax.plot(theta, geo, "o", ms=4)
     ax.set(xlabel="true theta (deg)", ylabel="geodesic error (arcsec)", title="error vs tilt")
-    save_figure(fig, out / PLOTS[0])
+    save_figure(fig, paths[0])
 
     fig = new_figure()
     ax = fig.add_subplot()
     sc = ax.scatter(phi, theta, c=geo, s=30, cmap="viridis")
     fig.colorbar(sc, ax=ax, label="geodesic error (arcsec)")
     ax.set(xlabel="true phi (deg)", ylabel="true theta (deg)", title="error over (phi, theta)")
-    save_figure(fig, out / PLOTS[1])
+    save_figure(fig, paths[1])
 
     own = any(r["sigma_theta_arcsec"] is not None for r in ok)
     prefix = "sigma" if own else "crb"
@@ -217,7 +218,7 @@ def _plots(out: Path, rows: list[dict[str, Any]]) -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())  # decade labels only: minor ones overlap
     ax.yaxis.set_minor_formatter(NullFormatter())
     ax.legend()
-    save_figure(fig, out / PLOTS[2])
+    save_figure(fig, paths[2])
 
 
 def report_dir(root: Path, out: str | Path | None, name: str) -> tuple[Path, bool]:
@@ -268,8 +269,9 @@ def write_report(out: Path, created: bool, title: str, intro: str,
                  summary: dict[str, Any]) -> None:
     """Write the per-sample tables, the plots and ``report.md`` (last) into ``out``.
 
-    Every file is written atomically; when a write fails and ``out`` was ``created`` for this
-    report, the folder is removed again, so a failed report leaves nothing behind.
+    The files are written to temporaries and renamed into place together once all are
+    written, so a failed write (a full disk) changes none of them; a folder ``created`` for
+    this report is removed again then, so a failed report leaves nothing behind.
     """
     import pandas as pd
 
@@ -288,16 +290,23 @@ def write_report(out: Path, created: bool, title: str, intro: str,
               *(f"- {k}: {v}" for k, v in facts), "", "## Errors", "", table(summary), "",
               f"Per-sample errors: `{ERRORS_CSV}`, `{ERRORS_PARQUET}` (joins `labels.parquet` on "
               "`sample_index`). Plots: " + ", ".join(f"`{p}`" for p in PLOTS) + "."]
-    steps: list[Callable[[], None]] = [
-        lambda: write_text_atomic(out / ERRORS_CSV, csv_text()),
-        lambda: write_with_atomic(out / ERRORS_PARQUET,
-                                  lambda tmp: frame.to_parquet(tmp, index=False)),
-        lambda: _plots(out, rows),
-        lambda: write_text_atomic(out / REPORT, "\n".join(report) + "\n"),
-    ]
+    text = "\n".join(report) + "\n"
     try:
-        for step in steps:
-            step()
+        with contextlib.ExitStack() as stack:
+            # Every file goes to a temporary first and all are renamed together at the end
+            # (report.md last): a failed write (a full disk) replaces none of them.
+            tmp = {name: stack.enter_context(atomic_path(out / name))
+                   for name in (REPORT, *PLOTS, ERRORS_PARQUET, ERRORS_CSV)}
+            tmp[ERRORS_CSV].write_text(csv_text(), encoding="utf-8")
+            frame.to_parquet(tmp[ERRORS_PARQUET], index=False)
+            _plots([tmp[p] for p in PLOTS], rows)
+            tmp[REPORT].write_text(text, encoding="utf-8")
+    except (OSError, CornersimError) as exc:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        # name the report folder, not a temporary file (atomic_path: "cannot write X: why")
+        why = exc.strerror if isinstance(exc, OSError) else str(exc).rsplit(": ", 1)[-1]
+        raise CornersimError(f"cannot write the report in {out}: {why or exc}") from None
     except BaseException:
         if created:
             shutil.rmtree(out, ignore_errors=True)

@@ -170,6 +170,27 @@ def test_validate_out_under_a_file_is_one_line(dataset, tmp_path):
     one_line_error(cli("validate", dataset, "--out", blocker / "sub"), 2, "is a file, not a folder")
 
 
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 64 KiB tmpfs (a full disk for a report); skipped where mounting is not allowed."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
+
+
+def test_validate_on_a_full_disk_is_one_line_and_leaves_nothing(dataset, tiny_disk):
+    res = cli("validate", dataset, "--out", tiny_disk / "rep", "--no-bound")
+    one_line_error(res, 2, f"cannot write the report in {tiny_disk / 'rep'}: No space left")
+    assert list(tiny_disk.iterdir()) == []
+
+
 # -- validate: integrity ------------------------------------------------------------------------
 
 def _truncate(path: Path) -> None:
@@ -192,6 +213,20 @@ def _no_manifest(root: Path) -> None:
     (root / "sha256sums.txt").unlink()
 
 
+def _huge_png(path: Path) -> None:
+    """A valid PNG header claiming 100000 x 100000 16-bit pixels (more than OpenCV decodes)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    path.write_bytes(b"\x89PNG\r\n\x1a\n"
+                     + chunk(b"IHDR", struct.pack(">IIBBBBB", 100000, 100000, 16, 0, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(b"\0" * 100)) + chunk(b"IEND", b""))
+
+
 DAMAGES = {
     "missing image": (lambda r: (r / "images/000001.png").unlink(), "000001.png is missing"),
     "truncated EXR": (lambda r: _truncate(r / "linear/000000.exr"), "000000.exr is corrupt"),
@@ -202,6 +237,9 @@ DAMAGES = {
         lambda r: (_no_manifest(r), _truncate(r / "linear/000001.exr")), "000001.exr"),
     "corrupt PNG, old dataset": (
         lambda r: (_no_manifest(r), _truncate(r / "images/000000.png")), "000000.png is corrupt"),
+    "PNG claiming 100000 x 100000, old dataset": (
+        lambda r: (_no_manifest(r), _huge_png(r / "images/000001.png")),
+        "header claims 100000 x 100000 pixels"),
     "missing metadata.jsonl": (lambda r: (r / "metadata.jsonl").unlink(),
                                "metadata.jsonl is missing"),
     "missing labels.parquet": (lambda r: (r / "labels.parquet").unlink(),

@@ -106,6 +106,18 @@ def load_labels(root: Path, n: int) -> list[dict[str, Any]]:
     return labels
 
 
+def _png_size(path: Path) -> tuple[int, int] | None:
+    """(height, width) from a PNG's IHDR chunk without decoding it; None if not a PNG."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(24)
+    except OSError:
+        return None
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[20:24], "big"), int.from_bytes(head[16:20], "big")
+
+
 def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
     """Every sample's image and EXR read and have the label's size; return the lit levels."""
     from cornersim.bounds import lit_level
@@ -121,10 +133,16 @@ def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
             if not path.is_file():
                 raise CornersimError(f"{path} is missing (listed in the label of sample "
                                      f"{label['sample']['index']})")
+        claimed = _png_size(image)
+        if claimed is not None and claimed != shape:
+            raise CornersimError(f"{image} is corrupt: its header claims {claimed[1]} x "
+                                 f"{claimed[0]} pixels; its label says {shape[1]} x {shape[0]}")
         try:
             pixels = read_image(image).pixels
         except SolverError as exc:
             raise CornersimError(f"{image} is corrupt: {exc}") from None
+        except Exception:  # noqa: BLE001 - OpenCV raises cv2.error (assertion text) on some files
+            raise CornersimError(f"{image} is corrupt: it cannot be decoded") from None
         try:
             irradiance = solver_read_exr(linear)
         except SolverError as exc:
