@@ -1,8 +1,10 @@
-"""``cornersim validate``: solve every sample of a dataset and score it against its label.
+"""``cornersim validate``: check a dataset, solve every sample and score it against its label.
 
-Scoring follows docs/conventions.md: geodesic error modulo the 120-degree roll, normal error,
-and per-angle errors (phi only where the true tilt is at least 1 degree, gamma modulo 120
-degrees), all in arcseconds.
+The dataset's integrity is checked first (:mod:`cornersim.dataset.integrity`). Scoring follows
+docs/conventions.md: geodesic error modulo the 120-degree roll, normal error, and per-angle
+errors (phi only where the true tilt is at least 1 degree, gamma modulo 120 degrees), all in
+arcseconds, beside each sample's Cramér–Rao bound; the report is :mod:`cornersim.report`'s,
+shared with ``cornersim score``.
 """
 
 from __future__ import annotations
