@@ -13,6 +13,7 @@
       README.md           the dataset card (Hugging Face front matter, config, counts, columns)
       labels/000000.json  the sample's full label, written last: its presence marks a finished
                           sample
+      sha256sums.txt      SHA-256 of every file above but dataset.json (cornersim.dataset.manifest)
 """
 
 from __future__ import annotations
