@@ -1,12 +1,14 @@
 """The file formats of cornersim, in one place: EXR, PNG/TIFF and JSON, every write atomic.
 
-* EXR (float32 irradiance): :func:`write_exr` writes one ZIP-compressed channel ``Y``;
+* EXR (float32 irradiance): :func:`write_exr` writes one ZIP-compressed channel ``Y``
+  (the bytes of :func:`encode_exr`);
   :func:`read_exr` is the solver's reader (:func:`solver.image_io.read_exr`, its channel rule:
   ``Y``, else the only non-alpha channel, else the mean of ``R``, ``G``, ``B``, else an error
   naming the channels), its :class:`~solver.errors.SolverError` raised again as a
   :class:`~cornersim.errors.CornersimError` with the same one-line message.
 * Images (digital numbers): :func:`write_image` writes PNG (uint8/uint16) or TIFF
-  (uint8/uint16/float32) with OpenCV. Images are read with :func:`solver.image_io.read_image`.
+  (uint8/uint16/float32) with OpenCV (the bytes of :func:`encode_image`). Images are read
+  with :func:`solver.image_io.read_image`.
 * JSON: one policy, :func:`json_text` / :func:`write_json`: keys sorted (equal objects give
   equal bytes), two-space indent, a final newline, and NaN or infinity refused with a
   one-line CornersimError (strict JSON; nothing is written).
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cornersim.atomic import write_text_atomic, write_with_atomic
+from cornersim.atomic import write_bytes_atomic, write_text_atomic
 from cornersim.errors import CornersimError
 
 #: Name of the single channel of the irradiance EXR files.
@@ -61,6 +63,40 @@ def read_exr(path: str | os.PathLike, channel: str | None = None) -> np.ndarray:
         raise CornersimError(str(exc)) from None
 
 
+def encode_exr(image: ArrayLike, attributes: dict | None = None,
+               channel: str = CHANNEL) -> bytes:
+    """The bytes of a one-channel float32 ZIP-compressed EXR of a 2-D image.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W)
+        Irradiance; converted to float32.
+    attributes : dict of str, optional
+        Extra string header attributes.
+    channel : str
+        Channel name (default ``Y``).
+
+    Returns
+    -------
+    bytes
+        Exactly what :func:`write_exr` writes.
+    """
+    import io
+
+    import OpenEXR
+
+    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
+    if img.ndim != 2:
+        raise CornersimError(f"EXR image must be 2-D, got shape {img.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in (attributes or {}).items():
+        header[str(k)] = str(v)
+    stream = io.BytesIO()
+    with OpenEXR.File(header, {channel: img}) as exr:
+        exr.write(stream)
+    return stream.getvalue()
+
+
 def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None = None,
               channel: str = CHANNEL) -> None:
     """Write a 2-D image as a one-channel float32 ZIP-compressed EXR, atomically.
@@ -75,39 +111,35 @@ def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None
     channel : str
         Channel name (default ``Y``).
     """
-    import OpenEXR
-
-    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
-    if img.ndim != 2:
-        raise CornersimError(f"EXR image must be 2-D, got shape {img.shape}")
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for k, v in (attributes or {}).items():
-        header[str(k)] = str(v)
-
-    def write(tmp: Path) -> None:
-        with OpenEXR.File(header, {channel: img}) as exr:
-            exr.write(str(tmp))
-
-    write_with_atomic(path, write)
+    write_bytes_atomic(path, encode_exr(image, attributes, channel))
 
 
 # -- PNG / TIFF ---------------------------------------------------------------------------------
 
 def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:
     """Raise CornersimError unless ``path``'s format can hold images of ``image_dtype``."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in IMAGE_SUFFIXES:
-        raise CornersimError(f"output {path}: unsupported format '{suffix}' "
-                             f"(use {', '.join(IMAGE_SUFFIXES)})")
-    if suffix == ".png" and np.dtype(image_dtype) not in (np.uint8, np.uint16):
-        raise CornersimError(f"output {path}: PNG cannot hold {np.dtype(image_dtype)} images; "
-                             "a noise-free sensor writes float32: use .tif or .tiff")
+    check_image_format(Path(path).suffix, image_dtype, path)
     if not Path(path).parent.is_dir() and str(Path(path).parent):
         raise CornersimError(f"output folder {Path(path).parent} does not exist")
 
 
-def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
-    """Write a DN image: PNG (uint8/uint16) or TIFF (uint8/uint16/float32), atomically.
+def encode_image(image: np.ndarray, suffix: str, name: str | os.PathLike | None = None
+                 ) -> bytes:
+    """The bytes of a DN image file: PNG (uint8/uint16) or TIFF (uint8/uint16/float32).
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        The DN image.
+    suffix : str
+        ``.png``, ``.tif`` or ``.tiff``: the format.
+    name : path-like, optional
+        The file the bytes are for, named in error messages.
+
+    Returns
+    -------
+    bytes
+        Exactly what :func:`write_image` writes.
 
     Raises
     ------
@@ -116,18 +148,43 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
     """
     import cv2
 
+    label = name if name is not None else f"image{suffix}"
+    check_image_format(suffix, image.dtype, label)
+    arr = np.ascontiguousarray(image)
+    try:
+        ok, encoded = cv2.imencode(suffix, arr)
+    except cv2.error as exc:
+        raise CornersimError(f"cannot write {label}: {str(exc).strip().splitlines()[-1]}"
+                             ) from None
+    if not ok:
+        raise CornersimError(f"cannot write {label}: the {suffix} encoder failed")
+    return encoded.tobytes()
+
+
+def check_image_format(suffix: str, image_dtype: np.dtype, name: str | os.PathLike) -> None:
+    """Raise CornersimError unless the format of ``suffix`` can hold ``image_dtype`` images."""
+    suffix = suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise CornersimError(f"output {name}: unsupported format '{suffix}' "
+                             f"(use {', '.join(IMAGE_SUFFIXES)})")
+    if suffix == ".png" and np.dtype(image_dtype) not in (np.uint8, np.uint16):
+        raise CornersimError(f"output {name}: PNG cannot hold {np.dtype(image_dtype)} images; "
+                             "a noise-free sensor writes float32: use .tif or .tiff")
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write a DN image: PNG (uint8/uint16) or TIFF (uint8/uint16/float32), atomically.
+
+    The bytes are :func:`encode_image`'s.
+
+    Raises
+    ------
+    CornersimError
+        For an unsupported suffix or dtype, or when the encoder fails.
+    """
     path = Path(path)
     check_image_path(path, image.dtype)
-    arr = np.ascontiguousarray(image)
-
-    def write(tmp: Path) -> None:
-        if not cv2.imwrite(str(tmp), arr):
-            raise CornersimError(f"cannot write {path}: the {path.suffix} encoder failed")
-
-    try:
-        write_with_atomic(path, write)
-    except cv2.error as exc:
-        raise CornersimError(f"cannot write {path}: {str(exc).strip().splitlines()[-1]}") from None
+    write_bytes_atomic(path, encode_image(image, path.suffix, path))
 
 
 # -- JSON ---------------------------------------------------------------------------------------

@@ -2,11 +2,14 @@
 
 Every sample's pose and noise come from ``(seed, index)`` through ``numpy.random.SeedSequence``,
 and every file is written atomically, so any worker count, engine, shard or resumed run gives
-the same bytes. Timings and host facts go only to ``dataset.json``.
+the same bytes. Tasks compute and encode samples wherever the engine runs them; this process
+alone writes them (:func:`cornersim.dataset.task.write_sample`), holding the folder's lock.
+Timings and host facts go only to ``dataset.json``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -20,25 +23,92 @@ from tqdm import tqdm
 
 from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
-from cornersim.dataset.engines import run_tasks
+from cornersim.dataset.engines import check_engine, run_tasks
+from cornersim.dataset.lock import LOCK_NAME, folder_lock
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
 from cornersim.io import json_text, write_json
 
+#: Most samples one dataset may hold: sample files are named by six-digit indices.
+MAX_SAMPLES = 1_000_000
 
-def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> list[int]:
-    """Check the output folder and return the sample indices still to make.
+
+def default_count(config: dict[str, Any]) -> int:
+    """Samples of ``config`` when ``-n`` is not given: a grid's or list's size, else ``samples``."""
+    return pose_count(config["poses"]) or config["samples"]
+
+
+def check_count(n: int, what: str = "-n") -> None:
+    """Refuse a sample count outside ``[1, MAX_SAMPLES]`` (one line, before any work)."""
+    if n < 1:
+        raise CornersimError(f"{what} must be at least 1, got {n}")
+    if n > MAX_SAMPLES:
+        raise CornersimError(f"{what} must be at most {MAX_SAMPLES} (sample files are named by "
+                             f"six-digit indices), got {n}")
+
+
+def input_files(config: dict[str, Any]) -> dict[str, Path]:
+    """The files ``config`` refers to by path, keyed ``section.key`` (a sensor TOML file)."""
+    preset = config["sensor"]["preset"]
+    if preset.endswith(".toml") or "/" in preset:  # the rule of resolve_sensor
+        return {"sensor.preset": Path(preset)}
+    return {}
+
+
+def input_hashes(config: dict[str, Any]) -> dict[str, dict[str, str]]:
+    """``section.key`` -> path and SHA-256 of the content of every file ``config`` refers to.
 
     Raises
     ------
     CornersimError
-        If the folder is not empty and ``resume`` is false, was made with another config, or
-        cannot be written.
+        When such a file cannot be read.
     """
-    if root.exists() and not root.is_dir():
-        raise CornersimError(f"{root} exists and is not a folder")
-    if root.exists() and any(root.iterdir()) and not resume:
+    out = {}
+    for key, path in input_files(config).items():
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise CornersimError(f"cannot read {key} file {path}: {exc.strerror}") from None
+        out[key] = {"path": str(path), "sha256": hashlib.sha256(data).hexdigest()}
+    return out
+
+
+def _read_record(path: Path) -> dict[str, Any]:
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CornersimError(f"cannot resume: {path} is unreadable ({exc})") from None
+    if not isinstance(record, dict) or not isinstance(record.get("samples"), int):
+        raise CornersimError(f"cannot resume: {path} is not a cornersim config record")
+    return record
+
+
+def prepare_output(root: Path, config: dict[str, Any], n: int | None, resume: bool,
+                   inputs: dict[str, dict[str, str]] | None = None) -> tuple[int, list[int]]:
+    """Check the (locked, existing) output folder; return the sample count and indices to make.
+
+    Parameters
+    ----------
+    root : Path
+        The dataset folder; the caller holds its lock (:mod:`cornersim.dataset.lock`).
+    config : dict
+        The validated config.
+    n : int or None
+        Samples asked for; None for the recorded count on resume, else the config's.
+    resume : bool
+        Continue the dataset in ``root``.
+    inputs : dict, optional
+        :func:`input_hashes` of ``config`` (computed here when not given).
+
+    Raises
+    ------
+    CornersimError
+        If the folder is not empty and ``resume`` is false; was made with another config, other
+        referenced file contents or another sample count; or cannot be written.
+    """
+    inputs = input_hashes(config) if inputs is None else inputs
+    if any(p.name != LOCK_NAME for p in root.iterdir()) and not resume:
         raise CornersimError(f"{root} is not empty; use --resume to continue it")
     try:
         for sub in (layout.IMAGES, layout.LINEAR, layout.LABELS):
@@ -50,13 +120,29 @@ def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> 
         raise CornersimError(f"cannot write to {root}: {exc.strerror}") from None
     recorded = root / layout.CONFIG_JSON
     if resume and recorded.exists():
-        before = json.loads(recorded.read_text())
+        before = _read_record(recorded)
         if before.get("config") != config:
             raise CornersimError(f"{root} was made with another config; resume needs the same")
-        n = max(n, int(before.get("samples", n)))
+        old_inputs = before.get("inputs", {})
+        for key in sorted(set(inputs) | set(old_inputs)):
+            if old_inputs.get(key, {}).get("sha256") != inputs.get(key, {}).get("sha256"):
+                path = inputs.get(key, old_inputs.get(key, {})).get("path", "?")
+                raise CornersimError(f"{root} was made with another {key} file: the content of "
+                                     f"{path} changed since; resume needs the same")
+        held = before["samples"]
+        if n is not None and n != held:
+            made = sum(layout.label_path(root, i).exists() for i in range(held))
+            raise CornersimError(f"{root} holds a dataset of {held} samples ({made} made); "
+                                 f"--resume finishes it: leave out -n or give -n {held}")
+        n = held
+    n = default_count(config) if n is None else n
+    check_count(n)
     remove_temporaries(root)
-    write_json(recorded, {"config": config, "samples": n})
-    return [i for i in range(n) if not layout.label_path(root, i).exists()]
+    record: dict[str, Any] = {"config": config, "samples": n}
+    if inputs:
+        record["inputs"] = inputs
+    write_json(recorded, record)
+    return n, [i for i in range(n) if not layout.label_path(root, i).exists()]
 
 
 def versions() -> dict[str, str]:
@@ -101,6 +187,9 @@ def generate(config: dict[str, Any], out_dir: str | Path, n: int | None = None,
              address: str | None = None, show_progress: bool = True) -> dict[str, Any]:
     """Make (or finish) the dataset of ``config`` in ``out_dir``; return ``dataset.json``'s data.
 
+    One process at a time writes a dataset folder: it holds the folder's lock
+    (:mod:`cornersim.dataset.lock`) from the first check to ``dataset.json``.
+
     Parameters
     ----------
     config : dict
@@ -108,39 +197,56 @@ def generate(config: dict[str, Any], out_dir: str | Path, n: int | None = None,
     out_dir : path
         Output folder: empty or absent, or (with ``resume``) an unfinished dataset.
     n : int, optional
-        Number of samples (default: the config's ``samples``, or the grid or list size).
+        Number of samples, at most :data:`MAX_SAMPLES` (default: on resume the recorded count,
+        else the config's ``samples``, or the grid or list size). A resumed dataset refuses
+        another count.
     workers, engine, address
         How to run the per-sample tasks (see :mod:`cornersim.dataset.engines`).
     """
     root = Path(out_dir)
-    n = n if n is not None else (pose_count(config["poses"]) or config["samples"])
-    if n < 1:
-        raise CornersimError(f"-n must be at least 1, got {n}")
+    check_engine(engine, workers, address)
+    if n is not None:
+        check_count(n)
+    check_count(default_count(config), "the config's sample count")
+    if root.exists() and not root.is_dir():
+        raise CornersimError(f"{root} exists and is not a folder")
+    inputs = input_hashes(config)
     fresh = not root.exists()
-    todo = prepare_output(root, config, n, resume)
     try:
-        return _run(config, root, n, todo, workers, engine, address, show_progress)
-    except BaseException:
-        if fresh and not any(layout.label_path(root, i).exists() for i in range(n)):
-            shutil.rmtree(root, ignore_errors=True)  # nothing made: leave nothing behind
-        raise
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CornersimError(f"cannot write to {root}: {exc.strerror}") from None
+    with folder_lock(root):
+        try:
+            n, todo = prepare_output(root, config, n, resume, inputs)
+            return _run(config, root, n, todo, workers, engine, address, show_progress, inputs)
+        except BaseException:
+            if fresh and not any(layout.label_path(root, i).exists()
+                                 for i in range(n or 0)):
+                shutil.rmtree(root, ignore_errors=True)  # nothing made: leave nothing behind
+            raise
 
 
 def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: int,
-         engine: str, address: str | None, show_progress: bool) -> dict[str, Any]:
-    """Make the samples ``todo``, then the tables and ``dataset.json``."""
-    from cornersim.dataset.task import make_sample
+         engine: str, address: str | None, show_progress: bool,
+         inputs: dict[str, dict[str, str]]) -> dict[str, Any]:
+    """Compute the samples ``todo`` on the engine, write them here, then the tables."""
+    from cornersim.dataset.task import compute_sample, resolve_dataset_sensor, write_sample
 
-    n = max(n, max(todo, default=-1) + 1)
+    sensor = resolve_dataset_sensor(config)  # read here: a cluster's nodes need no sensor file
     t0 = time.perf_counter()
     stage_totals: dict[str, float] = {}
+    nodes: set[str] = set()
     # count, rate (mean since the start: smoothing 0), elapsed and eta, on stderr only
     with tqdm(total=len(todo), desc="generate", unit="sample", file=sys.stderr,
               disable=not (show_progress and todo), mininterval=0.2, smoothing=0.0) as bar:
-        for result in run_tasks(make_sample, [(config, i, str(root)) for i in todo], engine,
-                                workers, address):
-            for stage, seconds in result["timing_s"].items():
+        tasks = ((config, i, sensor) for i in todo)
+        for node, result in run_tasks(compute_sample, tasks, engine, workers, address):
+            timing = dict(result["timing_s"])
+            timing["write"] = write_sample(root, result["files"])
+            for stage, seconds in timing.items():
                 stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
+            nodes.add(node)
             bar.update()
     elapsed = time.perf_counter() - t0
     write_tables(root, n)
@@ -158,11 +264,14 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
             "stage_s": {k: round(v, 3) for k, v in stage_totals.items()},
             "engine": engine,
             "workers": workers,
+            "nodes": len(nodes),
             "host": platform.node(),
             "python": platform.python_version(),
             "cpus": os.cpu_count(),
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         },
     }
+    if inputs:
+        info["inputs"] = inputs
     write_json(root / layout.DATASET_JSON, info)
     return info

@@ -51,3 +51,13 @@ def linear_path(root: Path, index: int) -> Path:
 def label_path(root: Path, index: int) -> Path:
     """Label JSON of sample ``index``; it exists only once the sample is complete."""
     return root / LABELS / f"{stem(index)}.json"
+
+
+def linear_name(index: int) -> str:
+    """Path of sample ``index``'s irradiance EXR relative to the dataset folder."""
+    return f"{LINEAR}/{stem(index)}.exr"
+
+
+def label_name(index: int) -> str:
+    """Path of sample ``index``'s label relative to the dataset folder."""
+    return f"{LABELS}/{stem(index)}.json"

@@ -1,14 +1,18 @@
-"""One dataset sample, end to end: pose -> render -> sense -> files.
+"""One dataset sample, end to end: pose -> render -> sense -> encoded files.
 
-:func:`make_sample` is the pure per-sample task every engine runs. Its inputs are the validated
-config, the sample index and the output folder; everything random in it derives from
-``(seed, index)``, so it writes the same bytes wherever and whenever it runs. The label is
-written last: its presence marks the sample complete.
+:func:`compute_sample` is the pure per-sample task every engine runs: from the validated config,
+the sample index and the resolved sensor it returns the sample's files as bytes, keyed by their
+path relative to the dataset folder. It touches no file system, so it runs alike on any node of
+a cluster. Everything random in it derives from ``(seed, index)``, so it gives the same bytes
+wherever and whenever it runs. :func:`write_sample` is the one writer, run by the driver only:
+each file atomically, the label last (its presence marks the sample complete).
+:func:`make_sample` is the two in a row.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -60,34 +64,56 @@ def _polygon_centre(params: Any) -> tuple[float, float]:
     return float(c[0] + params.center[0]), float(c[1] + params.center[1])
 
 
-def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, Any]:
-    """Make sample ``index`` of the dataset in ``out_dir``: its EXR, sensor image and label.
+def resolve_dataset_sensor(config: dict[str, Any]) -> Any:
+    """The :class:`~cornersim.sensor.params.SensorParams` of ``config`` (its preset or file).
+
+    The driver resolves it once and hands the parameters to every task, so a sensor TOML file
+    needs to exist on the driver's machine only.
+    """
+    from cornersim.sensor import resolve_sensor
+
+    return resolve_sensor(config["sensor"]["preset"])
+
+
+def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> dict[str, Any]:
+    """Compute sample ``index`` of the dataset: its EXR, sensor image and label, as bytes.
 
     The pixels come from :func:`cornersim.pipeline.run_sample` (pose -> scene -> render ->
-    optics -> sense); this function only chooses the sample's parameters and writes its files.
+    optics -> sense); this function chooses the sample's parameters and encodes its files.
+
+    Parameters
+    ----------
+    config : dict
+        The validated config.
+    index : int
+        Sample index.
+    sensor : SensorParams, optional
+        The resolved sensor (:func:`resolve_dataset_sensor`); by default resolved here.
 
     Returns
     -------
     dict
-        ``index`` and the seconds spent per stage (``render``, ``sense``, ``write``); the
-        timings go to ``dataset.json`` only, never into a sample's files.
+        ``index``; ``files``: path relative to the dataset folder -> bytes, the label last;
+        ``timing_s``: seconds per stage (``render``, ``sense``, ``encode``), which go to
+        ``dataset.json`` only, never into a sample's files.
     """
-    from cornersim.io import write_exr, write_image, write_json
+    from cornersim.io import encode_exr, encode_image, json_text
     from cornersim.pipeline import Exposure, SampleSpec, run_sample
 
-    root = Path(out_dir)
+    if sensor is None:
+        sensor = resolve_dataset_sensor(config)
     pose = sample_pose(config["poses"], config["seed"], index)
     frame_seed = noise_seed(config["seed"], index)
     spec = SampleSpec(
         render=render_params(config, pose),
-        exposures=(Exposure(sensor=config["sensor"]["preset"], seed=frame_seed,
+        exposures=(Exposure(sensor=sensor, seed=frame_seed,
                             exposure_scale=config["sensor"]["exposure_scale"]),))
     result = run_sample(spec)
     frame = result.frames[0]
     t2 = time.perf_counter()
-    write_exr(layout.linear_path(root, index), result.irradiance)
-    image_name = layout.image_name(index, layout.image_suffix(frame.dn.dtype))
-    write_image(root / image_name, frame.dn)
+    suffix = layout.image_suffix(frame.dn.dtype)
+    image_name = layout.image_name(index, suffix)
+    linear_name = layout.linear_name(index)
     label = dict(result.label)
     label["sensor"] = frame.sensor
     label["sample"] = {
@@ -96,10 +122,57 @@ def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, A
         "dataset_seed": config["seed"],
         "noise_seed": frame_seed,
         "image": image_name,
-        "linear": f"{layout.LINEAR}/{layout.stem(index)}.exr",
+        "linear": linear_name,
     }
-    write_json(layout.label_path(root, index), label)
-    t3 = time.perf_counter()
+    files = {
+        linear_name: encode_exr(result.irradiance),
+        image_name: encode_image(frame.dn, suffix, image_name),
+        layout.label_name(index): json_text(label).encode("utf-8"),
+    }
     timing = result.timing_s
-    return {"index": index, "timing_s": {"render": timing["render"] + timing["optics"],
-                                         "sense": timing["sense"], "write": t3 - t2}}
+    return {"index": index, "files": files,
+            "timing_s": {"render": timing["render"] + timing["optics"],
+                         "sense": timing["sense"], "encode": time.perf_counter() - t2}}
+
+
+def write_sample(root: str | os.PathLike, files: dict[str, bytes]) -> float:
+    """Write one sample's files under ``root``, each atomically, labels last; return seconds.
+
+    This is the only place dataset samples are written, whichever engine computed them.
+
+    Raises
+    ------
+    CornersimError
+        For a path that leaves ``root`` or a failed write (one line; nothing partial stays).
+    """
+    from cornersim.atomic import write_bytes_atomic
+    from cornersim.errors import CornersimError
+
+    t0 = time.perf_counter()
+    root = Path(root)
+    labels_last = sorted(files, key=lambda name: name.startswith(f"{layout.LABELS}/"))
+    for name in labels_last:
+        rel = Path(name)
+        if rel.is_absolute() or ".." in rel.parts:
+            raise CornersimError(f"sample file {name!r} is not inside the dataset folder")
+        try:
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CornersimError(f"cannot write {root / rel}: {exc.strerror}") from None
+        write_bytes_atomic(root / rel, files[name])
+    return time.perf_counter() - t0
+
+
+def make_sample(config: dict[str, Any], index: int, out_dir: str) -> dict[str, Any]:
+    """Compute sample ``index`` and write its files in ``out_dir`` (both steps in this process).
+
+    Returns
+    -------
+    dict
+        ``index`` and the seconds spent per stage (``render``, ``sense``, ``encode``,
+        ``write``).
+    """
+    result = compute_sample(config, index)
+    timing = dict(result["timing_s"])
+    timing["write"] = write_sample(out_dir, result["files"])
+    return {"index": index, "timing_s": timing}
