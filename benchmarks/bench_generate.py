@@ -2,13 +2,16 @@
 
 Command::
 
-    .venv/bin/python benchmarks/bench_generate.py [--samples 8] [--runs 3]
+    .venv/bin/python benchmarks/bench_generate.py [--samples 8] [--runs 3] [--no-ray]
 
 Each run generates ``--samples`` samples of the default dataset config (``datasets/default.toml``:
 1024 x 1024, 0.03 mm, specular integrator, default 12-bit sensor) into a fresh temporary folder,
-first with one worker and then, in the same run, with two (the comparison baseline). Per-sample
-stage times (render, sense, write) come from the task itself. Kernels are compiled by a warm-up
-sample first. Prints one JSON object with the medians over runs.
+with one local worker, then two (a fresh process pool each run, its start-up included), then,
+in the same run, on a Ray cluster of ``--ray-nodes`` local nodes of one CPU each
+(``ray.cluster_utils.Cluster``), ``--ray-nodes`` tasks in flight; the driver connects once and a
+warm-up run starts Ray's workers, so Ray's start-up is not timed. Per-sample stage times (render,
+sense, encode in the task; write in the driver) come from ``dataset.json``. Kernels are compiled
+by a warm-up sample first. Prints one JSON object with the medians over runs.
 """
 
 from __future__ import annotations
@@ -27,11 +30,11 @@ from cornersim.dataset.task import make_sample
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one_run(config: dict, samples: int, workers: int) -> dict:
+def one_run(config: dict, samples: int, workers: int, engine: str = "local") -> dict:
     """Generate ``samples`` samples with ``workers`` workers; wall time per sample."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        info = generate(config, Path(tmp) / "ds", n=samples, workers=workers,
+        info = generate(config, Path(tmp) / "ds", n=samples, workers=workers, engine=engine,
                         show_progress=False)
         wall = time.perf_counter() - t0
     return {"wall_s_per_sample": wall / samples,
@@ -42,24 +45,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=8)
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--ray-nodes", type=int, default=2,
+                        help="nodes of the local Ray cluster (one CPU each)")
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray engine")
     args = parser.parse_args()
     config = load_config(ROOT / "datasets" / "default.toml")
     with tempfile.TemporaryDirectory() as tmp:  # warm-up: compile the kernels
-        (Path(tmp) / "labels").mkdir()
-        (Path(tmp) / "images").mkdir()
-        (Path(tmp) / "linear").mkdir()
         make_sample(config, 0, tmp)
-    results = {1: [], 2: []}
-    for _ in range(args.runs):
-        for workers in (1, 2):
-            results[workers].append(one_run(config, args.samples, workers))
+    cases = {"workers_1": ("local", 1), "workers_2": ("local", 2)}
+    cluster = None
+    if not args.no_ray:
+        import ray
+        from ray.cluster_utils import Cluster
+
+        cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+        for _ in range(args.ray_nodes - 1):
+            cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+        ray.init(address=cluster.address, include_dashboard=False, log_to_driver=False)
+        one_run(config, args.ray_nodes, args.ray_nodes, "ray")  # start and warm the workers
+        cases[f"ray_{args.ray_nodes}_nodes"] = ("ray", args.ray_nodes)
+    results: dict[str, list[dict]] = {name: [] for name in cases}
+    try:
+        for _ in range(args.runs):
+            for name, (engine, workers) in cases.items():
+                results[name].append(one_run(config, args.samples, workers, engine))
+    finally:
+        if cluster is not None:
+            ray.shutdown()
+            cluster.shutdown()
     out = {"config": "datasets/default.toml", "samples_per_run": args.samples,
            "runs": args.runs}
-    for workers, runs in results.items():
+    for name, runs in results.items():
         wall = statistics.median(r["wall_s_per_sample"] for r in runs)
         stages = {k: statistics.median(r["stage_s_per_sample"][k] for r in runs)
                   for k in runs[0]["stage_s_per_sample"]}
-        out[f"workers_{workers}"] = {
+        out[name] = {
             "median_wall_s_per_sample": round(wall, 4),
             "median_samples_per_s": round(1.0 / wall, 3),
             "median_stage_s_per_sample": {k: round(v, 4) for k, v in stages.items()},

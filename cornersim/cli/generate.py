@@ -13,16 +13,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("config", metavar="CONFIG.toml", help="dataset config (see datasets/)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("-n", type=int, default=None, metavar="N",
-                   help="number of samples (default: the config's)")
+                   help="number of samples, at most 1000000 (default: the config's; on --resume "
+                   "the dataset's)")
     p.add_argument("--workers", type=int, default=1, metavar="K",
                    help="parallel worker processes (default 1: the renderer already uses "
                    "every core)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local process pool (default) or a Ray cluster")
     p.add_argument("--address", default=None,
-                   help="Ray cluster address (default: start a local instance)")
+                   help="Ray cluster address HOST:PORT, ray://HOST:PORT or auto (default: start a "
+                   "local instance); checked within 10 s")
     p.add_argument("--resume", action="store_true",
-                   help="continue an unfinished dataset in DIR")
+                   help="continue an unfinished dataset in DIR (same config, same content of the "
+                   "files it names, same sample count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 

@@ -10,6 +10,7 @@ tasks ahead of the results.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import itertools
 import multiprocessing
@@ -73,12 +74,16 @@ def run_local(fn: Callable[..., Any], args: Iterable[tuple], workers: int
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with_parent,
                              initargs=(os.getpid(),)) as pool:
         pending = {pool.submit(fn, *a) for a in itertools.islice(queue, 2 * workers)}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                for a in itertools.islice(queue, 1):
-                    pending.add(pool.submit(fn, *a))
-                yield node, future.result()
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    for a in itertools.islice(queue, 1):
+                        pending.add(pool.submit(fn, *a))
+                    yield node, future.result()
+        except BaseException:  # a failed task or write, or an interrupt: stop the rest
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 def _with_node(fn: Callable[..., Any], *args: Any) -> tuple[str, Any]:
@@ -154,8 +159,10 @@ def run_ray(fn: Callable[..., Any], args: Iterable[tuple], workers: int,
     this engine.
     """
     import ray
+    from ray.exceptions import RayError, RayTaskError
 
     started = _connect_ray(workers, address)
+    in_flight: list = []
     try:
         remote = ray.remote(num_cpus=1)(_with_node)
         queue = iter(args)
@@ -164,10 +171,21 @@ def run_ray(fn: Callable[..., Any], args: Iterable[tuple], workers: int,
             done, in_flight = ray.wait(in_flight, num_returns=1)
             for a in itertools.islice(queue, 1):
                 in_flight.append(remote.remote(fn, *a))
-            node, value = ray.get(done[0])
-            del done
+            try:
+                node, value = ray.get(done[0])
+            except RayTaskError as exc:  # the task raised: a bad sample is one line
+                if isinstance(exc.cause, CornersimError):
+                    raise CornersimError(str(exc.cause)) from None
+                raise
+            except RayError as exc:  # a node or worker was lost
+                text = str(exc).strip().splitlines()
+                raise CornersimError(f"the Ray cluster failed: {text[0] if text else exc!r}"
+                                     ) from None
             yield node, value
     finally:
+        for ref in in_flight:
+            with contextlib.suppress(Exception):
+                ray.cancel(ref)
         if started:
             ray.shutdown()
 

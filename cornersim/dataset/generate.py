@@ -9,6 +9,7 @@ Timings and host facts go only to ``dataset.json``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -241,13 +242,16 @@ def _run(config: dict[str, Any], root: Path, n: int, todo: list[int], workers: i
     with tqdm(total=len(todo), desc="generate", unit="sample", file=sys.stderr,
               disable=not (show_progress and todo), mininterval=0.2, smoothing=0.0) as bar:
         tasks = ((config, i, sensor) for i in todo)
-        for node, result in run_tasks(compute_sample, tasks, engine, workers, address):
-            timing = dict(result["timing_s"])
-            timing["write"] = write_sample(root, result["files"])
-            for stage, seconds in timing.items():
-                stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
-            nodes.add(node)
-            bar.update()
+        # closing: a failed write stops the engine's tasks at once
+        with contextlib.closing(run_tasks(compute_sample, tasks, engine, workers,
+                                          address)) as results:
+            for node, result in results:
+                timing = dict(result["timing_s"])
+                timing["write"] = write_sample(root, result["files"])
+                for stage, seconds in timing.items():
+                    stage_totals[stage] = stage_totals.get(stage, 0.0) + seconds
+                nodes.add(node)
+                bar.update()
     elapsed = time.perf_counter() - t0
     write_tables(root, n)
     info = {
