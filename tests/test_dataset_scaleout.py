@@ -112,9 +112,8 @@ def test_two_workers_return_bytes(reference, tmp_path):
     assert info["run"]["nodes"] == 1 and info["run"]["stage_s"]["write"] > 0
 
 
-@pytest.mark.slow
 def test_ray_multi_node_cluster_equals_local(reference, tmp_path):
-    """Two Ray nodes of one CPU each: tasks run on both, the driver alone writes."""
+    """Two Ray nodes of one CPU each: tasks run on both, the driver alone writes (~15 s)."""
     ray = pytest.importorskip("ray")
     from ray.cluster_utils import Cluster
 
@@ -253,3 +252,6 @@ def test_resume_with_another_count_is_refused(tiny_toml, tmp_path):
     assert tree_bytes(out) == before
     res = cli(str(tiny_toml), "--out", str(out), "--resume", "--quiet")  # config says 3
     assert res.returncode == 0 and "2 samples" in res.stdout, res.stderr
+    (out / layout.CONFIG_JSON).write_text('{"config": {}, "samples": 3, "inputs": [1]}\n')
+    res = cli(str(tiny_toml), "--out", str(out), "--resume", "--quiet")
+    one_line_error(res, "is not a cornersim config record")

@@ -80,7 +80,10 @@ def _read_record(path: Path) -> dict[str, Any]:
         record = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CornersimError(f"cannot resume: {path} is unreadable ({exc})") from None
-    if not isinstance(record, dict) or not isinstance(record.get("samples"), int):
+    inputs = record.get("inputs", {}) if isinstance(record, dict) else None
+    if (not isinstance(record, dict) or not isinstance(record.get("samples"), int)
+            or not isinstance(inputs, dict)
+            or not all(isinstance(v, dict) for v in inputs.values())):
         raise CornersimError(f"cannot resume: {path} is not a cornersim config record")
     return record
 
@@ -126,8 +129,11 @@ def prepare_output(root: Path, config: dict[str, Any], n: int | None, resume: bo
             raise CornersimError(f"{root} was made with another config; resume needs the same")
         old_inputs = before.get("inputs", {})
         for key in sorted(set(inputs) | set(old_inputs)):
-            if old_inputs.get(key, {}).get("sha256") != inputs.get(key, {}).get("sha256"):
-                path = inputs.get(key, old_inputs.get(key, {})).get("path", "?")
+            path = inputs.get(key, old_inputs.get(key, {})).get("path", "?")
+            if key not in old_inputs:
+                raise CornersimError(f"{root} records no content hash of its {key} file {path} "
+                                     "(made by an older cornersim); resume cannot check it")
+            if old_inputs[key].get("sha256") != inputs.get(key, {}).get("sha256"):
                 raise CornersimError(f"{root} was made with another {key} file: the content of "
                                      f"{path} changed since; resume needs the same")
         held = before["samples"]
