@@ -190,6 +190,13 @@ def run_ray(fn: Callable[..., Any], args: Iterable[tuple], workers: int,
             ray.shutdown()
 
 
+def _check_name_and_count(engine: str, workers: int) -> None:
+    if engine not in ENGINES:
+        raise CornersimError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+    if workers < 1:
+        raise CornersimError(f"--workers must be at least 1, got {workers}")
+
+
 def check_engine(engine: str, workers: int, address: str | None = None) -> None:
     """Refuse an unknown engine, a worker count below 1 or an unreachable Ray address.
 
@@ -198,10 +205,7 @@ def check_engine(engine: str, workers: int, address: str | None = None) -> None:
     CornersimError
         One line, before any work.
     """
-    if engine not in ENGINES:
-        raise CornersimError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
-    if workers < 1:
-        raise CornersimError(f"--workers must be at least 1, got {workers}")
+    _check_name_and_count(engine, workers)
     if engine == "ray":
         try:
             import ray  # noqa: F401
@@ -213,8 +217,11 @@ def check_engine(engine: str, workers: int, address: str | None = None) -> None:
 
 def run_tasks(fn: Callable[..., Any], args: Iterable[tuple], engine: str = "local",
               workers: int = 1, address: str | None = None) -> Iterator[tuple[str, Any]]:
-    """Dispatch to the named engine (``local`` or ``ray``); yield ``(node, value)`` pairs."""
-    check_engine(engine, workers, address)
+    """Dispatch to the named engine (``local`` or ``ray``); yield ``(node, value)`` pairs.
+
+    The Ray engine checks ``address`` (:func:`check_address`) when it connects.
+    """
+    _check_name_and_count(engine, workers)
     if engine == "ray":
         return run_ray(fn, args, workers, address)
     return run_local(fn, args, workers)
