@@ -214,7 +214,8 @@ def generate(config: dict[str, Any], out_dir: str | Path, n: int | None = None,
     check_engine(engine, workers, address)
     if n is not None:
         check_count(n)
-    check_count(default_count(config), "the config's sample count")
+    else:
+        check_count(default_count(config), "the config's sample count")
     if root.exists() and not root.is_dir():
         raise CornersimError(f"{root} exists and is not a folder")
     inputs = input_hashes(config)
