@@ -61,3 +61,13 @@ def label_path(root: Path, index: int) -> Path:
 def preview_path(root: Path, index: int) -> Path:
     """8-bit quick-look PNG of sample ``index``."""
     return root / PREVIEWS / f"{stem(index)}.png"
+
+
+def linear_name(index: int) -> str:
+    """Path of sample ``index``'s irradiance EXR relative to the dataset folder."""
+    return f"{LINEAR}/{stem(index)}.exr"
+
+
+def label_name(index: int) -> str:
+    """Path of sample ``index``'s label relative to the dataset folder."""
+    return f"{LABELS}/{stem(index)}.json"
