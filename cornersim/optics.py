@@ -12,14 +12,19 @@ and by the transfer ``sinc(a fx) sinc(a fy)`` of the pixel's centred square acti
 side ``a = p sqrt(fill_factor)``; the result, band-limited to ``2 NA / lambda``, is sampled at
 the pixel centres. Because ``d <= lambda / (4 NA)`` (:func:`supersampling_factor`), every step
 is exact for the point-source model: the only errors are wrap-around (see
-:func:`padding_mm`) and the depth slicing.
+:func:`padding_mm`), the depth interpolation and the float32 round-off of ``precision="single"``.
 
-Defocus: sub-pixels at depth ``z`` (mm from the focus plane, > 0 farther from the lens) are
-binned into slices ``m = round(z / dz)`` with ``dz = system.depth_step_mm``; each slice is
-filtered with the transfer function at its centre ``m dz`` (``m = 0`` is exactly the in-focus
-transfer). Intensities of slices add (incoherent); fields add before ``|.|^2`` (coherent).
-The pupil-edge phase error of any sub-pixel is at most ``system.slice_phase_rad``, which
-bounds the relative L2 error of the filtered image by the same number.
+Defocus: the transfer at depth ``z`` is interpolated in depth at Chebyshev nodes over the
+depth map's range (:func:`solver.optics.depth_expansion`), ``T(f, z) ~ sum_m c_m(f) T_m(s(z))``
+with ``|error| <= depth_tol`` at every frequency, so the spectrum is
+``sum_m c_m(f) FFT[T_m(s(z(x))) I(x)]``: one FFT per term (4 at +-5.2 mm and the defaults)
+instead of one per depth slice. For coherent light the same acts on the field before
+``|.|^2``. The interpolation error bounds the image error by ``4 depth_tol PSF_0(0) E`` at every
+pixel (incoherent; ``PSF_0(0) = pi NA^2 / lambda^2``, ``E`` the image energy).
+
+Only the band ``|f| <= cutoff`` of each FFT is kept: the forward transforms run along x over
+the frame's rows only, then along y over the band's columns; the band-limited spectrum is
+folded onto the pixel grid (the pixel-centre sampling) and inverted there.
 """
 
 from __future__ import annotations
@@ -29,9 +34,21 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import fft as sfft
+from scipy.interpolate import CubicSpline
 
 from cornersim.errors import CornersimError
-from solver.optics import OpticalSystem, coherent_atf, otf_grid
+from solver.optics import (
+    DEFAULT_DEPTH_TOL,
+    DepthExpansion,
+    OpticalSystem,
+    depth_expansion,
+    otf_incoherent_focus,
+)
+
+#: Points of the uniform radial coefficient table (linear interpolation error < 1e-8).
+_TABLE = 4097
+
+PRECISIONS = ("single", "double")
 
 
 def supersampling_factor(system: OpticalSystem, pixel_mm: float, margin: float = 2.0) -> int:
@@ -93,7 +110,7 @@ def _fast_pixels(n_pix: int, extra: int, k: int) -> int:
 
 
 def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pixel_mm: float,
-           k: int, fill_factor: float) -> tuple[NDArray, NDArray | None]:
+           k: int, fill_factor: float, single: bool) -> tuple[NDArray, NDArray | None]:
     if not isinstance(k, int | np.integer) or k < 1:
         raise CornersimError(f"supersampling factor must be an integer >= 1, got {k!r}")
     if not (math.isfinite(pixel_mm) and pixel_mm > 0):
@@ -104,7 +121,10 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
     if not (0.0 < fill_factor <= 1.0):
         raise CornersimError(f"fill factor must be in (0, 1], got {fill_factor!r}")
     arr = np.asarray(field)
-    dtype = np.complex128 if system.coherent else np.float64
+    if system.coherent:
+        dtype = np.complex64 if single else np.complex128
+    else:
+        dtype = np.float32 if single else np.float64
     if not system.coherent and np.iscomplexobj(arr):
         raise CornersimError("incoherent illumination needs a real irradiance image")
     arr = arr.astype(dtype, copy=False)
@@ -124,10 +144,116 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
     return arr, dep
 
 
+def _band(cut: float, n_pix: int, pixel_mm: float) -> int:
+    """Largest DFT index ``q`` with ``q / (n_pix p) <= cut`` (frequency spacing ``1 / (n p)``)."""
+    return int(math.floor(cut * n_pix * pixel_mm * (1.0 + 1e-12)))
+
+
+def _signed(b: int) -> NDArray[np.int64]:
+    """DFT indices ``-b .. b`` in ascending order."""
+    return np.arange(-b, b + 1)
+
+
+def _fold_axis(a: NDArray, start: int, n: int, axis: int) -> NDArray:
+    """Sum of ``a`` (ascending DFT indices from ``start``, along ``axis``) onto indices mod n."""
+    a = np.moveaxis(a, axis, 0)
+    off = start % n
+    reps = -(-(off + a.shape[0]) // n)
+    buf = np.zeros((reps * n, *a.shape[1:]), dtype=a.dtype)
+    buf[off:off + a.shape[0]] = a
+    return np.moveaxis(buf.reshape(reps, n, *a.shape[1:]).sum(axis=0), 0, axis)
+
+
+def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) -> NDArray:
+    """Every ``q``-th sample of the real image whose DFT on the ``(ny q, nx q)`` grid is zero
+    outside the band box: rows ``-by .. by`` (ascending), columns ``0 .. bx`` (half spectrum).
+
+    Sampling is folding the spectrum onto the ``(ny, nx)`` grid, ``(1 / q^2) sum`` over the
+    aliases; the half spectrum, doubled beyond ``fx = 0`` (the analytic signal), gives the real
+    image as the real part of the inverse.
+    """
+    h = spec.copy()
+    h[:, 1:] *= 2.0
+    g = _fold_axis(_fold_axis(h, -by, ny, 0), 0, nx, 1)
+    return sfft.ifft2(g, workers=-1).real / (q * q)
+
+
+class _Coefficients:
+    """The depth expansion's coefficients ``c_m(f)`` on a band box of the 2-D frequency grid.
+
+    Incoherent: tabulated once per term on ``w = sqrt(1 - f / fc)`` (the OTF vanishes like
+    ``w^3`` at the cutoff ``fc``: smooth in ``w``) at 513 + 32 phi nodes (``phi``: the largest
+    pupil-edge phase), spline-interpolated to a uniform table of 4097 and looked up linearly:
+    error < 1e-8 (in focus the analytic OTF is used directly). Coherent: the ATF is analytic and
+    evaluated on the grid.
+    """
+
+    def __init__(self, expansion: DepthExpansion, fy: NDArray, fx: NDArray, z_abs: float,
+                 ctype: type) -> None:
+        system = expansion.system
+        fr = np.hypot(fy[:, None], fx[None, :])
+        self.ctype = ctype
+        if system.coherent:
+            self.grid = expansion.coefficients(fr).astype(ctype, copy=False)
+            return
+        fc = system.cutoff
+        if expansion.order == 1 and expansion.v1 == 0.0:
+            self.grid = otf_incoherent_focus(fr, system)[None].astype(ctype, copy=False)
+            return
+        n_coarse = 513 + 32 * int(z_abs * system.edge_phase_per_mm)
+        w = np.linspace(0.0, 1.0, n_coarse)
+        coarse = expansion.coefficients(fc * (1.0 - w * w))
+        table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
+        pos = np.sqrt(np.clip(1.0 - fr / fc, 0.0, 1.0)) * (_TABLE - 1)
+        i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
+        t = pos - i0
+        inside = fr < fc
+        self.grid = np.stack([np.where(inside, tm[i0] + t * (tm[i0 + 1] - tm[i0]), 0.0)
+                              for tm in table]).astype(ctype, copy=False)
+
+    def __getitem__(self, m: int) -> NDArray:
+        return self.grid[m]
+
+
+def _terms(arr: NDArray, s: NDArray | None, order: int):
+    """``T_m(s) arr`` for ``m < order`` (Chebyshev recurrence ``T_{m+1} = 2 s T_m - T_{m-1}``)."""
+    yield arr
+    if order == 1 or s is None:
+        return
+    t_prev, t_cur = np.ones_like(s), s
+    yield t_cur * arr
+    for _ in range(2, order):
+        t_prev, t_cur = t_cur, 2.0 * s * t_cur - t_prev
+        yield t_cur * arr
+
+
+def _band_spectrum(arr: NDArray, s: NDArray | None, coef: _Coefficients, order: int,
+                   shape: tuple[int, int], rows: NDArray, cols: NDArray) -> NDArray:
+    """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
+
+    The frame sits at the padded grid's origin (zero padding after it: the periodic copies are
+    the same distance apart as with a centred frame). The x-transform runs over the frame's
+    rows only (the padding rows are zero), the y-transform over the band's columns only.
+    """
+    ly, lx = shape
+    real = not np.iscomplexobj(arr)
+    acc = None
+    for m, g in enumerate(_terms(arr, s, order)):
+        if real:
+            x = sfft.rfft(g, n=lx, axis=1, workers=-1)[:, :cols.size]
+        else:
+            x = sfft.fft(g, n=lx, axis=1, workers=-1)[:, cols % lx]
+        y = sfft.fft(x, n=ly, axis=0, workers=-1)[rows % ly]
+        term = coef[m] * y
+        acc = term if acc is None else acc + term
+    return acc
+
+
 def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
                depth_mm: ArrayLike | None = None, fill_factor: float = 1.0,
                pad_mm: float | None = None, keep_padding: bool = False,
-               subpixel_means: bool = True) -> NDArray[np.float64]:
+               subpixel_means: bool = True, depth_tol: float = DEFAULT_DEPTH_TOL,
+               precision: str = "single") -> NDArray[np.float64]:
     """The pixel image of a supersampled irradiance image or field.
 
     Parameters
@@ -153,8 +279,14 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         Return the whole padded pixel grid (the frame centred in it) instead of the frame.
     subpixel_means : bool
         The input holds sub-pixel means (a box-filtered render): the sub-pixel box's transfer
-        ``sinc(d fx) sinc(d fy)`` (>= sinc(1/4)^2 = 0.95 in the band at margin 2) is divided
-        out, so the sub-pixel size adds no blur. False: the input holds point samples.
+        ``sinc(d fx) sinc(d fy)`` (>= sinc(1/4)^2 = 0.81 in the band) is divided out, so the
+        sub-pixel size adds no blur. False: the input holds point samples.
+    depth_tol : float
+        Absolute accuracy of the depth-interpolated transfer function (default 1e-5): every
+        pixel's error is at most ``4 depth_tol PSF_0(0) E`` (module docstring).
+    precision : str
+        ``'single'`` (float32/complex64 FFTs: round-off ~1e-6 of the image's peak, far below
+        any sensor's noise; the pipeline's choice) or ``'double'`` (round-off ~1e-13).
 
     Returns
     -------
@@ -163,49 +295,77 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         ``keep_padding`` the incoherent image's energy ``sum * p^2`` equals the input's
         ``sum * d^2`` to round-off.
     """
-    arr, dep = _check(field, depth_mm, system, pixel_mm, k, fill_factor)
+    if precision not in PRECISIONS:
+        raise CornersimError(f"precision must be one of {', '.join(PRECISIONS)}, "
+                             f"got {precision!r}")
+    single = precision == "single"
+    arr, dep = _check(field, depth_mm, system, pixel_mm, k, fill_factor, single)
+    rtype = np.float32 if single else np.float64
+    ctype = np.complex64 if single else np.complex128
     d = pixel_mm / k
     h_pix, w_pix = arr.shape[0] // k, arr.shape[1] // k
-    zmax = 0.0 if dep is None else float(np.abs(dep).max())
+    zlo, zhi = (0.0, 0.0) if dep is None else (float(dep.min()), float(dep.max()))
+    zmax = max(abs(zlo), abs(zhi))
     pad = padding_mm(system, depth_mm=zmax) if pad_mm is None else float(pad_mm)
     if not (math.isfinite(pad) and pad >= 0):
         raise CornersimError(f"padding must be >= 0 mm, got {pad_mm!r}")
+    if not (0.0 < depth_tol < 1.0):
+        raise CornersimError(f"depth tolerance must be in (0, 1), got {depth_tol!r}")
     extra = math.ceil(pad / pixel_mm)
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
-    big = np.zeros((ny * k, nx * k), dtype=arr.dtype)
-    window = (slice(oy * k, (oy + h_pix) * k), slice(ox * k, (ox + w_pix) * k))
-
-    if dep is None:
-        slices = [(0.0, None)]
-    else:
-        m = np.rint(dep / system.depth_step_mm).astype(np.int64)
-        slices = [(float(mi) * system.depth_step_mm, m == mi) for mi in np.unique(m)]
-
-    fy = sfft.fftfreq(ny * k, d)[:, None]
-    fxr = sfft.rfftfreq(nx * k, d)[None, :]
-    if system.coherent:
-        fx = sfft.fftfreq(nx * k, d)[None, :]
-        fr = np.hypot(fx, fy)
-        box = np.sinc(d * fx) * np.sinc(d * fy) if subpixel_means else 1.0
-        spec = np.zeros(big.shape, dtype=np.complex128)
-        for z, mask in slices:
-            big[window] = arr if mask is None else np.where(mask, arr, 0.0)
-            spec += sfft.fft2(big) * (coherent_atf(fr, system, z) / box)
-        ispec = sfft.rfft2(np.abs(sfft.ifft2(spec)) ** 2)
-    else:
-        box = np.sinc(d * fxr) * np.sinc(d * fy) if subpixel_means else 1.0
-        ispec = np.zeros((ny * k, nx * k // 2 + 1), dtype=np.complex128)
-        for z, mask in slices:
-            big[window] = arr if mask is None else np.where(mask, arr, 0.0)
-            ispec += sfft.rfft2(big) * (otf_grid(fxr, fy, system, z) / box)
+    expansion = depth_expansion(system, zlo, zhi, depth_tol)
+    s = None if expansion.order == 1 else expansion.scaled(dep, rtype)
     a = pixel_mm * math.sqrt(fill_factor)
-    j0 = (k - 1) // 2
-    shift = ((k - 1) / 2.0 - j0) * d          # 0 for odd k, d/2 for even k
-    ispec *= np.sinc(a * fxr) * np.sinc(a * fy)
-    if shift:
-        ispec *= np.exp(2j * math.pi * shift * (fxr + fy))
-    img = sfft.irfft2(ispec, s=big.shape)[j0::k, j0::k]
+    shift = (k - 1) / 2.0 * d        # the pixel centre, from its first sub-pixel's centre
+
+    def freqs(b: int, n: int) -> NDArray[np.float64]:
+        return np.arange(-b, b + 1) / (n * pixel_mm)
+
+    bi_y, bi_x = _band(system.pupil_cutoff * 2.0, ny, pixel_mm), \
+        _band(system.pupil_cutoff * 2.0, nx, pixel_mm)
+    if not system.coherent:
+        rows, cols = _signed(bi_y), np.arange(bi_x + 1)
+        fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
+        coef = _Coefficients(expansion, fy, fx, zmax, rtype)
+        spec = _band_spectrum(arr, s, coef, expansion.order, (ny * k, nx * k), rows, cols)
+        q = k
+    else:
+        bc_y, bc_x = _band(system.pupil_cutoff, ny, pixel_mm), \
+            _band(system.pupil_cutoff, nx, pixel_mm)
+        fy, fx = freqs(bc_y, ny), freqs(bc_x, nx)
+        coef = _Coefficients(expansion, fy, fx, zmax, ctype)
+        fspec = _band_spectrum(arr, s, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
+                               _signed(bc_x))
+        fspec *= _axis_factor(fy, d if subpixel_means else 0.0, 0.0, shift)[:, None]
+        fspec *= _axis_factor(fx, d if subpixel_means else 0.0, 0.0, shift)[None, :]
+        # The field on a grid of pitch p / q fine enough for |E|^2 (band 2 NA / lambda).
+        q = int(math.floor(4.0 * max(bc_y / ny, bc_x / nx))) + 1
+        big = np.zeros((ny * q, nx * q), dtype=ctype)
+        big[np.ix_(_signed(bc_y) % (ny * q), _signed(bc_x) % (nx * q))] = fspec
+        efield = sfft.ifft2(big, workers=-1, overwrite_x=True) * (q * q / (k * k))
+        inten = (efield.real ** 2 + efield.imag ** 2).astype(rtype, copy=False)
+        full = sfft.rfft2(inten, workers=-1)
+        rows, cols = _signed(bi_y), np.arange(bi_x + 1)
+        spec = full[np.ix_(rows % (ny * q), cols)]
+        fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
+        shift = 0.0
+    spec *= _axis_factor(fy, 0.0 if system.coherent or not subpixel_means else d, a,
+                         shift)[:, None]
+    spec *= _axis_factor(fx, 0.0 if system.coherent or not subpixel_means else d, a,
+                         shift)[None, :]
+    img = _pixel_samples(spec, bi_y, bi_x, ny, nx, q)
     if keep_padding:
-        return np.ascontiguousarray(img, dtype=np.float64)
-    return np.ascontiguousarray(img[oy:oy + h_pix, ox:ox + w_pix], dtype=np.float64)
+        return np.ascontiguousarray(np.roll(img, (oy, ox), axis=(0, 1)), dtype=np.float64)
+    return np.ascontiguousarray(img[:h_pix, :w_pix], dtype=np.float64)
+
+
+def _axis_factor(f: NDArray[np.float64], box: float, aperture: float,
+                 shift: float) -> NDArray[np.complex128]:
+    """``sinc(aperture f) exp(2 pi i shift f) / sinc(box f)`` along one axis."""
+    out = np.exp(2j * math.pi * shift * f)
+    if aperture:
+        out = out * np.sinc(aperture * f)
+    if box:
+        out = out / np.sinc(box * f)
+    return out

@@ -6,6 +6,7 @@ public parameters, spatial frequencies cycles/mm. See docs/optics.md for the for
 
 from solver.optics.depth import apex_exit_world, defocus_map, face_defocus_mm
 from solver.optics.edge import EdgeSpread, esf_exact, lsf_exact
+from solver.optics.expansion import DEFAULT_DEPTH_TOL, DepthExpansion, depth_expansion
 from solver.optics.system import OpticalSystem, OpticsError
 from solver.optics.transfer import (
     coherent_atf,
@@ -17,6 +18,9 @@ from solver.optics.transfer import (
 )
 
 __all__ = [
+    "DEFAULT_DEPTH_TOL",
+    "DepthExpansion",
+    "depth_expansion",
     "EdgeSpread",
     "apex_exit_world",
     "defocus_map",
