@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from cornersim.errors import CornersimError
 from cornersim.optics import form_image, padding_mm, supersampling_factor
-from solver.optics import EdgeSpread, OpticalSystem, defocus_phase
+from solver.optics import EdgeSpread, OpticalSystem, defocus_phase, otf_slice
 
 INC = OpticalSystem()
 COH = OpticalSystem(illumination="coherent")
@@ -22,8 +22,10 @@ def _rng(n):
 
 
 def test_supersampling_rule():
-    # k = ceil(margin 4 NA p / lambda): 4 NA p / lambda = 1.10 at p = 0.02 mm.
+    # k = ceil(margin 4 NA p / lambda): 4 NA p / lambda = 1.10 at p = 0.02 mm; margin 2
+    # (incoherent), 3 (coherent) by default (tests/test_optics_supersampling.py).
     assert supersampling_factor(INC, P) == 3
+    assert supersampling_factor(COH, P) == 4
     assert supersampling_factor(INC, P, margin=1.0) == 2
     assert supersampling_factor(COH, 0.001) == 1
     for k in (2, 3):
@@ -75,16 +77,19 @@ def test_finer_supersampling_moves_the_edge_by_under_a_thousandth_of_a_pixel():
         assert abs(crossing(k, x0) - crossing(2 * k, x0)) < 1e-3
 
 
-@pytest.mark.parametrize("system", [INC, dataclasses.replace(INC, slice_phase_rad=0.2)])
-def test_energy_is_conserved(system):
+@pytest.mark.parametrize(("precision", "rel"), [("double", 1e-12), ("single", 1e-6)])
+@pytest.mark.parametrize("tol", [1e-5, 1e-3])
+def test_energy_is_conserved(precision, rel, tol):
     rng = _rng(3)
     k = 3
     img = rng.uniform(0, 1, (10 * k, 12 * k)) ** 4
     depth = rng.uniform(-3, 3, img.shape)
-    out = form_image(img, system, P, k, depth_mm=depth, pad_mm=0.3, keep_padding=True)
-    # OTF(0) = 1 and the pixel box's transfer vanishes at the pixel-rate aliases: the total
-    # is exact to FFT round-off (1e-13 relative); the brief asks for 1e-6.
-    assert out.sum() * P**2 == pytest.approx(img.sum() * (P / k) ** 2, rel=1e-12)
+    out = form_image(img, INC, P, k, depth_mm=depth, pad_mm=0.3, keep_padding=True,
+                     depth_tol=tol, precision=precision)
+    # OTF(0) = 1 at every depth, so every Chebyshev coefficient but c_0 vanishes at f = 0,
+    # and the pixel box's transfer vanishes at the pixel-rate aliases: the total is exact to
+    # FFT round-off (1e-13 relative in double; float32 leaves ~1e-8, the issue asks for 1e-6).
+    assert out.sum() * P**2 == pytest.approx(img.sum() * (P / k) ** 2, rel=rel)
 
 
 def test_padding_bounds_the_wrapped_energy():
@@ -104,23 +109,32 @@ def test_padding_bounds_the_wrapped_energy():
 
 
 def _direct(img, depth, system, k):
-    """Each sub-pixel filtered with its own exact defocus (linearity: one call per point).
+    """Each sub-pixel filtered with its own exact defocus, independently of form_image.
 
-    A copy of the system whose slice thickness equals the point's depth puts that depth on a
-    slice centre (up to one ulp), so the call applies the point's own transfer function.
+    A periodic grid (no padding) of point sources: the spectrum is the sum over points of
+    ``value * OTF(|f|, z_point) * exp(-2 pi i f x_point)`` (the OTF by quadrature, otf_slice, at
+    every frequency of the grid), times the pixel box's ``sinc``; the image is the inverse
+    DFT evaluated at the pixel centres.
     """
-    out = 0.0
+    d = P / k
+    ny, nx = img.shape
+    fy = np.fft.fftfreq(ny, d)[:, None]
+    fx = np.fft.fftfreq(nx, d)[None, :]
+    fr = np.hypot(fx, fy)
+    spec = np.zeros(img.shape, dtype=complex)
     for j in zip(*np.nonzero(img), strict=True):
-        one = np.zeros_like(img)
-        one[j] = img[j]
-        z = float(depth[j])
-        own = dataclasses.replace(system, slice_phase_rad=z * system.edge_phase_per_mm / 2)
-        out = out + form_image(one, own, P, k, depth_mm=np.full(img.shape, z), pad_mm=0.0,
-                               subpixel_means=False)
-    return out
+        y, x = (j[0] + 0.5) * d, (j[1] + 0.5) * d
+        spec += img[j] * otf_slice(fr, system, float(depth[j])) * np.exp(
+            -2j * np.pi * (fx * x + fy * y))
+    spec *= np.sinc(P * fx) * np.sinc(P * fy)
+    yc = (np.arange(ny // k) + 0.5) * P
+    xc = (np.arange(nx // k) + 0.5) * P
+    ey = np.exp(2j * np.pi * np.fft.fftfreq(ny, d)[None, :] * yc[:, None])   # (H, ny)
+    ex = np.exp(2j * np.pi * np.fft.fftfreq(nx, d)[:, None] * xc[None, :])   # (nx, W)
+    return (ey @ spec @ ex).real / (ny * nx)
 
 
-def test_depth_slices_against_per_point_defocus():
+def test_depth_interpolation_against_per_point_defocus():
     rng = _rng(5)
     k = 2
     img = np.zeros((10 * k, 10 * k))
@@ -131,22 +145,25 @@ def test_depth_slices_against_per_point_defocus():
     energy = img.sum() * (P / k) ** 2
     peak = math.pi * (INC.na / INC.wavelength_mm) ** 2      # in-focus PSF peak, 1/mm^2
     ratios, errs = [], []
-    for phase in (0.1, 0.05):
-        system = dataclasses.replace(INC, slice_phase_rad=phase)
-        sliced = form_image(img, system, P, k, depth_mm=depth, pad_mm=0.0,
-                            subpixel_means=False)
-        # |OTF_z - OTF_zc| <= phase * OTF_0 (the phase difference over the overlap moves by
-        # at most the edge phase), so |dI| <= phase * PSF_0(0) * energy at every point.
-        errs.append(np.abs(sliced - direct).max())
-        ratios.append(errs[-1] / (phase * peak * energy))
-    # The bound holds; it is loose (measured 0.006: most frequencies carry far less than the
-    # edge phase, and the errors of different points partly cancel) but not vacuous.
+    for tol in (1e-2, 1e-3, 1e-5):
+        interp = form_image(img, INC, P, k, depth_mm=depth, pad_mm=0.0, subpixel_means=False,
+                            depth_tol=tol, precision="double")
+        # |T_interp - T| <= tol on the disc |f| < 2 NA / lambda of area 4 pi (NA/lambda)^2,
+        # so each point's PSF errs by at most 4 tol PSF_0(0): |dI| <= 4 tol peak energy.
+        errs.append(np.abs(interp - direct).max())
+        ratios.append(errs[-1] / (4 * tol * peak * energy))
+    # The bound holds; it is loose (the error is largest at few frequencies and the points'
+    # errors partly cancel): measured 0.013, 0.0021, 0.0031 of it, but not vacuous.
     assert all(1e-3 < r < 1 for r in ratios), ratios
-    # First order in the slice phase: halving it halves the error (measured 0.48).
-    assert 0.3 < errs[1] / errs[0] < 0.7
+    # A finer tolerance is more accurate: spectral convergence in the number of nodes.
+    assert errs[2] < 0.1 * errs[1] < 0.01 * errs[0], errs
     # Defocus matters here (8 % of the peak), so the comparison is not trivially passed.
-    focus = form_image(img, INC, P, k, pad_mm=0.0, subpixel_means=False)
-    assert np.abs(focus - direct).max() > 10 * errs[0]
+    focus = form_image(img, INC, P, k, pad_mm=0.0, subpixel_means=False, precision="double")
+    assert np.abs(focus - direct).max() > 1e3 * errs[2]
+    # float32: round-off only, ~1e-7 of the image's peak (the budget: the 12-bit sensor's
+    # quantisation step is 2.4e-4 of full scale).
+    single = form_image(img, INC, P, k, depth_mm=depth, pad_mm=0.0, subpixel_means=False)
+    assert np.abs(single - direct).max() < 1e-5 * direct.max()
 
 
 @pytest.mark.parametrize("system", [INC, COH])
@@ -159,11 +176,10 @@ def test_zero_defocus_reproduces_the_in_focus_image_exactly(system):
     focus = form_image(img, system, P, k, pad_mm=0.2)
     np.testing.assert_array_equal(form_image(img, system, P, k, np.zeros(img.shape),
                                              pad_mm=0.2), focus)
-    # Depths within half a slice of 0 share the in-focus slice.
-    small = rng.uniform(-0.49, 0.49, img.shape) * system.depth_step_mm
-    np.testing.assert_array_equal(form_image(img, system, P, k, small, pad_mm=0.2), focus)
+    # Without defocus a depth map is ignored.
     off = dataclasses.replace(system, defocus=False)
-    np.testing.assert_array_equal(form_image(img, off, P, k, 5 + small, pad_mm=0.2), focus)
+    depth = rng.uniform(4, 6, img.shape)
+    np.testing.assert_array_equal(form_image(img, off, P, k, depth, pad_mm=0.2), focus)
 
 
 @pytest.mark.parametrize("z", [0.0, 2.5])
@@ -180,20 +196,21 @@ def test_coherent_two_beam_interference(z):
              + math.sqrt(i2) * np.exp(1j * dphi + 2j * np.pi * (f2[0] * xx + f2[1] * yy))
              + 0.5 * np.exp(2j * np.pi * f3[0] * xx))
     out = form_image(field, COH, P, k, depth_mm=np.full(field.shape, z), pad_mm=0.0,
-                     subpixel_means=False)
+                     subpixel_means=False, precision="double")
     # Defocus adds W(rho, z) to each plane wave; the pixel box multiplies the fringe by
     # sinc(p dfx) sinc(p dfy); pixel centres at (i + 1/2) p.
     rho = np.hypot(*np.array([f1, f2]).T) / COH.pupil_cutoff
-    w1, w2 = defocus_phase(rho, round(z / COH.depth_step_mm) * COH.depth_step_mm, COH)
+    w1, w2 = defocus_phase(rho, z, COH)     # one depth: one node, the exact transfer
     df = f2 - f1
     yc, xc = (np.mgrid[0:n, 0:n] + 0.5) * P
     fringe = np.cos(2 * np.pi * (df[0] * xc + df[1] * yc) + dphi + w2 - w1)
     expect = i1 + i2 + 2 * math.sqrt(i1 * i2) * np.sinc(P * df[0]) * np.sinc(P * df[1]) * fringe
-    # Exact on the FFT grid: round-off only.
+    # Exact on the FFT grid: round-off only (double precision).
     np.testing.assert_allclose(out, expect, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("case", ["shape", "negative", "complex", "k", "depth", "nan", "fill"])
+@pytest.mark.parametrize("case", ["shape", "negative", "complex", "k", "depth", "nan", "fill",
+                                  "precision", "tol"])
 def test_bad_input_gives_one_line_errors(case):
     img = np.ones((6, 6))
     kwargs = {"field": img, "system": INC, "pixel_mm": P, "k": 3}
@@ -209,6 +226,10 @@ def test_bad_input_gives_one_line_errors(case):
         kwargs["depth_mm"] = np.zeros((3, 3))
     elif case == "nan":
         kwargs["field"] = img * np.nan
+    elif case == "precision":
+        kwargs["precision"] = "half"
+    elif case == "tol":
+        kwargs["depth_tol"] = 0.0
     else:
         kwargs["fill_factor"] = 1.5
     with pytest.raises(CornersimError) as err:
