@@ -145,16 +145,21 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
     arr = arr.astype(dtype, copy=False)
     if arr.ndim != 2 or arr.shape[0] % k or arr.shape[1] % k or arr.size == 0:
         raise CornersimError(f"image shape {arr.shape} is not a 2-D multiple of k = {k}")
-    if not np.isfinite(arr).all():
-        raise CornersimError("image has non-finite values")
-    if not system.coherent and (arr < 0).any():
-        raise CornersimError("irradiance must be >= 0")
+    if system.coherent:
+        if not np.isfinite(arr).all():
+            raise CornersimError("image has non-finite values")
+    else:
+        lo, hi = float(arr.min()), float(arr.max())    # NaN propagates: one check for both
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise CornersimError("image has non-finite values")
+        if lo < 0:
+            raise CornersimError("irradiance must be >= 0")
     if depth is None or not system.defocus:
         return arr, None
     dep = np.asarray(depth, dtype=np.float64)
     if dep.shape != arr.shape:
         raise CornersimError(f"depth map shape {dep.shape} differs from image {arr.shape}")
-    if not np.isfinite(dep).all():
+    if not (math.isfinite(float(dep.min())) and math.isfinite(float(dep.max()))):
         raise CornersimError("depth map has non-finite values")
     return arr, dep
 
@@ -206,61 +211,89 @@ class _Coefficients:
     def __init__(self, expansion: DepthExpansion, fy: NDArray, fx: NDArray, z_abs: float,
                  ctype: type) -> None:
         system = expansion.system
-        fr = np.hypot(fy[:, None], fx[None, :])
         self.ctype = ctype
         if system.coherent:
+            fr = np.hypot(fy[:, None], fx[None, :])
             self.grid = expansion.coefficients(fr).astype(ctype, copy=False)
             return
+        # fy is symmetric (-b .. b): the radial coefficients are computed on fy >= 0 and
+        # mirrored.
+        fr = np.hypot(fy[fy.size // 2:, None], fx[None, :])
         fc = system.cutoff
         if expansion.order == 1 and expansion.v1 == 0.0:
-            self.grid = otf_incoherent_focus(fr, system)[None].astype(ctype, copy=False)
-            return
-        n_coarse = 513 + 32 * int(z_abs * system.edge_phase_per_mm)
-        w = np.linspace(0.0, 1.0, n_coarse)
-        coarse = expansion.coefficients(fc * (1.0 - w * w))
-        table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
-        pos = np.sqrt(np.clip(1.0 - fr / fc, 0.0, 1.0)) * (_TABLE - 1)
-        i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
-        t = pos - i0
-        inside = fr < fc
-        self.grid = np.stack([np.where(inside, tm[i0] + t * (tm[i0 + 1] - tm[i0]), 0.0)
-                              for tm in table]).astype(ctype, copy=False)
+            half = otf_incoherent_focus(fr, system)[None].astype(ctype, copy=False)
+        else:
+            n_coarse = 513 + 32 * int(z_abs * system.edge_phase_per_mm)
+            w = np.linspace(0.0, 1.0, n_coarse)
+            coarse = expansion.coefficients(fc * (1.0 - w * w))
+            table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
+            table[:, 0] = 0.0                      # the cutoff (w = 0): the OTF vanishes
+            pos = np.sqrt(np.clip(1.0 - fr / fc, 0.0, 1.0)) * (_TABLE - 1)
+            i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
+            t = (pos - i0).astype(ctype)
+            tab = table.astype(ctype)
+            half = np.stack([tm[i0] + t * (tm[i0 + 1] - tm[i0]) for tm in tab])
+        self.grid = np.concatenate([half[:, :0:-1], half], axis=1)
 
     def __getitem__(self, m: int) -> NDArray:
         return self.grid[m]
 
 
-def _terms(arr: NDArray, s: NDArray | None, order: int):
-    """``T_m(s) arr`` for ``m < order`` (Chebyshev recurrence ``T_{m+1} = 2 s T_m - T_{m-1}``)."""
-    yield arr
-    if order == 1 or s is None:
-        return
-    t_prev, t_cur = np.ones_like(s), s
-    yield t_cur * arr
-    for _ in range(2, order):
-        t_prev, t_cur = t_cur, 2.0 * s * t_cur - t_prev
-        yield t_cur * arr
-
-
-def _band_spectrum(arr: NDArray, s: NDArray | None, coef: _Coefficients, order: int,
+def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: _Coefficients, order: int,
                    shape: tuple[int, int], rows: NDArray, cols: NDArray) -> NDArray:
     """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
 
-    The frame sits at the padded grid's origin (zero padding after it: the periodic copies are
-    the same distance apart as with a centred frame). The x-transform runs over the frame's
-    rows only (the padding rows are zero), the y-transform over the band's columns only.
+    ``s2 = 2 s``. The terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
+    ``g_{m+1} = 2 s g_m - g_{m-1}``, in three zero-padded row buffers. The frame sits at the
+    padded grid's origin (zero padding after it: the periodic copies are as far apart as with a
+    centred frame). The x-transform runs over the frame's rows only (the padding rows are
+    zero), the y-transform over the band's columns only.
     """
     ly, lx = shape
+    nz_rows = np.flatnonzero(np.abs(arr).max(axis=1) > 0)
+    nz_cols = np.flatnonzero(np.abs(arr).max(axis=0) > 0)
+    dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
+    if nz_rows.size == 0:
+        return np.zeros((rows.size, cols.size), dtype=dtype)
+    # Only the bounding box of the lit sub-pixels is transformed along x (dark rows give
+    # zero spectra); columns keep their positions.
+    r0, r1 = int(nz_rows[0]), int(nz_rows[-1]) + 1
+    c0, c1 = int(nz_cols[0]), int(nz_cols[-1]) + 1
+    arr = arr[r0:r1, c0:c1]
+    if s2 is not None:
+        s2 = s2[r0:r1, c0:c1]
+    h = r1 - r0
+    bufs = [np.zeros((h, lx), dtype=arr.dtype) for _ in range(min(order, 3))]
+    bufs[0][:, c0:c1] = arr
+    ybuf = np.zeros((ly, cols.size), dtype=dtype)
     real = not np.iscomplexobj(arr)
     acc = None
-    for m, g in enumerate(_terms(arr, s, order)):
+    for m in range(order):
+        if m == 1:
+            np.multiply(s2, arr, out=bufs[1][:, c0:c1])
+            bufs[1][:, c0:c1] *= 0.5
+        elif m >= 2:
+            new, cur, prev = (b[:, c0:c1] for b in (bufs[m % 3], bufs[(m - 1) % 3],
+                                                    bufs[(m - 2) % 3]))
+            np.multiply(s2, cur, out=new)
+            np.subtract(new, prev, out=new)
+        g = bufs[m % 3]
         if real:
-            x = sfft.rfft(g, n=lx, axis=1, workers=-1)[:, :cols.size]
+            x = sfft.rfft(g, axis=1, workers=-1)
+            ybuf[r0:r1] = x[:, :cols.size]
         else:
-            x = sfft.fft(g, n=lx, axis=1, workers=-1)[:, cols % lx]
-        y = sfft.fft(x, n=ly, axis=0, workers=-1)[rows % ly]
-        term = coef[m] * y
-        acc = term if acc is None else acc + term
+            x = sfft.fft(g, axis=1, workers=-1)
+            ybuf[r0:r1] = x[:, cols % lx]
+        del x
+        ybuf[:r0] = 0.0
+        ybuf[r1:] = 0.0
+        y = sfft.fft(ybuf, axis=0, workers=-1, overwrite_x=True)
+        term = y[rows % ly]
+        term *= coef[m]
+        if acc is None:
+            acc = term
+        else:
+            acc += term
     return acc
 
 
@@ -330,7 +363,7 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
     expansion = depth_expansion(system, zlo, zhi, depth_tol)
-    s = None if expansion.order == 1 else expansion.scaled(dep, rtype)
+    s2 = None if expansion.order == 1 else _twice_scaled(dep, expansion, rtype)
     a = pixel_mm * math.sqrt(fill_factor)
     shift = (k - 1) / 2.0 * d        # the pixel centre, from its first sub-pixel's centre
 
@@ -343,14 +376,14 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         rows, cols = _signed(bi_y), np.arange(bi_x + 1)
         fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
         coef = _Coefficients(expansion, fy, fx, zmax, rtype)
-        spec = _band_spectrum(arr, s, coef, expansion.order, (ny * k, nx * k), rows, cols)
+        spec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), rows, cols)
         q = k
     else:
         bc_y, bc_x = _band(system.pupil_cutoff, ny, pixel_mm), \
             _band(system.pupil_cutoff, nx, pixel_mm)
         fy, fx = freqs(bc_y, ny), freqs(bc_x, nx)
         coef = _Coefficients(expansion, fy, fx, zmax, ctype)
-        fspec = _band_spectrum(arr, s, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
+        fspec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
                                _signed(bc_x))
         fspec *= _axis_factor(fy, d if subpixel_means else 0.0, 0.0, shift)[:, None]
         fspec *= _axis_factor(fx, d if subpixel_means else 0.0, 0.0, shift)[None, :]
@@ -373,6 +406,17 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     if keep_padding:
         return np.ascontiguousarray(np.roll(img, (oy, ox), axis=(0, 1)), dtype=np.float64)
     return np.ascontiguousarray(img[:h_pix, :w_pix], dtype=np.float64)
+
+
+def _twice_scaled(dep: NDArray, expansion: DepthExpansion, rtype: type) -> NDArray:
+    """``2 s(z)`` of the depth map, computed in place in the working precision."""
+    out = dep.astype(rtype)
+    if not expansion.system.coherent:
+        np.multiply(out, out, out=out)
+    span = expansion.v1 - expansion.v0
+    out *= 4.0 / span
+    out -= 2.0 * (expansion.v0 + expansion.v1) / span
+    return out
 
 
 def _axis_factor(f: NDArray[np.float64], box: float, aperture: float,

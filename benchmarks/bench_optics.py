@@ -1,0 +1,107 @@
+"""Benchmark: a 1024 x 1024 diffraction-limited render with defocus, against the ideal optics.
+
+Run: ``.venv/bin/python benchmarks/bench_optics.py [--runs 3] [--json]``.
+
+Times are wall-clock medians of ``--runs`` (>= 3) whole
+:func:`cornersim.pipeline.run_sample` calls after one warm-up call per case (Dr.Jit kernels
+compiled and cached), at the pose ``(phi, theta, gamma) = (10, 20, 0) deg`` of the default cube
+(l = 12.1 mm: the entrance face spans about +-5 mm of defocus), 0.02 mm pixels, the frame
+centred on the returned polygon's centroid. Rows:
+
+* ``ideal``: the geometric image (``optics=None``): the baseline, render only.
+* ``diffraction``: the default ``OpticalSystem()`` (incoherent, NA 0.0087, 632.8 nm, defocus
+  on): the supersampled render plus the optics stage (``timing_s`` ``render + optics``).
+* ``optics stage``: the optics stage alone (``timing_s["optics"]``: defocus map and
+  :func:`cornersim.optics.form_image`).
+
+Peak memory is the process's maximum resident set size (``ru_maxrss``) after each case; the
+ideal case runs first, so its figure is its own peak.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import resource
+import statistics
+
+
+def _maxrss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _params(phi: float, theta: float, gamma: float):
+    from cornersim.render import RenderParams
+    from solver.cube_corner import CubeCorner
+    from solver.forward import returned_polygon
+
+    params = RenderParams(phi_deg=phi, theta_deg=theta, gamma_deg=gamma)
+    poly = returned_polygon(params.rotation(), CubeCorner(params.l, params.index()))
+    centre = tuple(float(v) for v in poly.vertices.mean(axis=0))
+    return dataclasses.replace(params, center=centre)
+
+
+def _time(params, optics, runs: int) -> list[dict[str, float]]:
+    from cornersim.pipeline import SampleSpec, run_sample
+
+    spec = SampleSpec(render=params, optics=optics)
+    run_sample(spec)  # warm-up: compile and cache the kernels
+    return [run_sample(spec).timing_s for _ in range(runs)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print a table (or one JSON object with ``--json``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--phi", type=float, default=10.0)
+    ap.add_argument("--theta", type=float, default=20.0)
+    ap.add_argument("--gamma", type=float, default=0.0)
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = ap.parse_args(argv)
+    if args.runs < 3:
+        ap.error("--runs must be >= 3 (medians)")
+
+    from cornersim.optics import supersampling_factor
+    from solver.optics import OpticalSystem
+
+    params = _params(args.phi, args.theta, args.gamma)
+    optics = OpticalSystem()
+    ideal = _time(params, None, args.runs)
+    rss_ideal = _maxrss_mib()
+    diff = _time(params, optics, args.runs)
+    rss_diff = _maxrss_mib()
+
+    med = statistics.median
+    rows = {
+        "ideal": [t["render"] + t["optics"] for t in ideal],
+        "diffraction": [t["render"] + t["optics"] for t in diff],
+        "diffraction render": [t["render"] for t in diff],
+        "optics stage": [t["optics"] for t in diff],
+    }
+    limits = {"diffraction": 1.5, "optics stage": 0.3}
+    result = {
+        "image": f"{params.width}x{params.height}", "pixel_mm": params.pixel_mm,
+        "pose_deg": [args.phi, args.theta, args.gamma],
+        "supersampling": supersampling_factor(optics, params.pixel_mm), "runs": args.runs,
+        "median_s": {name: round(med(ts), 4) for name, ts in rows.items()},
+        "runs_s": {name: [round(t, 4) for t in ts] for name, ts in rows.items()},
+        "peak_rss_mib": {"ideal": round(rss_ideal, 1), "diffraction": round(rss_diff, 1)},
+        "meets": {f"{name}_le_{lim}s": med(rows[name]) <= lim for name, lim in limits.items()},
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{result['image']} at {params.pixel_mm} mm, pose {result['pose_deg']} deg, "
+          f"k = {result['supersampling']}, medians of {args.runs} runs")
+    print(f"{'case':<20} {'median s':>9}  runs s")
+    for name, ts in rows.items():
+        print(f"{name:<20} {med(ts):9.3f}  {' '.join(f'{t:.3f}' for t in ts)}")
+    print(f"peak RSS: ideal {rss_ideal:.0f} MiB, with diffraction {rss_diff:.0f} MiB")
+    for key, ok in result["meets"].items():
+        print(f"{key}: {'yes' if ok else 'no'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
