@@ -2,9 +2,11 @@
 
 Run: ``.venv/bin/python benchmarks/bench_optics.py [--runs 3] [--json]``.
 
-Times are wall-clock medians of ``--runs`` (>= 3) whole
-:func:`cornersim.pipeline.run_sample` calls after one warm-up call per case (Dr.Jit kernels
-compiled and cached), at the pose ``(phi, theta, gamma) = (10, 20, 0) deg`` of the default cube
+Times are wall-clock medians of ``--runs`` (>= 3) samples, each the render and optics stages
+exactly as :func:`cornersim.pipeline.run_sample` runs them, after one warm-up sample per case
+(Dr.Jit kernels compiled and cached); the process CPU time (all threads) is given beside it,
+since on a shared machine the wall clock also counts other processes (the load average is
+printed), at the pose ``(phi, theta, gamma) = (10, 20, 0) deg`` of the default cube
 (l = 12.1 mm: the entrance face spans about +-5 mm of defocus), 0.02 mm pixels, the frame
 centred on the returned polygon's centroid. Rows:
 
@@ -14,8 +16,9 @@ centred on the returned polygon's centroid. Rows:
 * ``optics stage``: the optics stage alone (``timing_s["optics"]``: defocus map and
   :func:`cornersim.optics.form_image`).
 
-Peak memory is the process's maximum resident set size (``ru_maxrss``) after each case; the
-ideal case runs first, so its figure is its own peak.
+Peak memory is the process's maximum resident set size (``ru_maxrss``) after each case (the
+ideal case runs first, so its figure is its own peak), and for the optics stage alone the peak
+of the memory it allocates (``tracemalloc``, which numpy reports to), in one extra sample.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import resource
 import statistics
+import time
 
 
 def _maxrss_mib() -> float:
@@ -42,12 +47,38 @@ def _params(phi: float, theta: float, gamma: float):
     return dataclasses.replace(params, center=centre)
 
 
-def _time(params, optics, runs: int) -> list[dict[str, float]]:
-    from cornersim.pipeline import SampleSpec, run_sample
+def _sample(params, optics) -> dict[str, float]:
+    """One sample's render and optics stages, as :func:`cornersim.pipeline.run_sample` runs
+    them: wall-clock (``perf_counter``) and process CPU (``process_time``, all threads) s."""
+    from cornersim.pipeline import optics_grid, optics_stage, render_stage
 
-    spec = SampleSpec(render=params, optics=optics)
-    run_sample(spec)  # warm-up: compile and cache the kernels
-    return [run_sample(spec).timing_s for _ in range(runs)]
+    w0, c0 = time.perf_counter(), time.process_time()
+    fine, k = optics_grid(params, optics)
+    irradiance, _ = render_stage(fine)
+    w1, c1 = time.perf_counter(), time.process_time()
+    optics_stage(irradiance, optics, params, k)
+    w2, c2 = time.perf_counter(), time.process_time()
+    return {"render": w1 - w0, "optics": w2 - w1, "render_cpu": c1 - c0, "optics_cpu": c2 - c1}
+
+
+def _optics_peak_mib(params, optics) -> tuple[float, float]:
+    """Peak numpy/Python memory (tracemalloc) of the optics stage alone, and of its input."""
+    import tracemalloc
+
+    from cornersim.pipeline import optics_grid, optics_stage, render_stage
+
+    fine, k = optics_grid(params, optics)
+    irradiance, _ = render_stage(fine)
+    tracemalloc.start()
+    optics_stage(irradiance, optics, params, k)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20, irradiance.nbytes / 2**20
+
+
+def _time(params, optics, runs: int) -> list[dict[str, float]]:
+    _sample(params, optics)  # warm-up: compile and cache the kernels
+    return [_sample(params, optics) for _ in range(runs)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     rss_ideal = _maxrss_mib()
     diff = _time(params, optics, args.runs)
     rss_diff = _maxrss_mib()
+    optics_peak, input_mib = _optics_peak_mib(params, optics)
 
     med = statistics.median
     rows = {
@@ -79,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         "diffraction render": [t["render"] for t in diff],
         "optics stage": [t["optics"] for t in diff],
     }
+    cpu = {
+        "ideal": [t["render_cpu"] + t["optics_cpu"] for t in ideal],
+        "diffraction": [t["render_cpu"] + t["optics_cpu"] for t in diff],
+        "diffraction render": [t["render_cpu"] for t in diff],
+        "optics stage": [t["optics_cpu"] for t in diff],
+    }
     limits = {"diffraction": 1.5, "optics stage": 0.3}
     result = {
         "image": f"{params.width}x{params.height}", "pixel_mm": params.pixel_mm,
@@ -86,7 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         "supersampling": supersampling_factor(optics, params.pixel_mm), "runs": args.runs,
         "median_s": {name: round(med(ts), 4) for name, ts in rows.items()},
         "runs_s": {name: [round(t, 4) for t in ts] for name, ts in rows.items()},
+        "median_cpu_s": {name: round(med(ts), 4) for name, ts in cpu.items()},
+        "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
         "peak_rss_mib": {"ideal": round(rss_ideal, 1), "diffraction": round(rss_diff, 1)},
+        "optics_stage_peak_traced_mib": round(optics_peak, 1),
+        "supersampled_irradiance_mib": round(input_mib, 1),
         "meets": {f"{name}_le_{lim}s": med(rows[name]) <= lim for name, lim in limits.items()},
     }
     if args.json:
@@ -94,10 +136,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"{result['image']} at {params.pixel_mm} mm, pose {result['pose_deg']} deg, "
           f"k = {result['supersampling']}, medians of {args.runs} runs")
-    print(f"{'case':<20} {'median s':>9}  runs s")
+    print(f"{'case':<20} {'median s':>9} {'CPU s':>7}  runs s")
     for name, ts in rows.items():
-        print(f"{name:<20} {med(ts):9.3f}  {' '.join(f'{t:.3f}' for t in ts)}")
-    print(f"peak RSS: ideal {rss_ideal:.0f} MiB, with diffraction {rss_diff:.0f} MiB")
+        print(f"{name:<20} {med(ts):9.3f} {med(cpu[name]):7.3f}  "
+              f"{' '.join(f'{t:.3f}' for t in ts)}")
+    print(f"peak RSS: ideal {rss_ideal:.0f} MiB, with diffraction {rss_diff:.0f} MiB; "
+          f"load average {result['load_average_1min']} on {result['cpus']} CPUs")
+    print(f"optics stage alone: peak {optics_peak:.0f} MiB allocated (tracemalloc), beside its "
+          f"{input_mib:.0f} MiB supersampled input")
     for key, ok in result["meets"].items():
         print(f"{key}: {'yes' if ok else 'no'}")
     return 0

@@ -250,8 +250,10 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: _Coefficients, order:
     zero), the y-transform over the band's columns only.
     """
     ly, lx = shape
-    nz_rows = np.flatnonzero(np.abs(arr).max(axis=1) > 0)
-    nz_cols = np.flatnonzero(np.abs(arr).max(axis=0) > 0)
+    mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
+    nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
+    nz_cols = np.flatnonzero(mag.max(axis=0) > 0)
+    del mag
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
     if nz_rows.size == 0:
         return np.zeros((rows.size, cols.size), dtype=dtype)
