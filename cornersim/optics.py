@@ -329,13 +329,13 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         Return the whole padded pixel grid (the frame centred in it) instead of the frame.
     subpixel_means : bool
         The input holds sub-pixel means (a box-filtered render): the sub-pixel box's transfer
-        ``sinc(d fx) sinc(d fy)`` (>= sinc(1/4)^2 = 0.81 in the band) is divided out, so the
+        ``sinc(d fx) sinc(d fy)`` (>= 0.90 in the band at margin 2) is divided out, so the
         sub-pixel size adds no blur. False: the input holds point samples.
     depth_tol : float
         Absolute accuracy of the depth-interpolated transfer function (default 1e-5): every
         pixel's error is at most ``4 depth_tol PSF_0(0) E`` (module docstring).
     precision : str
-        ``'single'`` (float32/complex64 FFTs: round-off ~1e-6 of the image's peak, far below
+        ``'single'`` (float32/complex64 FFTs: round-off ~3e-7 of the image's peak, far below
         any sensor's noise; the pipeline's choice) or ``'double'`` (round-off ~1e-13).
 
     Returns
