@@ -125,7 +125,8 @@ def _fast_pixels(n_pix: int, extra: int, k: int) -> int:
 
 
 def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pixel_mm: float,
-           k: int, fill_factor: float, single: bool) -> tuple[NDArray, NDArray | None]:
+           k: int, fill_factor: float, single: bool
+           ) -> tuple[NDArray, NDArray | None, tuple[float, float]]:
     if not isinstance(k, int | np.integer) or k < 1:
         raise CornersimError(f"supersampling factor must be an integer >= 1, got {k!r}")
     if not (math.isfinite(pixel_mm) and pixel_mm > 0):
@@ -155,13 +156,14 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
         if lo < 0:
             raise CornersimError("irradiance must be >= 0")
     if depth is None or not system.defocus:
-        return arr, None
+        return arr, None, (0.0, 0.0)
     dep = np.asarray(depth, dtype=np.float64)
     if dep.shape != arr.shape:
         raise CornersimError(f"depth map shape {dep.shape} differs from image {arr.shape}")
-    if not (math.isfinite(float(dep.min())) and math.isfinite(float(dep.max()))):
+    span = (float(dep.min()), float(dep.max()))     # NaN propagates: one check for both
+    if not (math.isfinite(span[0]) and math.isfinite(span[1])):
         raise CornersimError("depth map has non-finite values")
-    return arr, dep
+    return arr, dep, span
 
 
 def _band(cut: float, n_pix: int, pixel_mm: float) -> int:
@@ -202,9 +204,9 @@ class _Coefficients:
     """The depth expansion's coefficients ``c_m(f)`` on a band box of the 2-D frequency grid.
 
     Incoherent: tabulated once per term on ``w = sqrt(1 - f / fc)`` (the OTF vanishes like
-    ``w^3`` at the cutoff ``fc``: smooth in ``w``) at 513 + 32 phi nodes (``phi``: the largest
+    ``w^3`` at the cutoff ``fc``: smooth in ``w``) at 257 + 16 phi nodes (``phi``: the largest
     pupil-edge phase), spline-interpolated to a uniform table of 4097 and looked up linearly:
-    error < 1e-8 (in focus the analytic OTF is used directly). Coherent: the ATF is analytic and
+    error ~2e-8 (in focus the analytic OTF is used directly). Coherent: the ATF is analytic and
     evaluated on the grid.
     """
 
@@ -223,7 +225,7 @@ class _Coefficients:
         if expansion.order == 1 and expansion.v1 == 0.0:
             half = otf_incoherent_focus(fr, system)[None].astype(ctype, copy=False)
         else:
-            n_coarse = 513 + 32 * int(z_abs * system.edge_phase_per_mm)
+            n_coarse = 257 + 16 * int(z_abs * system.edge_phase_per_mm)
             w = np.linspace(0.0, 1.0, n_coarse)
             coarse = expansion.coefficients(fc * (1.0 - w * w))
             table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
@@ -349,12 +351,11 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         raise CornersimError(f"precision must be one of {', '.join(PRECISIONS)}, "
                              f"got {precision!r}")
     single = precision == "single"
-    arr, dep = _check(field, depth_mm, system, pixel_mm, k, fill_factor, single)
+    arr, dep, (zlo, zhi) = _check(field, depth_mm, system, pixel_mm, k, fill_factor, single)
     rtype = np.float32 if single else np.float64
     ctype = np.complex64 if single else np.complex128
     d = pixel_mm / k
     h_pix, w_pix = arr.shape[0] // k, arr.shape[1] // k
-    zlo, zhi = (0.0, 0.0) if dep is None else (float(dep.min()), float(dep.max()))
     zmax = max(abs(zlo), abs(zhi))
     pad = padding_mm(system, depth_mm=zmax) if pad_mm is None else float(pad_mm)
     if not (math.isfinite(pad) and pad >= 0):
