@@ -53,8 +53,9 @@ class OpticalSystem:
         ``k z (1 - sqrt(1 - rho^2 NA^2))``; they differ by ``k z rho^4 NA^4 / 8`` rad
         (7e-6 rad per mm of defocus at the defaults).
     slice_phase_rad : float
-        Largest pupil-edge phase error (rad) tolerated when the image stage gives a group of
-        points one common defocus (depth slicing); sets :attr:`depth_step_mm`. In (0, 1].
+        Largest pupil-edge phase error (rad) of a depth slice, :attr:`depth_step_mm`. In (0, 1].
+        Kept for labels: the image stage now interpolates the transfer in depth
+        (:func:`solver.optics.depth_expansion`, ``cornersim.optics.form_image(depth_tol=)``).
     focus_mm : float
         World ``z`` of the best-focus plane relative to the point ``B`` where the apex ray
         crosses the entrance face, mm (0: focused through ``B``; > 0 nearer the lens).
