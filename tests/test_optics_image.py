@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from cornersim.errors import CornersimError
 from cornersim.optics import form_image, padding_mm, supersampling_factor
-from solver.optics import EdgeSpread, OpticalSystem, defocus_phase, otf_slice
+from solver.optics import EdgeSpread, OpticalSystem, coherent_atf, defocus_phase, otf_slice
 
 INC = OpticalSystem()
 COH = OpticalSystem(illumination="coherent")
@@ -164,6 +164,59 @@ def test_depth_interpolation_against_per_point_defocus():
     # quantisation step is 2.4e-4 of full scale).
     single = form_image(img, INC, P, k, depth_mm=depth, pad_mm=0.0, subpixel_means=False)
     assert np.abs(single - direct).max() < 1e-5 * direct.max()
+
+
+def _direct_coherent(field, depth, k):
+    """Coherent per-point reference: each sub-pixel's field through its own exact ATF, summed
+    as fields on the periodic sub-grid, ``|.|^2`` there (the intensity's band 2 NA / lambda is
+    below the sub-grid's Nyquist frequency), then the pixel box and the pixel centres."""
+    d = P / k
+    ny, nx = field.shape
+    fy = np.fft.fftfreq(ny, d)[:, None]
+    fx = np.fft.fftfreq(nx, d)[None, :]
+    fr = np.hypot(fx, fy)
+    spec = np.zeros(field.shape, dtype=complex)
+    for j in zip(*np.nonzero(field), strict=True):
+        y, x = (j[0] + 0.5) * d, (j[1] + 0.5) * d
+        spec += field[j] * coherent_atf(fr, COH, float(depth[j])) * np.exp(
+            -2j * np.pi * (fx * x + fy * y))
+    inten = np.abs(np.fft.ifft2(spec)) ** 2
+    ispec = np.fft.fft2(inten) * np.sinc(P * fx) * np.sinc(P * fy)
+    yc = (np.arange(ny // k) + 0.5) * P
+    xc = (np.arange(nx // k) + 0.5) * P
+    ey = np.exp(2j * np.pi * np.fft.fftfreq(ny, d)[None, :] * yc[:, None])
+    ex = np.exp(2j * np.pi * np.fft.fftfreq(nx, d)[:, None] * xc[None, :])
+    return (ey @ ispec @ ex).real / (ny * nx)
+
+
+def test_coherent_depth_interpolation_against_per_point_defocus():
+    rng = _rng(6)
+    k = 2
+    field = np.zeros((10 * k, 10 * k), dtype=complex)
+    # A beam tilted within the NA (phase ramp 4 cycles/mm) of random amplitude.
+    ramp = np.exp(2j * np.pi * 4.0 * np.arange(8) * P / k)
+    field[6:14, 6:14] = rng.uniform(0.2, 1.0, (8, 8)) * ramp[None, :]
+    yy, xx = np.mgrid[0:field.shape[0], 0:field.shape[1]]
+    depth = -2.0 + 0.2 * xx + 0.05 * yy + rng.uniform(-0.1, 0.1, field.shape)  # -2.1 .. 2.8
+    direct = _direct_coherent(field, depth, k)
+    errs = []
+    for tol in (1e-2, 1e-5):
+        interp = form_image(field, COH, P, k, depth_mm=depth, pad_mm=0.0, subpixel_means=False,
+                            depth_tol=tol, precision="double")
+        errs.append(np.abs(interp - direct).max())
+    # |ATF_interp - ATF| <= tol on the pupil of area pi (NA/lambda)^2, so each point's
+    # amplitude spread errs by at most tol pi (NA/lambda)^2 and the field by dE <= tol amp,
+    # amp = pi (NA/lambda)^2 sum |E| d^2 (which also bounds |E|); |dI| <= dE (2 |E| + dE)
+    # <= (2 + tol) tol amp^2.
+    amp = math.pi * (COH.na / COH.wavelength_mm) ** 2 * np.abs(field).sum() * (P / k) ** 2
+    ratios = [err / ((2 + tol) * tol * amp**2) for tol, err in zip((1e-2, 1e-5), errs,
+                                                                      strict=True)]
+    # Loose (the error peaks at few frequencies; the bound takes every point at full phase
+    # alignment) but not vacuous: measured 1.2e-3 and 4.9e-5.
+    assert all(1e-5 < r < 1 for r in ratios), ratios
+    assert errs[1] < 1e-3 * errs[0]
+    focus = form_image(field, COH, P, k, pad_mm=0.0, subpixel_means=False, precision="double")
+    assert np.abs(focus - direct).max() > 1e3 * errs[1]
 
 
 @pytest.mark.parametrize("system", [INC, COH])
