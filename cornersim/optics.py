@@ -34,7 +34,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import fft as sfft
-from scipy.interpolate import CubicSpline
 
 from cornersim.errors import CornersimError
 from solver.optics import (
@@ -42,11 +41,7 @@ from solver.optics import (
     DepthExpansion,
     OpticalSystem,
     depth_expansion,
-    otf_incoherent_focus,
 )
-
-#: Points of the uniform radial coefficient table (linear interpolation error < 1e-8).
-_TABLE = 4097
 
 PRECISIONS = ("single", "double")
 
@@ -200,48 +195,7 @@ def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) ->
     return sfft.ifft2(g, workers=-1).real / (q * q)
 
 
-class _Coefficients:
-    """The depth expansion's coefficients ``c_m(f)`` on a band box of the 2-D frequency grid.
-
-    Incoherent: tabulated once per term on ``w = sqrt(1 - f / fc)`` (the OTF vanishes like
-    ``w^3`` at the cutoff ``fc``: smooth in ``w``) at 257 + 16 phi nodes (``phi``: the largest
-    pupil-edge phase), spline-interpolated to a uniform table of 4097 and looked up linearly:
-    error ~2e-8 (in focus the analytic OTF is used directly). Coherent: the ATF is analytic and
-    evaluated on the grid.
-    """
-
-    def __init__(self, expansion: DepthExpansion, fy: NDArray, fx: NDArray, z_abs: float,
-                 ctype: type) -> None:
-        system = expansion.system
-        self.ctype = ctype
-        if system.coherent:
-            fr = np.hypot(fy[:, None], fx[None, :])
-            self.grid = expansion.coefficients(fr).astype(ctype, copy=False)
-            return
-        # fy is symmetric (-b .. b): the radial coefficients are computed on fy >= 0 and
-        # mirrored.
-        fr = np.hypot(fy[fy.size // 2:, None], fx[None, :])
-        fc = system.cutoff
-        if expansion.order == 1 and expansion.v1 == 0.0:
-            half = otf_incoherent_focus(fr, system)[None].astype(ctype, copy=False)
-        else:
-            n_coarse = 257 + 16 * int(z_abs * system.edge_phase_per_mm)
-            w = np.linspace(0.0, 1.0, n_coarse)
-            coarse = expansion.coefficients(fc * (1.0 - w * w))
-            table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
-            table[:, 0] = 0.0                      # the cutoff (w = 0): the OTF vanishes
-            pos = np.sqrt(np.clip(1.0 - fr / fc, 0.0, 1.0)) * (_TABLE - 1)
-            i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
-            t = (pos - i0).astype(ctype)
-            tab = table.astype(ctype)
-            half = np.stack([tm[i0] + t * (tm[i0 + 1] - tm[i0]) for tm in tab])
-        self.grid = np.concatenate([half[:, :0:-1], half], axis=1)
-
-    def __getitem__(self, m: int) -> NDArray:
-        return self.grid[m]
-
-
-def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: _Coefficients, order: int,
+def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
                    shape: tuple[int, int], rows: NDArray, cols: NDArray) -> NDArray:
     """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
 
@@ -378,14 +332,14 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     if not system.coherent:
         rows, cols = _signed(bi_y), np.arange(bi_x + 1)
         fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
-        coef = _Coefficients(expansion, fy, fx, zmax, rtype)
+        coef = expansion.grid_coefficients(fy, fx, zmax, rtype)
         spec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), rows, cols)
         q = k
     else:
         bc_y, bc_x = _band(system.pupil_cutoff, ny, pixel_mm), \
             _band(system.pupil_cutoff, nx, pixel_mm)
         fy, fx = freqs(bc_y, ny), freqs(bc_x, nx)
-        coef = _Coefficients(expansion, fy, fx, zmax, ctype)
+        coef = expansion.grid_coefficients(fy, fx, zmax, ctype)
         fspec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
                                _signed(bc_x))
         fspec *= _axis_factor(fy, d if subpixel_means else 0.0, 0.0, shift)[:, None]

@@ -12,11 +12,11 @@ written in the Chebyshev basis. The incoherent OTF is even in ``z`` (a real auto
 coherent ATF ``exp(i W(rho, z))`` is not, and uses ``v = z``. ``s = (2 v - v0 - v1) / (v1 - v0)``.
 
 The order ``M`` is the smallest with ``max_f 2 sum_{m >= M} |a_m(f)| <= tol``, where ``a_m`` are
-the coefficients of a converged high-degree series (9, 17, 33 or 65 terms, until its last two are
-below ``tol / 100``) on a radial sample of 65 frequencies across the band: the aliasing bound
+the coefficients of a converged series (9, 17, 33 or 65 terms, until its last two are below
+``tol / 100``) on a radial sample of 65 frequencies across the band: the aliasing bound
 of Chebyshev interpolation, so ``|T_interp - T| <= tol`` (absolute; ``T(0) = 1``) across the
 range. At NA 0.0087, 632.8 nm over +-5.2 mm (``l = 12.1 mm``, ``theta = 20 deg``) and
-``tol = 1e-5``: ``M = 4`` incoherent (true error 8.5e-7), ``M = 7`` coherent.
+``tol = 1e-5``: ``M = 4`` incoherent (true error 8.5e-7), ``M = 9`` coherent.
 """
 
 from __future__ import annotations
@@ -27,14 +27,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import fft as sfft
+from scipy.interpolate import CubicSpline
 
 from solver.optics.system import OpticalSystem, OpticsError
-from solver.optics.transfer import coherent_atf, otf_slice
+from solver.optics.transfer import coherent_atf, otf_incoherent_focus, otf_slice
 
 #: Default absolute tolerance on the interpolated transfer function.
 DEFAULT_DEPTH_TOL = 1e-5
 
 _SAMPLE = 65
+#: Points of the uniform radial coefficient table of :meth:`DepthExpansion.grid_coefficients`.
+_TABLE = 4097
 _MAX_TERMS = 65
 
 
@@ -106,6 +109,38 @@ class DepthExpansion:
         z = [float(v) for v in self.nodes_mm()] if self.v1 > self.v0 else [self._single()]
         vals = np.stack([_transfer(f, self.system, zj) for zj in z])
         return vals if len(z) == 1 else _cheb_coefficients(vals)
+
+    def grid_coefficients(self, fy: NDArray[np.float64], fx: NDArray[np.float64],
+                          z_abs: float, dtype: type = np.float64) -> NDArray:
+        """Coefficients ``c_m`` on the 2-D frequency grid ``fy (rows) x fx (columns)``, shape
+        ``(M, fy.size, fx.size)``, for the image stage (``fy`` symmetric: ``-b .. b`` over a
+        common spacing).
+
+        Incoherent: tabulated once per term on ``w = sqrt(1 - f / fc)`` (the OTF vanishes like
+        ``w^3`` at the cutoff ``fc``: smooth in ``w``) at 257 + 16 phi nodes (``phi``: the
+        pupil-edge phase at ``z_abs`` mm), spline-interpolated to a uniform table of 4097 and
+        looked up linearly, on ``fy >= 0`` and mirrored: error ~2e-8 (in focus the analytic
+        OTF is used directly). Coherent: the ATF is analytic and evaluated on the grid.
+        """
+        system = self.system
+        if system.coherent:
+            fr = np.hypot(fy[:, None], fx[None, :])
+            return self.coefficients(fr).astype(dtype, copy=False)
+        fr = np.hypot(fy[fy.size // 2:, None], fx[None, :])
+        fc = system.cutoff
+        if self.order == 1 and self.v1 == 0.0:
+            half = otf_incoherent_focus(fr, system)[None].astype(dtype, copy=False)
+        else:
+            w = np.linspace(0.0, 1.0, 257 + 16 * int(z_abs * system.edge_phase_per_mm))
+            coarse = self.coefficients(fc * (1.0 - w * w))
+            table = CubicSpline(w, coarse, axis=1)(np.linspace(0.0, 1.0, _TABLE))
+            table[:, 0] = 0.0                      # the cutoff (w = 0): the OTF vanishes
+            pos = np.sqrt(np.clip(1.0 - fr / fc, 0.0, 1.0)) * (_TABLE - 1)
+            i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
+            t = (pos - i0).astype(dtype)
+            tab = table.astype(dtype)
+            half = np.stack([tm[i0] + t * (tm[i0 + 1] - tm[i0]) for tm in tab])
+        return np.concatenate([half[:, :0:-1], half], axis=1)
 
     def _single(self) -> float:
         return self.v0 if self.system.coherent else math.sqrt(max(self.v0, 0.0))
