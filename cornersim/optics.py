@@ -351,6 +351,9 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         efield = sfft.ifft2(big, workers=-1, overwrite_x=True) * (q * q / (k * k))
         inten = (efield.real ** 2 + efield.imag ** 2).astype(rtype, copy=False)
         full = sfft.rfft2(inten, workers=-1)
+        # |E|^2 holds exactly the indices |q| <= 2 b of the field's band b; n q > 4 b keeps
+        # them apart from their aliases on the p / q grid.
+        bi_y, bi_x = 2 * bc_y, 2 * bc_x
         rows, cols = _signed(bi_y), np.arange(bi_x + 1)
         spec = full[np.ix_(rows % (ny * q), cols)]
         fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)

@@ -219,6 +219,20 @@ def test_coherent_depth_interpolation_against_per_point_defocus():
     assert np.abs(focus - direct).max() > 1e3 * errs[1]
 
 
+@pytest.mark.parametrize("n", [10, 14])
+def test_coherent_intensity_band_on_small_grids(n):
+    # n = 10, 14 px at k = 3: the intensity's band index 2 b + 1 > 2 b of the field's band b
+    # would alias on the coarse p / q grid if read; only |q| <= 2 b carry intensity.
+    rng = _rng(7)
+    k = 3
+    field = rng.uniform(0, 1, (n * k, n * k)) * np.exp(1j * rng.uniform(0, 6.3, (n * k, n * k)))
+    depth = np.full(field.shape, 1.5)
+    direct = _direct_coherent(field, depth, k)
+    out = form_image(field, COH, P, k, depth_mm=depth, pad_mm=0.0, subpixel_means=False,
+                     precision="double")
+    np.testing.assert_allclose(out, direct, rtol=0, atol=1e-12 * direct.max())
+
+
 @pytest.mark.parametrize("system", [INC, COH])
 def test_zero_defocus_reproduces_the_in_focus_image_exactly(system):
     rng = _rng(9)
