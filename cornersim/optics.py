@@ -12,14 +12,19 @@ and by the transfer ``sinc(a fx) sinc(a fy)`` of the pixel's centred square acti
 side ``a = p sqrt(fill_factor)``; the result, band-limited to ``2 NA / lambda``, is sampled at
 the pixel centres. Because ``d <= lambda / (4 NA)`` (:func:`supersampling_factor`), every step
 is exact for the point-source model: the only errors are wrap-around (see
-:func:`padding_mm`) and the depth slicing.
+:func:`padding_mm`), the depth interpolation and the float32 round-off of ``precision="single"``.
 
-Defocus: sub-pixels at depth ``z`` (mm from the focus plane, > 0 farther from the lens) are
-binned into slices ``m = round(z / dz)`` with ``dz = system.depth_step_mm``; each slice is
-filtered with the transfer function at its centre ``m dz`` (``m = 0`` is exactly the in-focus
-transfer). Intensities of slices add (incoherent); fields add before ``|.|^2`` (coherent).
-The pupil-edge phase error of any sub-pixel is at most ``system.slice_phase_rad``, which
-bounds the relative L2 error of the filtered image by the same number.
+Defocus: the transfer at depth ``z`` is interpolated in depth at Chebyshev nodes over the
+depth map's range (:func:`solver.optics.depth_expansion`), ``T(f, z) ~ sum_m c_m(f) T_m(s(z))``
+with ``|error| <= depth_tol`` at every frequency, so the spectrum is
+``sum_m c_m(f) FFT[T_m(s(z(x))) I(x)]``: one FFT per term (4 at +-5.2 mm and the defaults)
+instead of one per depth slice. For coherent light the same acts on the field before
+``|.|^2``. The interpolation error bounds the image error by ``4 depth_tol PSF_0(0) E`` at every
+pixel (incoherent; ``PSF_0(0) = pi NA^2 / lambda^2``, ``E`` the image energy).
+
+Only the band ``|f| <= cutoff`` of each FFT is kept: the forward transforms run along x over
+the frame's rows only, then along y over the band's columns; the band-limited spectrum is
+folded onto the pixel grid (the pixel-centre sampling) and inverted there.
 """
 
 from __future__ import annotations
@@ -31,27 +36,49 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import fft as sfft
 
 from cornersim.errors import CornersimError
-from solver.optics import OpticalSystem, coherent_atf, otf_grid
+from solver.optics import (
+    DEFAULT_DEPTH_TOL,
+    DepthExpansion,
+    OpticalSystem,
+    depth_expansion,
+)
+
+PRECISIONS = ("single", "double")
 
 
-def supersampling_factor(system: OpticalSystem, pixel_mm: float, margin: float = 2.0) -> int:
+#: Default supersampling margins: the smallest that keep every edge within 1e-3 px of a
+#: 12x finer grid at the default optics and 0.02 mm pixels (docs/optics.md).
+MARGIN_INCOHERENT = 2.0
+MARGIN_COHERENT = 3.0
+
+
+def supersampling_factor(system: OpticalSystem, pixel_mm: float,
+                         margin: float | None = None) -> int:
     """Sub-pixels per pixel (each axis) for :func:`form_image`.
 
     The detected intensity is band-limited to ``2 NA / lambda`` (both illuminations), so the
     sub-pitch must satisfy Nyquist for it, ``p / k <= lambda / (4 NA)``; ``margin`` (>= 1)
-    tightens that to ``lambda / (4 NA margin)`` so that the point-source model of each
-    sub-pixel is fine against the PSF (its dipole error shrinks like ``d^2``):
+    tightens that to ``lambda / (4 NA margin)`` so that the geometric edges' content beyond the
+    sub-grid's Nyquist frequency, folded into the band by the sub-pixel sampling, is small:
 
         k = max(1, ceil(margin * 4 NA p / lambda)).
+
+    Default margin: 2 (incoherent), 3 (coherent: the field's edge is a step, not a smooth
+    ramp, and aliases more). At NA 0.0087, 632.8 nm and p = 0.02 mm (``4 NA p / lambda = 1.10``)
+    this gives k = 3 and 4; against a 12x finer grid a tilted edge then moves by at most
+    4e-4 px (incoherent; k = 2, margins 1 to 1.8: 2.6e-3 px) and 7e-4 px (coherent, field
+    = sub-pixel mean of the amplitude; k = 3: 1.2e-3 px). Tested.
 
     Parameters
     ----------
     system : OpticalSystem
     pixel_mm : float
         Pixel pitch in object space, mm (> 0).
-    margin : float
-        Oversampling of the intensity band, >= 1.
+    margin : float, optional
+        Oversampling of the intensity band, >= 1; default by illumination (above).
     """
+    if margin is None:
+        margin = MARGIN_COHERENT if system.coherent else MARGIN_INCOHERENT
     if not (math.isfinite(pixel_mm) and pixel_mm > 0):
         raise CornersimError(f"pixel pitch must be > 0 mm, got {pixel_mm!r}")
     if not (math.isfinite(margin) and margin >= 1.0):
@@ -93,7 +120,8 @@ def _fast_pixels(n_pix: int, extra: int, k: int) -> int:
 
 
 def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pixel_mm: float,
-           k: int, fill_factor: float) -> tuple[NDArray, NDArray | None]:
+           k: int, fill_factor: float, single: bool
+           ) -> tuple[NDArray, NDArray | None, tuple[float, float]]:
     if not isinstance(k, int | np.integer) or k < 1:
         raise CornersimError(f"supersampling factor must be an integer >= 1, got {k!r}")
     if not (math.isfinite(pixel_mm) and pixel_mm > 0):
@@ -104,30 +132,134 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
     if not (0.0 < fill_factor <= 1.0):
         raise CornersimError(f"fill factor must be in (0, 1], got {fill_factor!r}")
     arr = np.asarray(field)
-    dtype = np.complex128 if system.coherent else np.float64
+    if system.coherent:
+        dtype = np.complex64 if single else np.complex128
+    else:
+        dtype = np.float32 if single else np.float64
     if not system.coherent and np.iscomplexobj(arr):
         raise CornersimError("incoherent illumination needs a real irradiance image")
     arr = arr.astype(dtype, copy=False)
     if arr.ndim != 2 or arr.shape[0] % k or arr.shape[1] % k or arr.size == 0:
         raise CornersimError(f"image shape {arr.shape} is not a 2-D multiple of k = {k}")
-    if not np.isfinite(arr).all():
-        raise CornersimError("image has non-finite values")
-    if not system.coherent and (arr < 0).any():
-        raise CornersimError("irradiance must be >= 0")
+    if system.coherent:
+        if not np.isfinite(arr).all():
+            raise CornersimError("image has non-finite values")
+    else:
+        lo, hi = float(arr.min()), float(arr.max())    # NaN propagates: one check for both
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise CornersimError("image has non-finite values")
+        if lo < 0:
+            raise CornersimError("irradiance must be >= 0")
     if depth is None or not system.defocus:
-        return arr, None
+        return arr, None, (0.0, 0.0)
     dep = np.asarray(depth, dtype=np.float64)
     if dep.shape != arr.shape:
         raise CornersimError(f"depth map shape {dep.shape} differs from image {arr.shape}")
-    if not np.isfinite(dep).all():
+    span = (float(dep.min()), float(dep.max()))     # NaN propagates: one check for both
+    if not (math.isfinite(span[0]) and math.isfinite(span[1])):
         raise CornersimError("depth map has non-finite values")
-    return arr, dep
+    return arr, dep, span
+
+
+def _band(cut: float, n_pix: int, pixel_mm: float) -> int:
+    """Largest DFT index ``q`` with ``q / (n_pix p) <= cut`` (frequency spacing ``1 / (n p)``)."""
+    return int(math.floor(cut * n_pix * pixel_mm * (1.0 + 1e-12)))
+
+
+def _signed(b: int) -> NDArray[np.int64]:
+    """DFT indices ``-b .. b`` in ascending order."""
+    return np.arange(-b, b + 1)
+
+
+def _fold_axis(a: NDArray, start: int, n: int, axis: int) -> NDArray:
+    """Sum of ``a`` (ascending DFT indices from ``start``, along ``axis``) onto indices mod n."""
+    a = np.moveaxis(a, axis, 0)
+    off = start % n
+    reps = -(-(off + a.shape[0]) // n)
+    buf = np.zeros((reps * n, *a.shape[1:]), dtype=a.dtype)
+    buf[off:off + a.shape[0]] = a
+    return np.moveaxis(buf.reshape(reps, n, *a.shape[1:]).sum(axis=0), 0, axis)
+
+
+def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) -> NDArray:
+    """Every ``q``-th sample of the real image whose DFT on the ``(ny q, nx q)`` grid is zero
+    outside the band box: rows ``-by .. by`` (ascending), columns ``0 .. bx`` (half spectrum).
+
+    Sampling is folding the spectrum onto the ``(ny, nx)`` grid, ``(1 / q^2) sum`` over the
+    aliases; the half spectrum, doubled beyond ``fx = 0`` (the analytic signal), gives the real
+    image as the real part of the inverse.
+    """
+    h = spec.copy()
+    h[:, 1:] *= 2.0
+    g = _fold_axis(_fold_axis(h, -by, ny, 0), 0, nx, 1)
+    return sfft.ifft2(g, workers=-1).real / (q * q)
+
+
+def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
+                   shape: tuple[int, int], rows: NDArray, cols: NDArray) -> NDArray:
+    """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
+
+    ``s2 = 2 s``. The terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
+    ``g_{m+1} = 2 s g_m - g_{m-1}``, in three zero-padded row buffers. The frame sits at the
+    padded grid's origin (zero padding after it: the periodic copies are as far apart as with a
+    centred frame). The x-transform runs over the frame's rows only (the padding rows are
+    zero), the y-transform over the band's columns only.
+    """
+    ly, lx = shape
+    mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
+    nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
+    nz_cols = np.flatnonzero(mag.max(axis=0) > 0)
+    del mag
+    dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
+    if nz_rows.size == 0:
+        return np.zeros((rows.size, cols.size), dtype=dtype)
+    # Only the bounding box of the lit sub-pixels is transformed along x (dark rows give
+    # zero spectra); columns keep their positions.
+    r0, r1 = int(nz_rows[0]), int(nz_rows[-1]) + 1
+    c0, c1 = int(nz_cols[0]), int(nz_cols[-1]) + 1
+    arr = arr[r0:r1, c0:c1]
+    if s2 is not None:
+        s2 = s2[r0:r1, c0:c1]
+    h = r1 - r0
+    bufs = [np.zeros((h, lx), dtype=arr.dtype) for _ in range(min(order, 3))]
+    bufs[0][:, c0:c1] = arr
+    ybuf = np.zeros((ly, cols.size), dtype=dtype)
+    real = not np.iscomplexobj(arr)
+    acc = None
+    for m in range(order):
+        if m == 1:
+            np.multiply(s2, arr, out=bufs[1][:, c0:c1])
+            bufs[1][:, c0:c1] *= 0.5
+        elif m >= 2:
+            new, cur, prev = (b[:, c0:c1] for b in (bufs[m % 3], bufs[(m - 1) % 3],
+                                                    bufs[(m - 2) % 3]))
+            np.multiply(s2, cur, out=new)
+            np.subtract(new, prev, out=new)
+        g = bufs[m % 3]
+        if real:
+            x = sfft.rfft(g, axis=1, workers=-1)
+            ybuf[r0:r1] = x[:, :cols.size]
+        else:
+            x = sfft.fft(g, axis=1, workers=-1)
+            ybuf[r0:r1] = x[:, cols % lx]
+        del x
+        ybuf[:r0] = 0.0
+        ybuf[r1:] = 0.0
+        y = sfft.fft(ybuf, axis=0, workers=-1, overwrite_x=True)
+        term = y[rows % ly]
+        term *= coef[m]
+        if acc is None:
+            acc = term
+        else:
+            acc += term
+    return acc
 
 
 def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
                depth_mm: ArrayLike | None = None, fill_factor: float = 1.0,
                pad_mm: float | None = None, keep_padding: bool = False,
-               subpixel_means: bool = True) -> NDArray[np.float64]:
+               subpixel_means: bool = True, depth_tol: float = DEFAULT_DEPTH_TOL,
+               precision: str = "single") -> NDArray[np.float64]:
     """The pixel image of a supersampled irradiance image or field.
 
     Parameters
@@ -153,8 +285,14 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         Return the whole padded pixel grid (the frame centred in it) instead of the frame.
     subpixel_means : bool
         The input holds sub-pixel means (a box-filtered render): the sub-pixel box's transfer
-        ``sinc(d fx) sinc(d fy)`` (>= sinc(1/4)^2 = 0.95 in the band at margin 2) is divided
-        out, so the sub-pixel size adds no blur. False: the input holds point samples.
+        ``sinc(d fx) sinc(d fy)`` (>= 0.90 in the band at margin 2) is divided out, so the
+        sub-pixel size adds no blur. False: the input holds point samples.
+    depth_tol : float
+        Absolute accuracy of the depth-interpolated transfer function (default 1e-5): every
+        pixel's error is at most ``4 depth_tol PSF_0(0) E`` (module docstring).
+    precision : str
+        ``'single'`` (float32/complex64 FFTs: round-off ~3e-7 of the image's peak, far below
+        any sensor's noise; the pipeline's choice) or ``'double'`` (round-off ~1e-13).
 
     Returns
     -------
@@ -163,49 +301,90 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         ``keep_padding`` the incoherent image's energy ``sum * p^2`` equals the input's
         ``sum * d^2`` to round-off.
     """
-    arr, dep = _check(field, depth_mm, system, pixel_mm, k, fill_factor)
+    if precision not in PRECISIONS:
+        raise CornersimError(f"precision must be one of {', '.join(PRECISIONS)}, "
+                             f"got {precision!r}")
+    single = precision == "single"
+    arr, dep, (zlo, zhi) = _check(field, depth_mm, system, pixel_mm, k, fill_factor, single)
+    rtype = np.float32 if single else np.float64
+    ctype = np.complex64 if single else np.complex128
     d = pixel_mm / k
     h_pix, w_pix = arr.shape[0] // k, arr.shape[1] // k
-    zmax = 0.0 if dep is None else float(np.abs(dep).max())
+    zmax = max(abs(zlo), abs(zhi))
     pad = padding_mm(system, depth_mm=zmax) if pad_mm is None else float(pad_mm)
     if not (math.isfinite(pad) and pad >= 0):
         raise CornersimError(f"padding must be >= 0 mm, got {pad_mm!r}")
+    if not (0.0 < depth_tol < 1.0):
+        raise CornersimError(f"depth tolerance must be in (0, 1), got {depth_tol!r}")
     extra = math.ceil(pad / pixel_mm)
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
-    big = np.zeros((ny * k, nx * k), dtype=arr.dtype)
-    window = (slice(oy * k, (oy + h_pix) * k), slice(ox * k, (ox + w_pix) * k))
-
-    if dep is None:
-        slices = [(0.0, None)]
-    else:
-        m = np.rint(dep / system.depth_step_mm).astype(np.int64)
-        slices = [(float(mi) * system.depth_step_mm, m == mi) for mi in np.unique(m)]
-
-    fy = sfft.fftfreq(ny * k, d)[:, None]
-    fxr = sfft.rfftfreq(nx * k, d)[None, :]
-    if system.coherent:
-        fx = sfft.fftfreq(nx * k, d)[None, :]
-        fr = np.hypot(fx, fy)
-        box = np.sinc(d * fx) * np.sinc(d * fy) if subpixel_means else 1.0
-        spec = np.zeros(big.shape, dtype=np.complex128)
-        for z, mask in slices:
-            big[window] = arr if mask is None else np.where(mask, arr, 0.0)
-            spec += sfft.fft2(big) * (coherent_atf(fr, system, z) / box)
-        ispec = sfft.rfft2(np.abs(sfft.ifft2(spec)) ** 2)
-    else:
-        box = np.sinc(d * fxr) * np.sinc(d * fy) if subpixel_means else 1.0
-        ispec = np.zeros((ny * k, nx * k // 2 + 1), dtype=np.complex128)
-        for z, mask in slices:
-            big[window] = arr if mask is None else np.where(mask, arr, 0.0)
-            ispec += sfft.rfft2(big) * (otf_grid(fxr, fy, system, z) / box)
+    expansion = depth_expansion(system, zlo, zhi, depth_tol)
+    s2 = None if expansion.order == 1 else _twice_scaled(dep, expansion, rtype)
     a = pixel_mm * math.sqrt(fill_factor)
-    j0 = (k - 1) // 2
-    shift = ((k - 1) / 2.0 - j0) * d          # 0 for odd k, d/2 for even k
-    ispec *= np.sinc(a * fxr) * np.sinc(a * fy)
-    if shift:
-        ispec *= np.exp(2j * math.pi * shift * (fxr + fy))
-    img = sfft.irfft2(ispec, s=big.shape)[j0::k, j0::k]
+    shift = (k - 1) / 2.0 * d        # the pixel centre, from its first sub-pixel's centre
+
+    def freqs(b: int, n: int) -> NDArray[np.float64]:
+        return np.arange(-b, b + 1) / (n * pixel_mm)
+
+    bi_y, bi_x = _band(system.pupil_cutoff * 2.0, ny, pixel_mm), \
+        _band(system.pupil_cutoff * 2.0, nx, pixel_mm)
+    if not system.coherent:
+        rows, cols = _signed(bi_y), np.arange(bi_x + 1)
+        fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
+        coef = expansion.grid_coefficients(fy, fx, zmax, rtype)
+        spec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), rows, cols)
+        q = k
+    else:
+        bc_y, bc_x = _band(system.pupil_cutoff, ny, pixel_mm), \
+            _band(system.pupil_cutoff, nx, pixel_mm)
+        fy, fx = freqs(bc_y, ny), freqs(bc_x, nx)
+        coef = expansion.grid_coefficients(fy, fx, zmax, ctype)
+        fspec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
+                               _signed(bc_x))
+        fspec *= _axis_factor(fy, d if subpixel_means else 0.0, 0.0, shift)[:, None]
+        fspec *= _axis_factor(fx, d if subpixel_means else 0.0, 0.0, shift)[None, :]
+        # The field on a grid of pitch p / q fine enough for |E|^2 (band 2 NA / lambda).
+        q = int(math.floor(4.0 * max(bc_y / ny, bc_x / nx))) + 1
+        big = np.zeros((ny * q, nx * q), dtype=ctype)
+        big[np.ix_(_signed(bc_y) % (ny * q), _signed(bc_x) % (nx * q))] = fspec
+        efield = sfft.ifft2(big, workers=-1, overwrite_x=True) * (q * q / (k * k))
+        inten = (efield.real ** 2 + efield.imag ** 2).astype(rtype, copy=False)
+        full = sfft.rfft2(inten, workers=-1)
+        # |E|^2 holds exactly the indices |q| <= 2 b of the field's band b; n q > 4 b keeps
+        # them apart from their aliases on the p / q grid.
+        bi_y, bi_x = 2 * bc_y, 2 * bc_x
+        rows, cols = _signed(bi_y), np.arange(bi_x + 1)
+        spec = full[np.ix_(rows % (ny * q), cols)]
+        fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
+        shift = 0.0
+    spec *= _axis_factor(fy, 0.0 if system.coherent or not subpixel_means else d, a,
+                         shift)[:, None]
+    spec *= _axis_factor(fx, 0.0 if system.coherent or not subpixel_means else d, a,
+                         shift)[None, :]
+    img = _pixel_samples(spec, bi_y, bi_x, ny, nx, q)
     if keep_padding:
-        return np.ascontiguousarray(img, dtype=np.float64)
-    return np.ascontiguousarray(img[oy:oy + h_pix, ox:ox + w_pix], dtype=np.float64)
+        return np.ascontiguousarray(np.roll(img, (oy, ox), axis=(0, 1)), dtype=np.float64)
+    return np.ascontiguousarray(img[:h_pix, :w_pix], dtype=np.float64)
+
+
+def _twice_scaled(dep: NDArray, expansion: DepthExpansion, rtype: type) -> NDArray:
+    """``2 s(z)`` of the depth map, computed in place in the working precision."""
+    out = dep.astype(rtype)
+    if not expansion.system.coherent:
+        np.multiply(out, out, out=out)
+    span = expansion.v1 - expansion.v0
+    out *= 4.0 / span
+    out -= 2.0 * (expansion.v0 + expansion.v1) / span
+    return out
+
+
+def _axis_factor(f: NDArray[np.float64], box: float, aperture: float,
+                 shift: float) -> NDArray[np.complex128]:
+    """``sinc(aperture f) exp(2 pi i shift f) / sinc(box f)`` along one axis."""
+    out = np.exp(2j * math.pi * shift * f)
+    if aperture:
+        out = out * np.sinc(aperture * f)
+    if box:
+        out = out / np.sinc(box * f)
+    return out
