@@ -88,7 +88,7 @@ def _bad_exr(tmp_path, value):
         ("nan", "non-finite"),
         ("negative", "negative"),
         ("preset", "unknown sensor preset 'nosuch' (known presets: default, ideal, lowcost8)"),
-        ("bits", "'bits' = 17 out of range"),
+        ("bits", "sensor parameter 'bits' must be an integer in [1, 16], got 17"),
         ("key", "unknown sensor key 'gain'"),
         ("missing", "cannot read"),
         ("notexr", "is not an OpenEXR file"),

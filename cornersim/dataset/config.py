@@ -15,6 +15,7 @@ from typing import Any
 from cornersim.errors import CornersimError
 from cornersim.render.coatings import COATINGS
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM
+from cornersim.render.params import INTEGRATORS, MAX_SEED, MAX_SIDE
 from cornersim.schema import Field, doc_table, validate
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
@@ -36,7 +37,8 @@ _TILT = {"lo": 0.0, "hi": 90.0, "hi_open": True, "unit": "deg"}
 SCHEMA: dict[str, dict[str, Field]] = {
     "": {
         "name": Field(kind=str, default="dataset", doc="dataset name", nonempty=True),
-        "seed": Field(kind=int, default=0, doc="master seed", lo=0),
+        "seed": Field(kind=int, default=0, doc="master seed (also the render seed)", lo=0,
+                      hi=MAX_SEED),
         "samples": Field(kind=int, default=24, doc="number of samples (overridden by -n)", lo=1),
         "description": Field(kind=str, default="", doc="free text"),
     },
@@ -54,9 +56,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                             "face"),
     },
     "render": {
-        "width_px": Field(kind=int, default=1024, doc="image width", unit="px", lo=1, hi=16384),
+        "width_px": Field(kind=int, default=1024, doc="image width", unit="px", lo=1,
+                          hi=MAX_SIDE),
         "height_px": Field(kind=int, default=1024, doc="image height", unit="px", lo=1,
-                           hi=16384),
+                           hi=MAX_SIDE),
         "pixel_mm": Field(kind=float, default=0.02, doc="pixel pitch in object space",
                           unit="mm", lo=0.0, lo_open=True),
         "center_on": Field(kind=str, default="polygon", choices=("polygon", "apex"),
@@ -65,7 +68,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
                              doc="world x of the image centre relative to center_on"),
         "center_y_mm": Field(kind=float, default=0.0, unit="mm",
                              doc="world y of the image centre relative to center_on"),
-        "integrator": Field(kind=str, default="specular", choices=("specular", "path"),
+        "integrator": Field(kind=str, default="specular", choices=INTEGRATORS,
                             doc="specular (deterministic) or path (Mitsuba's stock path "
                             "tracer)"),
         "spp": Field(kind=int, default=0, doc="samples per pixel, 0 for the integrator default",

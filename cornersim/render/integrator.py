@@ -177,6 +177,9 @@ def _define_class() -> type:
                 t_in = dr.select(up, dr.maximum(t_in, tk), t_in)
                 t_out = dr.select(up, t_out, dr.minimum(t_out, tk))
             hit = dr.compress(t_in <= t_out + 1e-5 * grid["scale"])
+            if dr.width(hit) == 0:  # the glass is smaller than a cell: no light returns
+                self.last_stats = {"coarse_cells": nu * nv, "coarse_hits": 0}
+                return mi.TensorXf(image.astype(np.float32), shape=(H, W, 1))
             xh, yh = dr.gather(mi.Float, x, hit), dr.gather(mi.Float, y, hit)
             sink: list = []
             w_h, b_h = trace(dr, mi, self.optics, scene, grid, xh, yh, sc, sink)

@@ -6,17 +6,20 @@ Angles in degrees, lengths in mm. Every out-of-range parameter raises a one-line
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cornersim import schema
 from cornersim.errors import CornersimError
 from cornersim.render import coatings
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM, get_glass
 from cornersim.render.integrator import DEFAULT_ACCEPTANCE_DEG, DEFAULT_ROUND_TRIPS
-from cornersim.render.refine import DEFAULT_REFINE, refine_factors
+from cornersim.render.refine import DEFAULT_REFINE
+from cornersim.schema import Field, param
 from solver.conventions import rotation_matrix
+from solver.cube_corner import DEFAULT_L_MM
 
 #: Integrators the renderer offers.
 INTEGRATORS = ("specular", "path")
@@ -24,6 +27,23 @@ INTEGRATORS = ("specular", "path")
 DEFAULT_SPP = {"specular": 1, "path": 64}
 #: Largest image side accepted, pixels.
 MAX_SIDE = 16384
+#: Largest render seed (Mitsuba's samplers take an unsigned 32-bit seed).
+MAX_SEED = 2**32 - 1
+#: Largest edge-cell refinement: a last-level cell of a 0.02 mm pixel is then 20 nm, still
+#: 8 float32 steps at 20 mm from the origin (finer cells cannot be placed apart).
+MAX_REFINE = 1024
+#: Largest distance of a position (apex, image centre, beam axis) from the origin, mm. The
+#: trace is float32: at 10 m a position still resolves 1 um.
+MAX_POSITION_MM = 1e4
+
+_POSITION = Field(kind=float, unit="mm", lo=-MAX_POSITION_MM, hi=MAX_POSITION_MM)
+_FLAGS = schema.flag_names(phi_deg="--phi", theta_deg="--theta", gamma_deg="--gamma",
+                           t="--tx/--ty", center="--center-x/--center-y",
+                           pixel_mm="--pixel-size", wavelength_nm="--wavelength",
+                           acceptance_deg="--acceptance", beam_radius_mm="--beam-radius",
+                           beam_center="beam centre")
+_COMPONENTS = {"t": ("--tx", "--ty", "apex z"), "center": ("--center-x", "--center-y"),
+               "beam_center": ("beam centre x", "beam centre y")}
 
 
 @dataclass(frozen=True)
@@ -36,68 +56,59 @@ class RenderParams:
     beam centred on ``beam_center``.
     """
 
-    phi_deg: float = 0.0
-    theta_deg: float = 0.0
-    gamma_deg: float = 0.0
-    t: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    l: float = 12.1  # noqa: E741
-    n: float | None = None
-    glass: str | None = None
-    wavelength_nm: float = DEFAULT_WAVELENGTH_NM
-    coating: str = "tir"
-    ar_coating: bool = False
-    acceptance_deg: float = DEFAULT_ACCEPTANCE_DEG
-    pixel_mm: float = 0.02
-    width: int = 1024
-    height: int = 1024
-    center: tuple[float, float] = (0.0, 0.0)
-    integrator: str = "specular"
-    spp: int | None = None
-    variant: str | None = None
-    seed: int = 0
-    beam_radius_mm: float = 0.0
-    beam_center: tuple[float, float] = field(default=(0.0, 0.0))
-    round_trips: int = DEFAULT_ROUND_TRIPS
-    refine: int = DEFAULT_REFINE
+    phi_deg: float = param(float, 0.0, "tilt azimuth", unit="deg", lo=0.0, hi=360.0,
+                           hi_open=True)
+    theta_deg: float = param(float, 0.0, "tilt", unit="deg", lo=0.0, hi=90.0, hi_open=True)
+    gamma_deg: float = param(float, 0.0, "roll", unit="deg", lo=-60.0, hi=60.0, hi_open=True)
+    t: tuple[float, float, float] = param(tuple, (0.0, 0.0, 0.0), "world position of the apex",
+                                          item=_POSITION)
+    l: float = param(float, DEFAULT_L_MM, "apex to entrance face", unit="mm",  # noqa: E741
+                     lo=0.0, lo_open=True)
+    n: float | None = param(float, None, "refractive index (none: --glass, or 1.51)", lo=1.0,
+                            lo_open=True, optional=True)
+    glass: str | None = param(str, None, "named glass at wavelength_nm", optional=True)
+    wavelength_nm: float = param(float, DEFAULT_WAVELENGTH_NM, "wavelength", unit="nm", lo=0.0,
+                                 lo_open=True)
+    coating: str = param(str, "tir", "back faces", choices=coatings.COATINGS)
+    ar_coating: bool = param(bool, False, "AR-coated entrance face")
+    acceptance_deg: float = param(float, DEFAULT_ACCEPTANCE_DEG, "acceptance half-angle",
+                                  unit="deg", lo=0.0, hi=90.0, lo_open=True, hi_open=True)
+    pixel_mm: float = param(float, 0.02, "pixel pitch in object space", unit="mm", lo=0.0,
+                            lo_open=True)
+    width: int = param(float, 1024, "image width", unit="px", integer=True, lo=1, hi=MAX_SIDE)
+    height: int = param(float, 1024, "image height", unit="px", integer=True, lo=1,
+                        hi=MAX_SIDE)
+    center: tuple[float, float] = param(tuple, (0.0, 0.0), "world xy of the image centre",
+                                        item=_POSITION)
+    integrator: str = param(str, "specular", "integrator", choices=INTEGRATORS)
+    spp: int | None = param(float, None, "samples per pixel (none: the integrator's default)",
+                            integer=True, lo=1, optional=True)
+    variant: str | None = param(str, None, "Mitsuba variant (none: automatic)", optional=True)
+    seed: int = param(float, 0, "render seed", integer=True, lo=0, hi=MAX_SEED)
+    beam_radius_mm: float = param(float, 0.0, "1/e^2 radius of a Gaussian beam (0: uniform)",
+                                  unit="mm", lo=0.0)
+    beam_center: tuple[float, float] = param(tuple, (0.0, 0.0), "world xy of the beam axis",
+                                             item=_POSITION)
+    round_trips: int = param(float, DEFAULT_ROUND_TRIPS, "round trips to the apex followed",
+                             integer=True, lo=1, hi=10)
+    refine: int = param(float, DEFAULT_REFINE, "edge-cell refinement", power_of_two=True,
+                        hi=MAX_REFINE)
 
     def validate(self) -> None:
-        """Raise CornersimError (one line) for any out-of-range parameter."""
-        def finite(name: str, v: float) -> None:
-            if not np.isfinite(v):
-                raise CornersimError(f"{name} must be finite, got {v}")
+        """Raise CornersimError (one line) for any out-of-range parameter or combination.
 
-        for name in ("phi_deg", "theta_deg", "gamma_deg", "l", "wavelength_nm", "pixel_mm",
-                     "acceptance_deg", "beam_radius_mm"):
-            finite(name, getattr(self, name))
-        for v in (*self.t, *self.center, *self.beam_center):
-            finite("positions", v)
-        if not 0.0 <= self.phi_deg < 360.0:
-            raise CornersimError(f"--phi must be in [0, 360) deg, got {self.phi_deg}")
-        if not 0.0 <= self.theta_deg < 90.0:
-            raise CornersimError(f"--theta must be in [0, 90) deg, got {self.theta_deg}")
-        if not -60.0 <= self.gamma_deg < 60.0:
-            raise CornersimError(f"--gamma must be in [-60, 60) deg, got {self.gamma_deg}")
-        if self.l <= 0:
-            raise CornersimError(f"--l must be a positive length in mm, got {self.l}")
-        if self.pixel_mm <= 0:
-            raise CornersimError(f"--pixel-size must be positive, got {self.pixel_mm}")
-        for name, v in (("--width", self.width), ("--height", self.height)):
-            if int(v) != v or not 1 <= v <= MAX_SIDE:
-                raise CornersimError(f"{name} must be a whole number in [1, {MAX_SIDE}], got {v}")
+        Besides each parameter's range, refuses a specular render whose estimated memory
+        (:func:`cornersim.render.budget.check_budget`) exceeds the budget.
+        """
+        for key, labels in _COMPONENTS.items():  # name the component at fault
+            value = getattr(self, key)
+            if isinstance(value, tuple | list) and len(value) == len(labels):
+                for label, x in zip(labels, value, strict=True):
+                    schema.check(_POSITION, x, label)
+        schema.validate(self, name=_FLAGS)
         if self.n is not None and self.glass is not None:
             raise CornersimError("give either --n or --glass, not both")
-        if self.n is not None and (not np.isfinite(self.n) or self.n <= 1.0):
-            raise CornersimError(f"--n must be a refractive index > 1, got {self.n}")
-        if self.wavelength_nm <= 0:
-            raise CornersimError(f"--wavelength must be positive, got {self.wavelength_nm}")
-        coatings.check_coating(self.coating)
-        if not 0.0 < self.acceptance_deg < 90.0:
-            raise CornersimError(f"--acceptance must be in (0, 90) deg, got {self.acceptance_deg}")
-        if self.integrator not in INTEGRATORS:
-            raise CornersimError(f"--integrator must be one of {', '.join(INTEGRATORS)}")
         spp = self.samples()
-        if int(spp) != spp or spp < 1:
-            raise CornersimError(f"--spp must be a whole number >= 1, got {spp}")
         if self.integrator == "specular" and round(np.sqrt(spp)) ** 2 != spp:
             raise CornersimError(
                 f"--spp of the specular integrator must be a perfect square (n x n stratified "
@@ -105,19 +116,13 @@ class RenderParams:
         if self.integrator == "path" and self.ar_coating:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")
-        if self.beam_radius_mm < 0:
-            raise CornersimError(f"--beam-radius must be >= 0 mm, got {self.beam_radius_mm}")
-        if int(self.round_trips) != self.round_trips or not 1 <= self.round_trips <= 10:
-            raise CornersimError(f"--round-trips must be in [1, 10], got {self.round_trips}")
-        try:
-            refine_factors(self.refine)
-        except ValueError as exc:
-            raise CornersimError(f"--refine: {exc}") from None
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise CornersimError(f"--seed must be a whole number >= 0, got {self.seed}")
         self.index()
         if self.coating != "tir":
             coatings.metal_index(self.coating, self.wavelength_nm)
+        if self.integrator == "specular":
+            from cornersim.render.budget import check_budget
+
+            check_budget(self)
 
     def samples(self) -> int:
         """Samples per pixel (the integrator's default when ``spp`` is None)."""

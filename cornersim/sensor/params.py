@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from cornersim import schema
 from cornersim.errors import CornersimError
+from cornersim.schema import param
 
 #: Planck constant (J s) and speed of light (m/s), exact SI values.
 PLANCK_J_S = 6.626_070_15e-34
@@ -24,47 +26,6 @@ LIGHT_SPEED_M_S = 299_792_458.0
 MAX_MEAN_PHOTONS = 1e15
 
 PSF_KINDS = ("none", "gaussian", "airy")
-
-
-@dataclass(frozen=True)
-class _Range:
-    """Allowed values of one numeric parameter."""
-
-    kind: type
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    optional: bool = False
-
-    def describe(self) -> str:
-        lo = "" if self.lo is None else f"{'>' if self.lo_open else '>='} {self.lo:g}"
-        hi = "" if self.hi is None else f"{'<' if self.hi_open else '<='} {self.hi:g}"
-        return " and ".join(s for s in (lo, hi) if s) or "any value"
-
-
-#: Validation table: parameter name -> allowed range. Keep in step with :class:`SensorParams`.
-RANGES: dict[str, _Range] = {
-    "photons_per_pixel": _Range(float, 0.0, MAX_MEAN_PHOTONS, optional=True),
-    "beam_power_w": _Range(float, 0.0, 1e3, lo_open=True, optional=True),
-    "beam_area_mm2": _Range(float, 0.0, None, lo_open=True, optional=True),
-    "wavelength_nm": _Range(float, 100.0, 20000.0),
-    "pixel_pitch_mm": _Range(float, 0.0, 10.0, lo_open=True),
-    "exposure_time_s": _Range(float, 0.0, 1e4, lo_open=True),
-    "quantum_efficiency": _Range(float, 0.0, 1.0),
-    "fill_factor": _Range(float, 0.0, 1.0, lo_open=True),
-    "dark_current_e_per_s": _Range(float, 0.0, 1e9),
-    "dark_noise_e": _Range(float, 0.0, 1e6),
-    "saturation_capacity_e": _Range(float, 1.0, 1e12),
-    "system_gain_dn_per_e": _Range(float, 0.0, 1e6, lo_open=True),
-    "black_offset_dn": _Range(float, 0.0, 65535.0),
-    "bits": _Range(int, 1, 16),
-    "dsnu_e": _Range(float, 0.0, 1e6),
-    "prnu_percent": _Range(float, 0.0, 100.0),
-    "sensor_seed": _Range(int, 0, 2**63 - 1),
-    "psf_sigma_px": _Range(float, 0.0, 256.0),
-    "f_number": _Range(float, 0.0, 1e4, lo_open=True, optional=True),
-}
 
 
 @dataclass(frozen=True)
@@ -124,29 +85,39 @@ class SensorParams:
         Drop every random term and the rounding: float32 output of the mean response.
     """
 
-    name: str = "custom"
-    description: str = ""
-    photons_per_pixel: float | None = None
-    beam_power_w: float | None = None
-    beam_area_mm2: float | None = None
-    wavelength_nm: float = 632.8
-    pixel_pitch_mm: float = 0.02
-    exposure_time_s: float = 1e-3
-    quantum_efficiency: float = 0.6
-    fill_factor: float = 1.0
-    dark_current_e_per_s: float = 0.0
-    dark_noise_e: float = 0.0
-    saturation_capacity_e: float = 10_500.0
-    system_gain_dn_per_e: float = 0.38
-    black_offset_dn: float = 0.0
-    bits: int = 12
-    dsnu_e: float = 0.0
-    prnu_percent: float = 0.0
-    sensor_seed: int = 0
-    psf: str = "none"
-    psf_sigma_px: float = 0.0
-    f_number: float | None = None
-    noise_free: bool = False
+    name: str = param(str, "custom", "short name (preset name or TOML file stem)")
+    description: str = param(str, "", "what camera this models")
+    photons_per_pixel: float | None = param(float, None, "photons per pixel at irradiance 1.0",
+                                            lo=0.0, hi=MAX_MEAN_PHOTONS, optional=True)
+    beam_power_w: float | None = param(float, None, "illuminating beam power", unit="W", lo=0.0,
+                                       hi=1e3, lo_open=True, optional=True)
+    beam_area_mm2: float | None = param(float, None, "illuminating beam cross-section",
+                                        unit="mm^2", lo=0.0, lo_open=True, optional=True)
+    wavelength_nm: float = param(float, 632.8, "wavelength", unit="nm", lo=100.0, hi=20000.0)
+    pixel_pitch_mm: float = param(float, 0.02, "pixel pitch in object space", unit="mm", lo=0.0,
+                                  hi=10.0, lo_open=True)
+    exposure_time_s: float = param(float, 1e-3, "exposure time", unit="s", lo=0.0, hi=1e4,
+                                   lo_open=True)
+    quantum_efficiency: float = param(float, 0.6, "quantum efficiency", lo=0.0, hi=1.0)
+    fill_factor: float = param(float, 1.0, "fill factor", lo=0.0, hi=1.0, lo_open=True)
+    dark_current_e_per_s: float = param(float, 0.0, "mean dark current", unit="e-/s", lo=0.0,
+                                        hi=1e9)
+    dark_noise_e: float = param(float, 0.0, "temporal dark noise", unit="e-", lo=0.0, hi=1e6)
+    saturation_capacity_e: float = param(float, 10_500.0, "saturation capacity", unit="e-", lo=1.0,
+                                         hi=1e12)
+    system_gain_dn_per_e: float = param(float, 0.38, "system gain K", unit="DN/e-", lo=0.0, hi=1e6,
+                                        lo_open=True)
+    black_offset_dn: float = param(float, 0.0, "black offset", unit="DN", lo=0.0, hi=65535.0)
+    bits: int = param(int, 12, "ADC bit depth", lo=1, hi=16)
+    dsnu_e: float = param(float, 0.0, "dark signal non-uniformity", unit="e-", lo=0.0, hi=1e6)
+    prnu_percent: float = param(float, 0.0, "photo-response non-uniformity", unit="%", lo=0.0,
+                                hi=100.0)
+    sensor_seed: int = param(int, 0, "seed of the fixed-pattern maps", lo=0, hi=2**63 - 1)
+    psf: str = param(str, "none", "optics PSF", choices=PSF_KINDS)
+    psf_sigma_px: float = param(float, 0.0, "Gaussian PSF sigma", unit="px", lo=0.0, hi=256.0)
+    f_number: float | None = param(float, None, "object-side working f-number", lo=0.0, hi=1e4,
+                                   lo_open=True, optional=True)
+    noise_free: bool = param(bool, False, "mean response only, float32")
 
     def __post_init__(self) -> None:
         validate_params(self)
@@ -201,25 +172,6 @@ class SensorParams:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-def _check_number(name: str, value: Any, rng: _Range) -> None:
-    """Raise CornersimError unless ``value`` is allowed for parameter ``name``."""
-    if value is None:
-        if rng.optional:
-            return
-        raise CornersimError(f"sensor parameter '{name}' is required")
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise CornersimError(f"sensor parameter '{name}' must be a number, got {value!r}")
-    if rng.kind is int and not isinstance(value, int):
-        raise CornersimError(f"sensor parameter '{name}' must be an integer, got {value!r}")
-    if not math.isfinite(value):
-        raise CornersimError(f"sensor parameter '{name}' must be finite, got {value!r}")
-    bad_lo = rng.lo is not None and (value <= rng.lo if rng.lo_open else value < rng.lo)
-    bad_hi = rng.hi is not None and (value >= rng.hi if rng.hi_open else value > rng.hi)
-    if bad_lo or bad_hi:
-        raise CornersimError(f"sensor parameter '{name}' = {value!r} out of range "
-                             f"(must be {rng.describe()})")
-
-
 def validate_params(p: SensorParams) -> None:
     """Check every parameter's type and range and their consistency.
 
@@ -228,16 +180,7 @@ def validate_params(p: SensorParams) -> None:
     CornersimError
         Naming the first offending parameter.
     """
-    for name, rng in RANGES.items():
-        _check_number(name, getattr(p, name), rng)
-    for name in ("name", "description"):
-        if not isinstance(getattr(p, name), str):
-            raise CornersimError(f"sensor parameter '{name}' must be a string")
-    if not isinstance(p.noise_free, bool):
-        raise CornersimError("sensor parameter 'noise_free' must be true or false")
-    if p.psf not in PSF_KINDS:
-        raise CornersimError(f"sensor parameter 'psf' = {p.psf!r} unknown "
-                             f"(known: {', '.join(PSF_KINDS)})")
+    schema.validate(p, name="sensor parameter '{key}'")
     if p.psf == "gaussian" and p.psf_sigma_px < MIN_GAUSSIAN_SIGMA_PX:
         raise CornersimError(
             f"sensor parameter 'psf_sigma_px' must be >= {MIN_GAUSSIAN_SIGMA_PX} for psf = "

@@ -36,12 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"solver {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"solver.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"solver.cli.{name}":
-                continue
-            raise
+        # A listed module that is missing is a broken install: fail loudly, never drop the
+        # sub-command silently.
+        module = importlib.import_module(f"solver.cli.{name}")
         module.register(sub)
     return parser
 

@@ -1,0 +1,73 @@
+"""Up-front estimate of a specular render's memory, and its refusal past a budget.
+
+The specular integrator traces a lattice of beam cells over the cube corner's silhouette (not
+only the image window: light entering outside the window may leave inside it), and refines
+the cells along every edge of the returned light. Its memory therefore grows with the
+polygon's size in cells, ``(extent / (pixel_mm / sqrt(spp)))^2``, and with the refinement
+along the edges, not with the frame. :func:`check_budget` estimates it from the parameters
+alone (no Mitsuba) and refuses, with the estimate, a render that would exceed
+:data:`MAX_RENDER_BYTES`, before any memory is taken.
+
+The constants were measured on the llvm variant (pose phi 10, theta 20, l 12.1 mm,
+64 x 64 pixels): 1.8e6 coarse cells took 0.45 GB, 2.9e7 took 5.2 GB (about 170 bytes a
+cell); refine 32 traced 4.3e6 last-level cells in 2.7 GB and refine 128 3.2e7 in 16 GB
+(about 500 bytes a cell). The estimate errs on the high side by up to about 2x.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cornersim.errors import CornersimError
+
+#: Largest estimated memory of one specular render, bytes.
+MAX_RENDER_BYTES = 8 * 2**30
+#: Measured bytes per coarse cell and per refined (last-level) cell.
+BYTES_PER_COARSE_CELL = 170
+BYTES_PER_EDGE_CELL = 500
+#: Level-0 cells flagged per cell length of the silhouette's bounding-box perimeter
+#: (measured 0.86; the returned light's edges are shorter than the perimeter).
+FLAGGED_PER_PERIMETER_CELL = 1.0
+
+
+def estimate(params: Any) -> dict[str, float]:
+    """Estimated cells and memory of the specular render of ``params`` (a RenderParams).
+
+    Returns
+    -------
+    dict
+        ``extent_mm`` (x, y extent of the cube corner's silhouette), ``coarse_cells``,
+        ``edge_cells`` (refined, over all levels) and ``bytes``.
+    """
+    from cornersim.render.scene import cube_vertices_world
+
+    verts = cube_vertices_world(params.rotation(), np.asarray(params.t, float), params.l)
+    wx, wy = (float(v) for v in np.ptp(verts[:, :2], axis=0))
+    nc = round(float(np.sqrt(params.samples())))
+    sc = params.pixel_mm / nc  # level-0 cell side, mm
+    coarse = (wx / sc + 3.0) * (wy / sc + 3.0)
+    flagged = FLAGGED_PER_PERIMETER_CELL * 2.0 * (wx + wy) / sc
+    r = float(params.refine)
+    # Last-level cells per flagged level-0 cell: r along the edge, times the corner
+    # subdivisions, which grow with r (measured 4.4, 460 and 3500 at r = 2, 32, 128).
+    edge = flagged * r * (4.0 + r / 4.0)
+    image = 16.0 * float(params.width) * float(params.height)  # float64 accumulator + output
+    total = BYTES_PER_COARSE_CELL * coarse + BYTES_PER_EDGE_CELL * edge + image
+    return {"extent_mm": (wx, wy), "coarse_cells": coarse, "edge_cells": edge, "bytes": total}
+
+
+def check_budget(params: Any) -> None:
+    """Raise a one-line CornersimError if the render's estimate exceeds the budget."""
+    est = estimate(params)
+    if est["bytes"] <= MAX_RENDER_BYTES:
+        return
+    wx, wy = est["extent_mm"]
+    cells = est["coarse_cells"] + est["edge_cells"]
+    raise CornersimError(
+        f"the render would need about {est['bytes'] / 1e9:.3g} GB ({cells:.3g} beam cells: the "
+        f"cube corner spans {wx:.3g} x {wy:.3g} mm, {wx / params.pixel_mm:.3g} x "
+        f"{wy / params.pixel_mm:.3g} pixels, refine {params.refine}, spp {params.samples()}), "
+        f"more than the {MAX_RENDER_BYTES / 1e9:.3g} GB allowed: use a larger --pixel-size, "
+        "a smaller --l, --refine or --spp")
