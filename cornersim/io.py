@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cornersim.atomic import write_text_atomic, write_with_atomic
+from cornersim.atomic import write_bytes_atomic, write_text_atomic, write_with_atomic
 from cornersim.errors import CornersimError
 
 #: Name of the single channel of the irradiance EXR files.
@@ -85,10 +85,23 @@ def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None
         header[str(k)] = str(v)
 
     def write(tmp: Path) -> None:
-        with OpenEXR.File(header, {channel: img}) as exr:
-            exr.write(str(tmp))
+        try:
+            with OpenEXR.File(header, {channel: img}) as exr:
+                exr.write(str(tmp))
+        except RuntimeError as exc:  # OpenEXR's I/O errors: one line, the reason only
+            raise CornersimError(f"cannot write {path}: {_exr_reason(exc)}") from None
 
     write_with_atomic(path, write)
+
+
+def _exr_reason(exc: Exception) -> str:
+    """The reason in an OpenEXR error, without the temporary file's name: ``'Failed to write
+    pixel data to image file "/x/.tmp-1.exr". No space left on device.'`` gives ``'No space
+    left on device'``."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if '". ' in text:
+        text = text.rsplit('". ', 1)[1]
+    return text.rstrip(".")
 
 
 # -- PNG / TIFF ---------------------------------------------------------------------------------
@@ -102,8 +115,22 @@ def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:
     if suffix == ".png" and np.dtype(image_dtype) not in (np.uint8, np.uint16):
         raise CornersimError(f"output {path}: PNG cannot hold {np.dtype(image_dtype)} images; "
                              "a noise-free sensor writes float32: use .tif or .tiff")
-    if not Path(path).parent.is_dir() and str(Path(path).parent):
-        raise CornersimError(f"output folder {Path(path).parent} does not exist")
+    check_output_folder(Path(path).parent if str(Path(path).parent) else Path("."))
+
+
+def check_output_folder(folder: str | os.PathLike) -> None:
+    """Raise a one-line CornersimError unless ``folder`` is an existing directory."""
+    folder = Path(folder)
+    if folder.is_dir():
+        return
+    # Walk up to the first path that exists: a regular file there is the real fault.
+    for above in (folder, *folder.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise CornersimError(f"output folder {folder} cannot exist: {above} is a file, "
+                                     "not a directory")
+            break
+    raise CornersimError(f"output folder {folder} does not exist")
 
 
 def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
@@ -120,14 +147,16 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
     check_image_path(path, image.dtype)
     arr = np.ascontiguousarray(image)
 
-    def write(tmp: Path) -> None:
-        if not cv2.imwrite(str(tmp), arr):
-            raise CornersimError(f"cannot write {path}: the {path.suffix} encoder failed")
-
     try:
-        write_with_atomic(path, write)
+        ok, encoded = cv2.imencode(path.suffix.lower(), arr)
     except cv2.error as exc:
         raise CornersimError(f"cannot write {path}: {str(exc).strip().splitlines()[-1]}") from None
+    if not ok:
+        raise CornersimError(f"cannot write {path}: the {path.suffix} encoder failed on a "
+                             f"{arr.dtype} image of shape {arr.shape}")
+    # Encoded in memory, written by Python: a full disk is an OSError with its reason
+    # (atomic_path makes it one line), not an encoder failure.
+    write_bytes_atomic(path, encoded.tobytes())
 
 
 # -- JSON ---------------------------------------------------------------------------------------
@@ -153,6 +182,28 @@ def json_text(obj: Any, indent: int | None = 2) -> str:
     except (TypeError, ValueError) as exc:
         raise CornersimError(f"cannot be written as JSON: {exc}") from None
     return text + "\n" if indent is not None else text
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file") -> dict[str, Any]:
+    """Read a JSON object from ``path``.
+
+    Raises
+    ------
+    CornersimError
+        One line naming ``what`` and ``path``: unreadable, not UTF-8, not JSON, or not an
+        object.
+    """
+    try:
+        obj = json.loads(Path(path).read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise CornersimError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise CornersimError(f"{what} {path} is corrupt: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise CornersimError(f"{what} {path} is corrupt: not valid JSON ({exc})") from None
+    if not isinstance(obj, dict):
+        raise CornersimError(f"{what} {path} is corrupt: not a JSON object")
+    return obj
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 from cornersim.atomic import write_text_atomic
 from cornersim.dataset import layout
 from cornersim.errors import CornersimError
+from cornersim.io import read_json
 from cornersim.scoring import METRICS, error_stats, record_errors
 from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
@@ -33,15 +34,24 @@ def load_labels(root: Path) -> list[dict[str, Any]]:
     info_path = root / layout.DATASET_JSON
     if not info_path.is_file():
         raise CornersimError(f"{root} is not a cornersim dataset (no {layout.DATASET_JSON})")
-    n = int(json.loads(info_path.read_text())["samples"])
+    n = _sample_count(info_path)
     labels = []
     for i in range(n):
         path = layout.label_path(root, i)
         if not path.is_file():
             raise CornersimError(f"{root} is incomplete: sample {i} has no label "
                                  "(finish it with cornersim generate --resume)")
-        labels.append(json.loads(path.read_text()))
+        labels.append(read_json(path, "label"))
     return labels
+
+
+def _sample_count(info_path: Path) -> int:
+    """``samples`` of a ``dataset.json``; a one-line CornersimError if it is corrupt."""
+    samples = read_json(info_path, layout.DATASET_JSON).get("samples")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+        raise CornersimError(f"{layout.DATASET_JSON} {info_path} is corrupt: 'samples' is "
+                             f"{samples!r}, not a sample count")
+    return samples
 
 
 #: Standard deviation of the Gaussian closest to the Airy core, in units of lambda N.

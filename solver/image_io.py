@@ -8,7 +8,14 @@ one-line message.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import struct
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,16 +112,78 @@ def read_exr(path: str | os.PathLike, channel: str | None = None) -> NDArray[np.
         import OpenEXR  # lazy: only EXR files need it
     except ImportError as exc:  # pragma: no cover - OpenEXR is a project dependency
         raise SolverError(f"{p}: reading EXR needs the OpenEXR package") from exc
-    try:
-        with OpenEXR.File(p, separate_channels=True) as exr:
-            channels = {name: np.asarray(ch.pixels) for name, ch in exr.channels().items()}
-    except Exception as exc:  # noqa: BLE001 - the binding raises bare RuntimeError on bad files
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise SolverError(f"cannot read EXR {p}: {text}") from None
+    with _captured_output() as chatter:
+        try:
+            with OpenEXR.File(p, separate_channels=True) as exr:
+                channels = {name: np.asarray(ch.pixels) for name, ch in exr.channels().items()}
+            failure = None
+        except Exception as exc:  # noqa: BLE001 - the binding raises bare RuntimeError
+            failure = exc
+    if failure is not None:
+        raise SolverError(f"cannot read EXR {p}: the file is corrupt or truncated "
+                          f"({_exr_reason(failure, chatter.read(), p)})") from None
     data = _choose_channel(channels, channel, p)
     if data.ndim != 2:
         raise SolverError(f"{p}: channel is not a 2-D image (shape {data.shape})")
     return np.ascontiguousarray(data, dtype=np.float32)
+
+
+#: One capture of the process's output at a time (file descriptors are process-wide).
+_CAPTURE_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _captured_output() -> Iterator[io.StringIO]:
+    """Send what C libraries print on file descriptors 1 and 2 to a buffer while inside.
+
+    libOpenEXR prints ``Warning: ...`` on stdout and details on stderr for a damaged file;
+    stdout is the solver's JSON-lines channel, so that chatter must never reach it. The
+    buffer, filled on exit, holds it for the error message.
+    """
+    buffer = io.StringIO()
+    with _CAPTURE_LOCK, tempfile.TemporaryFile() as sink:
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield buffer
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            buffer.write(sink.read().decode("utf-8", "replace"))
+            buffer.seek(0)
+
+
+def _exr_reason(exc: Exception, chatter: str, path: str) -> str:
+    """The most telling line about why OpenEXR could not read ``path``, without its name."""
+    lines = [ln.strip() for ln in chatter.splitlines() if ln.strip()]
+    detail = [ln for ln in lines if not ln.startswith("Warning:")]
+    text = detail[0] if detail else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    for prefix in (f"{path}: ", f"'{path}' "):
+        text = text.replace(prefix, "")
+    return text.rstrip(".")
+
+
+#: First eight bytes of every PNG file; its IHDR chunk (width, height) follows.
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _cv2_reason(exc: Exception, data: NDArray[np.uint8]) -> str:
+    """Why OpenCV could not decode ``data``, in words (its size, for a huge header)."""
+    text = str(exc)
+    if "CV_IO_MAX_IMAGE_PIXELS" in text or "validateInputImageSize" in text:
+        size = ""
+        if bytes(data[:8]) == PNG_MAGIC and data.size >= 24:
+            w, h = struct.unpack(">II", bytes(data[16:24]))
+            size = f" ({w} x {h})"
+        return (f"the image header claims more pixels{size} than OpenCV decodes (at most "
+                "2^30): a corrupt header, or an image too large to read")
+    return "not a readable image (corrupt file?)"
 
 
 def _read_cv2(path: str) -> NDArray:
@@ -129,6 +198,8 @@ def _read_cv2(path: str) -> NDArray:
         logging.setLogLevel(logging.LOG_LEVEL_SILENT)  # a corrupt file gets our message only
     try:
         arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:  # OpenCV's assertion text is no message for a user
+        raise SolverError(f"{path}: {_cv2_reason(exc, data)}") from None
     finally:
         if logging:
             logging.setLogLevel(level)

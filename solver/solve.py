@@ -30,6 +30,7 @@ from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
 from solver.invert import (
     AMBIGUOUS_TILT,
+    MISFIT,
     STATUS_TEXT,
     THETA_ZERO,
     InversionResult,
@@ -187,6 +188,36 @@ def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> fl
     return float(np.sqrt(np.mean((m.line_offsets - b.line_offset[0][j]) ** 2)))
 
 
+#: Median reduced chi^2 of the edge fits above which the edges are not box-pixel edges. A
+#: fit of the right model has chi^2/dof near 1 (its spread over an edge's hundreds of pixels
+#: is ~0.1); measured: 0.2-1.0 unblurred, 60 to 6e7 for Gaussian blurs of 0.8-3 px.
+BLURRED_EDGE_CHI2 = 4.0
+
+
+def failure_text(status: int, m: PolygonMeasurement, options: SolveOptions) -> str:
+    """The message of a failed inversion; a misfit of edges wider than box pixels, with no
+    blur in the edge model, suggests ``--blur``."""
+    text = STATUS_TEXT[status]
+    if status != MISFIT or options.blur_sigma_px > 0 or not m.edges:
+        return text
+    red = float(np.median([e.chi2 / max(e.n_pixels - 2, 1) for e in m.edges]))
+    if red > BLURRED_EDGE_CHI2:
+        text += (f"; the edges are wider than box-pixel edges (edge-fit chi2/dof {red:.3g}): "
+                 "if the optics blur the image, give the blur with --blur SIGMA_PX")
+    return text
+
+
+def negative_hint(exc: SolverError, pixels: NDArray) -> SolverError:
+    """``exc``, with a note first if the image holds negative values (an irradiance image
+    cannot), since they, not the geometry, are then the likely cause."""
+    neg = int(np.count_nonzero(pixels < 0)) if pixels.dtype.kind == "f" else 0
+    if neg == 0:
+        return exc
+    return SolverError(f"the image has {neg} negative pixel values (min "
+                       f"{float(np.min(pixels)):.4g}), which an irradiance image cannot have; "
+                       f"the measurement then failed: {exc}")
+
+
 def guarded_record(work: Callable[[], dict], name: str, method: str) -> dict:
     """``work()``'s record, or the error record of whatever it raised (never raises).
 
@@ -248,7 +279,7 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
     t = None if options.free_translation else (0.0, 0.0)
     r = invert_lines(features_of([m]), cube, t, scale_mm=options.pixel_mm)
     if not bool(r.ok[0]):
-        raise SolverError(r.message(0))
+        raise SolverError(failure_text(int(r.status[0]), m, options))
     return _ok_record(name, "lsq", r.phi[0], r.theta[0], r.gamma[0], r.R[0], r.sigma[0],
                       r.residual_mm[0] / options.pixel_mm, r.edges_used[0],
                       status_note(r.status[0]))
@@ -263,8 +294,11 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
         dark = None
         if options.dark_frame is not None:
             dark = read_dark_frame(options.dark_frame, img.pixels.shape)
-        m = measure_array(img.pixels, options, img.quantization_step, dark)
-        return solve_measurement(m, options, name)
+        try:
+            m = measure_array(img.pixels, options, img.quantization_step, dark)
+            return solve_measurement(m, options, name)
+        except SolverError as exc:
+            raise negative_hint(exc, img.pixels) from None
 
     return guarded_record(work, name, options.method)
 
@@ -288,8 +322,11 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
                     if options.dark_frame else None)
             grid = PixelGrid(img.pixels.shape[1], img.pixels.shape[0], options.pixel_mm,
                              options.center_x, options.center_y)
-            meas.append((i, measure_polygon(img.pixels, grid, dark, options.blur_sigma_px,
-                                            img.quantization_step)))
+            try:
+                meas.append((i, measure_polygon(img.pixels, grid, dark,
+                                                options.blur_sigma_px, img.quantization_step)))
+            except SolverError as exc:
+                raise negative_hint(exc, img.pixels) from None
         except SolverError as exc:
             records[i] = error_record(name, options.method, str(exc))
         except Exception as exc:  # noqa: BLE001
@@ -306,5 +343,6 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
                                         r.sigma[k], r.residual_mm[k] / options.pixel_mm,
                                         r.edges_used[k], status_note(r.status[k]))
             else:
-                records[i] = error_record(name, "lsq", STATUS_TEXT[int(r.status[k])])
+                records[i] = error_record(name, "lsq",
+                                          failure_text(int(r.status[k]), _m, options))
     return [rec for rec in records if rec is not None]

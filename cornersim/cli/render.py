@@ -59,9 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _check_output(path: str) -> str:
     if not path.lower().endswith(".exr"):
         raise CornersimError(f"--out must name a .exr file, got {path!r}")
+    from cornersim.io import check_output_folder
+
     directory = os.path.dirname(os.path.abspath(path)) or "."
-    if not os.path.isdir(directory):
-        raise CornersimError(f"output directory {directory} does not exist")
+    check_output_folder(directory)
     if not os.access(directory, os.W_OK | os.X_OK):
         raise CornersimError(f"output directory {directory} is not writable")
     if os.path.isdir(path):
@@ -114,13 +115,13 @@ def _write_outputs(out: str, result) -> None:
         write_exr(out, result.irradiance, {"cornersim": "irradiance"})
         written.append(out)
         write_label(base + ".json", label)
-    except (OSError, CornersimError) as exc:
-        for path in written:  # no partial result set
+    except BaseException as exc:
+        for path in written:  # no partial result set, whatever the failure
             if os.path.exists(path):
                 os.remove(path)
-        if isinstance(exc, CornersimError):
-            raise
-        raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
+        if isinstance(exc, OSError):
+            raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
+        raise
 
 
 def _log(out: str, params, label: dict, wall: float) -> None:

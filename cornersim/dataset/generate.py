@@ -7,7 +7,6 @@ the same bytes. Timings and host facts go only to ``dataset.json``.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import shutil
@@ -24,7 +23,7 @@ from cornersim.dataset.engines import run_tasks
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import flatten_label, write_parquet
 from cornersim.errors import CornersimError
-from cornersim.io import json_text, write_json
+from cornersim.io import json_text, read_json, write_json
 
 
 def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> list[int]:
@@ -50,7 +49,7 @@ def prepare_output(root: Path, config: dict[str, Any], n: int, resume: bool) -> 
         raise CornersimError(f"cannot write to {root}: {exc.strerror}") from None
     recorded = root / layout.CONFIG_JSON
     if resume and recorded.exists():
-        before = json.loads(recorded.read_text())
+        before = read_json(recorded, layout.CONFIG_JSON)
         if before.get("config") != config:
             raise CornersimError(f"{root} was made with another config; resume needs the same")
         n = max(n, int(before.get("samples", n)))
@@ -82,9 +81,9 @@ def write_tables(root: Path, n: int) -> list[dict[str, Any]]:
     for i in range(n):
         path = layout.label_path(root, i)
         try:
-            labels.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CornersimError(f"sample {i} is incomplete ({path}): {exc}") from None
+            labels.append(read_json(path, "label"))
+        except CornersimError as exc:
+            raise CornersimError(f"sample {i} is incomplete: {exc}") from None
     rows = [flatten_label(label) for label in labels]
     lines = []
     for label, row in zip(labels, rows, strict=True):

@@ -71,7 +71,7 @@ def check_irradiance(irradiance: Any) -> np.ndarray:
     if arr.min() < 0:
         v, u = np.argwhere(arr < 0)[0]
         raise CornersimError(f"irradiance has {int((arr < 0).sum())} negative values, "
-                             f"first at pixel (u={u}, v={v}): {arr[v, u]!r}")
+                             f"first at pixel (u={u}, v={v}): {float(arr[v, u]):g}")
     return arr
 
 
