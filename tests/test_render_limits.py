@@ -110,3 +110,19 @@ def test_bad_configs_are_one_line(tmp_path, text, words):
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr[-500:]
     assert words in r.stderr
     assert not (tmp_path / "ds").exists()
+
+
+@pytest.mark.slow
+def test_the_estimate_matches_the_measured_peak_memory(tmp_path):
+    # A render of 7.4e6 coarse cells (0.01 mm pixels over the 28 mm silhouette), estimated
+    # at 1.4 GB. The estimate's constants reproduce their measurements within ~10 %; the
+    # child's peak also holds Python, Mitsuba and the LLVM JIT (~0.2 GB), hence [0.8, 1.4].
+    p = RenderParams(phi_deg=10, theta_deg=20, width=64, height=64, pixel_mm=0.01)
+    est = estimate(p)["bytes"]
+    code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)")
+    r = subprocess.run([sys.executable, "-c", code, sys.executable, "-m", "cornersim", "render",
+                        *POSE, "--pixel-size", "0.01", "--out", str(tmp_path / "x.exr")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
+    peak = int(r.stdout.split()[-1])
+    assert 0.8 < peak / est < 1.4, (peak, est)

@@ -9,9 +9,11 @@ alone (no Mitsuba) and refuses, with the estimate, a render that would exceed
 :data:`MAX_RENDER_BYTES`, before any memory is taken.
 
 The constants were measured on the llvm variant (pose phi 10, theta 20, l 12.1 mm,
-64 x 64 pixels): 1.8e6 coarse cells took 0.45 GB, 2.9e7 took 5.2 GB (about 170 bytes a
-cell); refine 32 traced 4.3e6 last-level cells in 2.7 GB and refine 128 3.2e7 in 16 GB
-(about 500 bytes a cell). The estimate errs on the high side by up to about 2x.
+64 x 64 pixels, peak resident memory): 1.8e6 coarse cells took 0.45 GB and 2.9e7 took
+5.2 GB (about 170 bytes a cell); 9305 level-0 cells were flagged (1.73 per cell length of
+the silhouette's bounding-box perimeter); refine 2, 32 and 128 traced 4.5, 459 and 3487
+last-level cells per flagged one, and refine 32 and 128 took 2.7 and 16 GB (about 500 bytes
+a refined cell). The estimate reproduces these within about 10 %.
 """
 
 from __future__ import annotations
@@ -28,8 +30,8 @@ MAX_RENDER_BYTES = 8 * 2**30
 BYTES_PER_COARSE_CELL = 170
 BYTES_PER_EDGE_CELL = 500
 #: Level-0 cells flagged per cell length of the silhouette's bounding-box perimeter
-#: (measured 0.86; the returned light's edges are shorter than the perimeter).
-FLAGGED_PER_PERIMETER_CELL = 1.0
+#: (measured 1.73: about 3 cells across each edge, the edges shorter than the perimeter).
+FLAGGED_PER_PERIMETER_CELL = 1.8
 
 
 def estimate(params: Any) -> dict[str, float]:
@@ -50,9 +52,10 @@ def estimate(params: Any) -> dict[str, float]:
     coarse = (wx / sc + 3.0) * (wy / sc + 3.0)
     flagged = FLAGGED_PER_PERIMETER_CELL * 2.0 * (wx + wy) / sc
     r = float(params.refine)
-    # Last-level cells per flagged level-0 cell: r along the edge, times the corner
-    # subdivisions, which grow with r (measured 4.4, 460 and 3500 at r = 2, 32, 128).
-    edge = flagged * r * (4.0 + r / 4.0)
+    # Refined cells per flagged level-0 cell: r along the edge, times the cells across it
+    # and the corner subdivisions, which grow with r (measured 459 and 3487 at r = 32 and
+    # 128, fitted by r (10 + r / 7.5); at r = 2 it overestimates 4.5 as 21, a small term).
+    edge = flagged * r * (10.0 + r / 7.5)
     image = 16.0 * float(params.width) * float(params.height)  # float64 accumulator + output
     total = BYTES_PER_COARSE_CELL * coarse + BYTES_PER_EDGE_CELL * edge + image
     return {"extent_mm": (wx, wy), "coarse_cells": coarse, "edge_cells": edge, "bytes": total}
