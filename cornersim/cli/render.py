@@ -8,6 +8,8 @@ import os
 
 from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_REFINE
+from cornersim.render.coatings import COATINGS
+from cornersim.render.params import INTEGRATORS
 
 #: Run log appended (one JSON line per render) in the output's directory.
 RUN_LOG = "cornersim-render.log"
@@ -33,12 +35,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     glass.add_argument("--glass", default=None, metavar="NAME",
                        help="named glass: N-BK7, fused-silica, N-SF11")
     p.add_argument("--wavelength", type=float, default=632.8, metavar="NM")
-    p.add_argument("--coating", default="tir", choices=("tir", "silver", "aluminium"),
+    p.add_argument("--coating", default="tir", choices=COATINGS,
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
     p.add_argument("--acceptance", type=float, default=0.5, metavar="DEG",
                    help="acceptance half-angle of the telecentric stop")
-    p.add_argument("--integrator", default="specular", choices=("specular", "path"))
+    p.add_argument("--integrator", default="specular", choices=INTEGRATORS)
     p.add_argument("--spp", type=int, default=None, metavar="N",
                    help="samples per pixel (specular: a square, default 1; path: default 64)")
     p.add_argument("--variant", default=None, metavar="NAME", help="Mitsuba variant")

@@ -1,6 +1,7 @@
 """The renderer: render parameters -> float32 irradiance image and JSON label.
 
-Modules: :mod:`~cornersim.render.params` (:class:`RenderParams` and its validation),
+Modules: :mod:`~cornersim.render.params` (:class:`RenderParams` and its validation, with
+:mod:`~cornersim.render.budget`, the up-front memory estimate),
 :mod:`~cornersim.render.variants` (Mitsuba variant choice, with :mod:`~cornersim.render.llvm`),
 :mod:`~cornersim.render.renderer` (:func:`render`, the one entry point),
 :mod:`~cornersim.render.label`, :mod:`~cornersim.render.scene`, :mod:`~cornersim.render.glass`,
