@@ -115,13 +115,37 @@ def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None
     write_bytes_atomic(path, encode_exr(image, attributes, channel))
 
 
+def _exr_reason(exc: Exception) -> str:
+    """The reason in an OpenEXR error, without the temporary file's name: ``'Failed to write
+    pixel data to image file "/x/.tmp-1.exr". No space left on device.'`` gives ``'No space
+    left on device'``."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if '". ' in text:
+        text = text.rsplit('". ', 1)[1]
+    return text.rstrip(".")
+
+
 # -- PNG / TIFF ---------------------------------------------------------------------------------
 
 def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:
     """Raise CornersimError unless ``path``'s format can hold images of ``image_dtype``."""
     check_image_format(Path(path).suffix, image_dtype, path)
-    if not Path(path).parent.is_dir() and str(Path(path).parent):
-        raise CornersimError(f"output folder {Path(path).parent} does not exist")
+    check_output_folder(Path(path).parent if str(Path(path).parent) else Path("."))
+
+
+def check_output_folder(folder: str | os.PathLike) -> None:
+    """Raise a one-line CornersimError unless ``folder`` is an existing directory."""
+    folder = Path(folder)
+    if folder.is_dir():
+        return
+    # Walk up to the first path that exists: a regular file there is the real fault.
+    for above in (folder, *folder.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise CornersimError(f"output folder {folder} cannot exist: {above} is a file, "
+                                     "not a directory")
+            break
+    raise CornersimError(f"output folder {folder} does not exist")
 
 
 def encode_image(image: np.ndarray, suffix: str, name: str | os.PathLike | None = None,
@@ -230,6 +254,28 @@ def json_text(obj: Any, indent: int | None = 2) -> str:
     except (TypeError, ValueError) as exc:
         raise CornersimError(f"cannot be written as JSON: {exc}") from None
     return text + "\n" if indent is not None else text
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file") -> dict[str, Any]:
+    """Read a JSON object from ``path``.
+
+    Raises
+    ------
+    CornersimError
+        One line naming ``what`` and ``path``: unreadable, not UTF-8, not JSON, or not an
+        object.
+    """
+    try:
+        obj = json.loads(Path(path).read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise CornersimError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise CornersimError(f"{what} {path} is corrupt: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise CornersimError(f"{what} {path} is corrupt: not valid JSON ({exc})") from None
+    if not isinstance(obj, dict):
+        raise CornersimError(f"{what} {path} is corrupt: not a JSON object")
+    return obj
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

@@ -68,7 +68,7 @@ def one_line_error(res: subprocess.CompletedProcess, code: int, fragment: str) -
     assert res.returncode == code, (res.returncode, res.stdout, res.stderr)
     # libOpenEXR may print its own diagnostic for a damaged EXR before ours (issue 13, item
     # 13: silenced in the solver's reader); the command's own output is one line, the last.
-    lines = [ln for ln in res.stderr.strip().splitlines() if "EXR_ERR_" not in ln]
+    lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
     assert lines[0].startswith("cornersim ") and fragment in lines[0], lines[0]
 

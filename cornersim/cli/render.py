@@ -9,6 +9,8 @@ import os
 from cornersim.cli.optics_args import acceptance_deg, add_optics_arguments, optical_system, pixel_mm
 from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_ACCEPTANCE_DEG, DEFAULT_REFINE
+from cornersim.render.coatings import COATINGS
+from cornersim.render.params import INTEGRATORS
 from solver.cube_corner import DEFAULT_L_MM
 
 #: Default object-space pixel pitch, mm.
@@ -39,11 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     glass.add_argument("--glass", default=None, metavar="NAME",
                        help="named glass: N-BK7, fused-silica, N-SF11")
     p.add_argument("--wavelength", type=float, default=632.8, metavar="NM")
-    p.add_argument("--coating", default="tir", choices=("tir", "silver", "aluminium"),
+    p.add_argument("--coating", default="tir", choices=COATINGS,
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
     add_optics_arguments(p)
-    p.add_argument("--integrator", default="specular", choices=("specular", "path"))
+    p.add_argument("--integrator", default="specular", choices=INTEGRATORS)
     p.add_argument("--spp", type=int, default=None, metavar="N",
                    help="samples per pixel (specular: a square, default 1; path: default 64)")
     p.add_argument("--variant", default=None, metavar="NAME", help="Mitsuba variant")
@@ -64,9 +66,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _check_output(path: str) -> str:
     if not path.lower().endswith(".exr"):
         raise CornersimError(f"--out must name a .exr file, got {path!r}")
+    from cornersim.io import check_output_folder
+
     directory = os.path.dirname(os.path.abspath(path)) or "."
-    if not os.path.isdir(directory):
-        raise CornersimError(f"output directory {directory} does not exist")
+    check_output_folder(directory)
     if not os.access(directory, os.W_OK | os.X_OK):
         raise CornersimError(f"output directory {directory} is not writable")
     if os.path.isdir(path):
@@ -124,13 +127,13 @@ def _write_outputs(out: str, result) -> None:
         write_exr(out, result.irradiance, {"cornersim": "irradiance"})
         written.append(out)
         write_label(base + ".json", label)
-    except (OSError, CornersimError) as exc:
-        for path in written:  # no partial result set
+    except BaseException as exc:
+        for path in written:  # no partial result set, whatever the failure
             if os.path.exists(path):
                 os.remove(path)
-        if isinstance(exc, CornersimError):
-            raise
-        raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
+        if isinstance(exc, OSError):
+            raise CornersimError(f"cannot write {out}: {exc.strerror or exc}") from None
+        raise
 
 
 def _log(out: str, params, label: dict, wall: float) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 from cornersim.errors import CornersimError
 from cornersim.render.coatings import COATINGS
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM
+from cornersim.render.params import INTEGRATORS, MAX_SEED, MAX_SIDE
 from cornersim.schema import Field, doc_table, validate
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
@@ -50,7 +51,8 @@ def _distribution(default: Any, doc: str, unit: str = "", **item: Any) -> Field:
 SCHEMA: dict[str, dict[str, Field]] = {
     "": {
         "name": Field(kind=str, default="dataset", doc="dataset name", nonempty=True),
-        "seed": Field(kind=int, default=0, doc="master seed", lo=0),
+        "seed": Field(kind=int, default=0, doc="master seed (also the render seed)", lo=0,
+                      hi=MAX_SEED),
         "samples": Field(kind=int, default=24, doc="number of samples (overridden by -n)", lo=1),
         "description": Field(kind=str, default="", doc="free text"),
         "license": Field(kind=str, default="", doc="licence of the dataset for its card "
@@ -70,9 +72,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                             "face"),
     },
     "render": {
-        "width_px": Field(kind=int, default=1024, doc="image width", unit="px", lo=1, hi=16384),
+        "width_px": Field(kind=int, default=1024, doc="image width", unit="px", lo=1,
+                          hi=MAX_SIDE),
         "height_px": Field(kind=int, default=1024, doc="image height", unit="px", lo=1,
-                           hi=16384),
+                           hi=MAX_SIDE),
         "pixel_mm": Field(kind=float, default=0.02, doc="pixel pitch in object space",
                           unit="mm", lo=0.0, lo_open=True),
         "center_on": Field(kind=str, default="polygon", choices=("polygon", "apex"),
@@ -81,7 +84,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
                              doc="world x of the image centre relative to center_on"),
         "center_y_mm": Field(kind=float, default=0.0, unit="mm",
                              doc="world y of the image centre relative to center_on"),
-        "integrator": Field(kind=str, default="specular", choices=("specular", "path"),
+        "integrator": Field(kind=str, default="specular", choices=INTEGRATORS,
                             doc="specular (deterministic) or path (Mitsuba's stock path "
                             "tracer)"),
         "spp": Field(kind=int, default=0, doc="samples per pixel, 0 for the integrator default",
@@ -230,6 +233,8 @@ def load_config(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CornersimError(f"cannot read config {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise CornersimError(f"config {path} is not UTF-8 text (byte {exc.start})") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

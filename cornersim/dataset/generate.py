@@ -31,7 +31,7 @@ from cornersim.dataset.manifest import MANIFEST, write_manifest
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import label_row, write_parquet
 from cornersim.errors import CornersimError
-from cornersim.io import json_text, write_json
+from cornersim.io import json_text, read_json, write_json
 
 #: Most samples one dataset may hold: sample files are named by six-digit indices.
 MAX_SAMPLES = 1_000_000
@@ -177,9 +177,9 @@ def write_tables(root: Path, n: int) -> list[dict[str, Any]]:
     for i in range(n):
         path = layout.label_path(root, i)
         try:
-            labels.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise CornersimError(f"sample {i} is incomplete ({path}): {exc}") from None
+            labels.append(read_json(path, "label"))
+        except CornersimError as exc:
+            raise CornersimError(f"sample {i} is incomplete: {exc}") from None
     rows = [label_row(label) for label in labels]
     lines = []
     for label, row in zip(labels, rows, strict=True):

@@ -21,6 +21,7 @@ from cornersim.dataset import layout
 from cornersim.dataset.manifest import verify_manifest
 from cornersim.dataset.table import label_row
 from cornersim.errors import CornersimError
+from cornersim.io import read_json
 
 #: Largest entry of ``|rotation_matrix(angles_deg) - R|`` of a consistent label. The label's
 #: ``R`` and angles are both float64 from one pose; the round trip through the trigonometric
@@ -51,25 +52,15 @@ class DatasetCheck:
     hashed: int | None
 
 
-def _read_json(path: Path, what: str) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CornersimError(f"{path}: cannot read the {what}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise CornersimError(f"{path} is corrupt (not JSON: {exc.msg}, line {exc.lineno})") \
-            from None
-
-
 def load_info(root: Path) -> dict[str, Any]:
     """``dataset.json``, checked to be an object with a whole ``samples`` count >= 1."""
     path = root / layout.DATASET_JSON
     if not root.is_dir() or not path.is_file():
         raise CornersimError(f"{root} is not a cornersim dataset (no {layout.DATASET_JSON})")
-    info = _read_json(path, "dataset record")
-    n = info.get("samples") if isinstance(info, dict) else None
+    info = read_json(path, "dataset record")
+    n = info.get("samples")
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise CornersimError(f"{path} is corrupt: 'samples' must be a whole number >= 1")
+        raise CornersimError(f"{path} is corrupt: 'samples' is {n!r}, not a sample count >= 1")
     return info
 
 
@@ -87,7 +78,7 @@ def load_labels(root: Path, n: int) -> list[dict[str, Any]]:
         if not path.is_file():
             raise CornersimError(f"{root} is incomplete: sample {i} has no label "
                                  "(finish it with cornersim generate --resume)")
-        label = _read_json(path, "label")
+        label = read_json(path, "label")
         try:
             index = label["sample"]["index"]
             angles = [label["angles_deg"][k] for k in ("phi", "theta", "gamma")]
@@ -146,7 +137,7 @@ def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
         try:
             irradiance = solver_read_exr(linear)
         except SolverError as exc:
-            raise CornersimError(f"{linear} is corrupt or truncated ({exc})") from None
+            raise CornersimError(str(exc)) from None  # the reader's message names the file
         for path, arr in ((image, pixels), (linear, irradiance)):
             if arr.shape != shape:
                 raise CornersimError(f"{path} is {arr.shape[1]} x {arr.shape[0]} pixels; its "
