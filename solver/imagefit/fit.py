@@ -1,0 +1,323 @@
+"""Whole-polygon fit of a diffraction-limited image: all edge lines and both levels at once.
+
+Model: ``I = b + a S(lines)`` with ``S`` the unit polygon's image through the optics
+(:class:`solver.imagefit.model.OpticalModel`), on every pixel of a region around the polygon
+(its bounding box plus a margin). Parameters: the ``k`` lines' ``(normal angle, offset)``
+(world frame, vertex ``i`` = line ``i`` meets line ``i + 1``) and ``a``, ``b``.
+Levenberg-Marquardt on the weighted residuals, weights ``1 / var`` with the noise model
+``var = s_b^2 + gain (I - b) + step^2 / 12`` (read plus shot noise, quantisation). The
+Jacobian is analytic: the polygon transform's vertex derivatives times the vertices' line
+derivatives (chain rule), through the same transfer and folding as the image.
+
+Initial lines: :func:`solver.measure.measure_polygon` with a generous Gaussian blur, or,
+when it fails, a threshold + convex hull (OpenCV). Noise: unless given, the initial
+measurement's level spreads, then re-estimated once from the converged fit's residuals
+(regression of ``r^2`` on the model level).
+
+Covariance: the inverse Fisher matrix ``(J^T W J)^-1`` of all ``2 k + 2`` parameters. The
+lines are correlated through their shared vertices (and the levels); each
+:class:`~solver.measure.EdgeFit` carries its line's 2x2 marginal block (the exact marginal
+covariance of that line, which is what :func:`solver.invert.invert_lines` consumes: it treats
+lines as independent), and :attr:`OpticsPolygonMeasurement.line_cov_full` keeps the whole
+``2 k x 2 k`` line block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.errors import SolverError
+from solver.imagefit.lines import intersect, lines_of_polygon, polygon_tags
+from solver.imagefit.model import OpticalModel, Transfer
+from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
+from solver.pixel_grid import PixelGrid
+
+#: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
+AIRY_SIGMA = 0.42
+#: The initial edge measurement's blur is this times the Airy core sigma (generous).
+INITIAL_BLUR_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class OpticsPolygonMeasurement(PolygonMeasurement):
+    """A :class:`PolygonMeasurement` from the whole-polygon optical fit.
+
+    Attributes (besides the parent's)
+    ---------------------------------
+    line_cov_full : ndarray, shape (2 k, 2 k)
+        Covariance of ``(angle_0, offset_0, angle_1, ...)`` in the order of ``edges``.
+    chi2 : float
+        Weighted sum of squared residuals over the region; ``dof`` degrees of freedom.
+    dof : int
+    iterations : int
+    region : tuple of int
+        ``(u0, v0, width, height)`` of the fitted pixels.
+    """
+
+    line_cov_full: NDArray[np.float64]
+    chi2: float
+    dof: int
+    iterations: int
+    region: tuple[int, int, int, int]
+
+
+def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
+    """Lines, levels and noise (dark, bright) from a threshold and the bright region's hull."""
+    lo, hi = np.percentile(img, [1.0, 99.0])
+    if not hi > lo:
+        raise SolverError("no returned-light polygon: the image is flat")
+    mask = (img > 0.5 * (lo + hi)).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        raise SolverError("no returned-light polygon: no bright region")
+    big = max(contours, key=cv2.contourArea)
+    hull = cv2.convexHull(big)
+    approx = None
+    for eps in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0):
+        approx = cv2.approxPolyDP(hull, eps, True)[:, 0, :].astype(float)
+        if len(approx) <= 6:
+            break
+    if approx is None or len(approx) not in (4, 6):
+        raise SolverError("the bright region is not a 4- or 6-sided polygon")
+    xy = grid.pixel_to_world(approx + 0.5)
+    x, y = xy[:, 0], xy[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
+        xy = xy[::-1]
+    b = float(np.median(img[mask == 0]))
+    a = float(np.median(img[mask == 1])) - b
+    s = float(1.4826 * np.median(np.abs(img[mask == 0] - b)))
+    angle, offset = lines_of_polygon(xy)
+    return angle, offset, a, b, s, s
+
+
+def _initial(img, grid, cutoff_inc):
+    """Initial lines (sorted by angle), levels a, b and noise (dark, bright)."""
+    hull = _initial_hull(img, grid)
+    sigma_px = INITIAL_BLUR_FACTOR * AIRY_SIGMA / (cutoff_inc * grid.pixel_mm)
+    try:
+        m = measure_polygon(img, grid, blur_sigma_px=float(np.clip(sigma_px, 0.5, 10.0)))
+    except SolverError:
+        return hull
+    if m.n_edges != len(hull[0]):  # the edge measurement lost (or split) an edge
+        return hull
+    return m.line_angles, m.line_offsets, m.bright - m.dark, m.dark, m.noise_dark, m.noise_bright
+
+
+def _centroid(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
+    """Least-squares centre of symmetry from the opposite line pairs (mm)."""
+    half = len(ang) // 2
+    u = np.stack([np.cos(ang[:half]) - np.cos(ang[half:]),
+                  np.sin(ang[:half]) - np.sin(ang[half:])], -1)
+    rhs = off[:half] - off[half:]
+    return np.linalg.lstsq(u, rhs, rcond=None)[0]
+
+
+def measure_polygon_optics(
+    image: ArrayLike,
+    grid: PixelGrid,
+    transfer: Transfer,
+    cutoff: float,
+    coherent: bool = False,
+    fill: float = 1.0,
+    quantization_step: float = 0.0,
+    initial: PolygonMeasurement | None = None,
+    noise: tuple[float, float] | None = None,
+    margin_px: int | None = None,
+    pad_px: int | None = None,
+    strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
+    max_iter: int = 20,
+    tol_px: float = 1e-6,
+) -> OpticsPolygonMeasurement:
+    """Measure the returned-light polygon by fitting the whole polygon through the optics.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W)
+        Pixel values (dark background, bright polygon).
+    grid : PixelGrid
+    transfer : callable
+        ``transfer(fx, fy)`` (world frequencies, cycles/mm): OTF, or the amplitude transfer
+        with ``coherent``.
+    cutoff : float
+        Cycles/mm beyond which ``transfer`` is zero.
+    coherent : bool
+    fill : float
+        Pixel fill factor (active square of side ``sqrt(fill) p``).
+    quantization_step : float
+        Step of the pixel values; adds ``step^2 / 12`` to the variance.
+    initial : PolygonMeasurement, optional
+        Start from these lines and levels (else measured, see the module docstring).
+    noise : (float, float), optional
+        ``(s_b, gain)``: dark noise sigma and shot-noise gain (variance per unit of
+        ``I - b``), image units. Default: estimated from the image.
+    margin_px : int, optional
+        Pixels around the polygon's bounding box in the fit (default ``16 / (cutoff p)`` for
+        the incoherent cutoff, at least 16).
+    pad_px : int, optional
+        Padding of the model's periodic window (see :class:`OpticalModel`).
+    strips : sequence of (vertices, transfer), optional
+        Space-variant transfer (see :class:`OpticalModel`).
+    max_iter : int
+        Levenberg-Marquardt iterations at most.
+    tol_px : float
+        Converged when no vertex moves more than this (pixels) in a step.
+
+    Raises
+    ------
+    SolverError
+        Bad input, no polygon, or the fit does not converge.
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise SolverError(f"image must be 2-D (grey), got shape {img.shape}")
+    H, W = img.shape
+    if (W, H) != (grid.width, grid.height):
+        raise SolverError(f"image is {W}x{H} but the pixel grid is {grid.width}x{grid.height}")
+    if img.dtype.kind not in "biuf":
+        raise SolverError(f"image pixels must be numbers, got dtype {img.dtype}")
+    img = img.astype(np.float64)
+    if not np.all(np.isfinite(img)):
+        raise SolverError("image has non-finite pixel values (NaN or inf)")
+    p = grid.pixel_mm
+    cutoff_inc = 2.0 * cutoff if coherent else cutoff
+    if initial is not None:
+        ang, off = initial.line_angles, initial.line_offsets
+        a, b = initial.bright - initial.dark, initial.dark
+        s_d, s_a = initial.noise_dark, initial.noise_bright
+    else:
+        ang, off, a, b, s_d, s_a = _initial(img, grid, cutoff_inc)
+    order = np.argsort(np.mod(ang, 2 * np.pi))
+    ang, off = np.asarray(ang, float)[order], np.asarray(off, float)[order]
+    k = len(ang)
+    if k not in (4, 6):
+        raise SolverError(f"the initial polygon has {k} edges, not 4 or 6")
+    contrast0 = abs(a)
+    if noise is None:
+        s_b2 = s_d * s_d
+        gain = max(s_a * s_a - s_d * s_d, 0.0) / max(contrast0, 1e-300)
+    else:
+        s_b2, gain = float(noise[0]) ** 2, float(noise[1])
+    tags = polygon_tags(k)
+    verts, _ = intersect(ang, off, tags, k)
+    uv = grid.world_to_pixel(verts)
+    margin = margin_px if margin_px is not None else max(16, int(np.ceil(16.0 / (cutoff_inc * p))))
+    u0 = max(int(np.floor(uv[:, 0].min())) - margin, 0)
+    v0 = max(int(np.floor(uv[:, 1].min())) - margin, 0)
+    u1 = min(int(np.ceil(uv[:, 0].max())) + margin, W)
+    v1 = min(int(np.ceil(uv[:, 1].max())) + margin, H)
+    region = (u0, v0, u1 - u0, v1 - v0)
+    model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips)
+    y = img[v0:v1, u0:u1].ravel()
+    var_q = quantization_step**2 / 12.0
+    P = 2 * k + 2
+
+    def evaluate(th, jac):
+        out = model.unit_image(th[0:2 * k:2], th[1:2 * k:2], jac=jac)
+        S, dS = out if jac else (out, None)
+        return S.ravel(), (None if dS is None else dS.reshape(2 * k, -1))
+
+    def weights(S, th):
+        level = np.maximum(th[2 * k] * S, 0.0)
+        floor = (1e-6 * abs(th[2 * k])) ** 2
+        return 1.0 / (s_b2 + gain * level + var_q + floor)
+
+    def normal(th, S, dS):
+        J = np.empty((P, S.size))
+        J[:2 * k] = th[2 * k] * dS
+        J[2 * k] = S
+        J[2 * k + 1] = 1.0
+        w = weights(S, th)
+        r = y - th[2 * k + 1] - th[2 * k] * S
+        Jw = J * w
+        return Jw @ J.T, Jw @ r, float(np.sum(w * r * r)), r
+
+    th = np.empty(P)
+    th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
+    size = float(np.max(np.linalg.norm(verts - verts.mean(0), axis=1)))
+    lam = 1e-4
+    it = 0
+    re_noise = noise is None
+    S, dS = evaluate(th, True)
+    Hm, g, chi2, r = normal(th, S, dS)
+    while True:
+        converged = False
+        while it < max_iter:
+            it += 1
+            D = np.diag(np.diag(Hm))
+            try:
+                step = np.linalg.solve(Hm + lam * D, g)
+            except np.linalg.LinAlgError as exc:
+                raise SolverError("the polygon fit is degenerate") from exc
+            trial = th + step
+            S_t, dS_t = evaluate(trial, True)
+            w_t = weights(S, th)  # same weights for the comparison
+            r_t = y - trial[2 * k + 1] - trial[2 * k] * S_t
+            chi_t = float(np.sum(w_t * r_t * r_t))
+            chi_old = float(np.sum(w_t * r * r))
+            move = max(np.max(np.abs(step[1:2 * k:2])), size * np.max(np.abs(step[0:2 * k:2])))
+            if chi_t <= chi_old:
+                th, S, dS = trial, S_t, dS_t
+                lam = max(lam / 10.0, 1e-9)
+                Hm, g, chi2, r = normal(th, S, dS)
+                if move < tol_px * p:
+                    converged = True
+                    break
+            else:
+                lam *= 10.0
+                if move < tol_px * p:
+                    converged = True
+                    break
+        if not converged:
+            raise SolverError(f"the polygon fit did not converge in {max_iter} iterations")
+        if not re_noise:
+            break
+        # Noise from the residuals: E[r^2] = s_b^2 + gain * a S (+ quantisation).
+        level = th[2 * k] * S
+        A = np.stack([np.ones_like(level), level], -1)
+        coef = np.linalg.lstsq(A, r * r - var_q, rcond=None)[0]
+        s_b2 = max(float(coef[0]), 0.0)
+        gain = max(float(coef[1]), 0.0)
+        re_noise = False
+        Hm, g, chi2, r = normal(th, S, dS)
+        max_iter = it + 5
+    cov = np.linalg.inv(Hm)
+    return _result(th, cov, chi2, y.size, it, region, model, S, r, grid, s_b2, gain, var_q, k)
+
+
+def _result(th, cov, chi2, n, it, region, model, S, r, grid, s_b2, gain, var_q, k):
+    ang = np.mod(th[0:2 * k:2], 2 * np.pi)
+    off = th[1:2 * k:2]
+    a, b = th[2 * k], th[2 * k + 1]
+    order = np.argsort(ang)
+    roll = int(order[0])  # a cyclic rotation keeps consecutive lines adjacent
+    idx = np.roll(np.arange(k), -roll)
+    ang, off = ang[idx], off[idx]
+    pidx = np.stack([2 * idx, 2 * idx + 1], -1).ravel()
+    cov_lines = cov[np.ix_(pidx, pidx)]
+    verts, _ = intersect(ang, off, polygon_tags(k), k)
+    p = grid.pixel_mm
+    u0, v0, w, h = region
+    uu, vv = np.meshgrid(np.arange(u0, u0 + w) + 0.5, np.arange(v0, v0 + h) + 0.5)
+    xy = grid.pixel_to_world(np.stack([uu.ravel(), vv.ravel()], -1))
+    dist = np.abs(xy @ np.stack([np.cos(ang), np.sin(ang)]) - off)
+    nearest = np.argmin(dist, axis=1)
+    level = np.maximum(a * S, 0.0)
+    wr2 = r * r / (s_b2 + gain * level + var_q + (1e-6 * abs(a)) ** 2)
+    edges = []
+    for i in range(k):
+        sel = nearest == i
+        mid = 0.5 * (verts[i - 1] + verts[i])
+        length = float(np.linalg.norm(verts[i] - verts[i - 1]) / p)
+        edges.append(EdgeFit(float(ang[i]), float(off[i]), cov_lines[2 * i:2 * i + 2,
+                                                                      2 * i:2 * i + 2].copy(),
+                             mid, length, int(sel.sum()), float(wr2[sel].sum())))
+    return OpticsPolygonMeasurement(
+        edges=edges, vertices=verts, centroid=_centroid(ang, off), bright=float(a + b),
+        dark=float(b), noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
+        noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines, chi2=float(chi2),
+        dof=int(n - 2 * k - 2), iterations=int(it), region=tuple(int(x) for x in region))

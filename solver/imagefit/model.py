@@ -1,0 +1,281 @@
+"""Noise-free image of a uniform convex polygon through an optical transfer, pixel-integrated.
+
+Incoherent::
+
+    I = b + a * IFFT[ F_poly(f) * OTF(f) * PIX(f) ]  at the pixel centres,
+
+coherent::
+
+    I = b + a * (|IFFT[ F_poly(f) * ATF(f) ]|^2  integrated over the pixel),
+
+with ``F_poly`` the analytic transform (:mod:`solver.imagefit.polygon_ft`) and
+``PIX(f) = sinc(fx s) sinc(fy s)`` (normalised sinc) the transform of the pixel's active area,
+a centred square of side ``s = sqrt(fill) p`` (the pixel value is the mean intensity over it).
+
+Discretisation. The model lives on a periodic window of ``Mx x My`` pixels (the fitted region
+plus ``pad`` pixels each side), period ``L = M p``. Sampling the continuous spectrum at
+``k / L`` periodises the image with period ``L`` (that is the only approximation: the
+"wrap-around" of the light's tails from the neighbouring copies; docs/imagefit.md measures
+it). Pixel-centre samples of a band-limited periodic image are then exact: the spectrum at
+all ``|f| < cutoff`` (which may exceed the pixel Nyquist frequency) is *folded* (aliased) onto
+the ``M`` DFT bins and inverse-transformed (``irfft2``; only ``fx >= 0`` is evaluated, the
+rest by Hermitian symmetry).
+
+Coherent light: the field is band-limited to the pupil cutoff ``fc``, so its intensity to
+``2 fc``. The field is synthesised on an ``m``-times finer grid with ``m > 4 fc p`` (Nyquist
+of the finer grid above ``2 fc``), where ``|E|^2`` samples are exact samples of a band-limited
+function; its DFT is therefore the exact spectrum of the intensity, which is multiplied by
+``PIX`` and folded to the pixels like the incoherent one. The pixel integration is thus exact
+(not a quadrature), up to the periodisation.
+
+Space-variant transfer: ``strips`` is a list of ``(strip_vertices, transfer)``: the polygon is
+clipped to each (convex) strip and the parts' spectra (incoherent) or fields (coherent) are
+summed, each through its own transfer; the strips should tile the polygon.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import scipy.fft as sfft
+from scipy import sparse
+from numpy.typing import ArrayLike, NDArray
+
+from solver.errors import SolverError
+from solver.imagefit.lines import clipped_tags, intersect, lines_of_polygon, polygon_tags
+from solver.imagefit.polygon_ft import polygon_ft_grad
+from solver.pixel_grid import PixelGrid
+
+Transfer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.complex128]]
+
+#: Frequencies evaluated per chunk (bounds the memory of the vertex derivatives).
+CHUNK = 1 << 16
+#: Default padding: this fraction of the larger window side, at least MIN_PAD_PX pixels.
+PAD_FRACTION = 0.5
+MIN_PAD_PX = 32
+
+
+def _half_disk(Lx: float, Ly: float, fc: float, full: bool = False):
+    """Integer frequencies (kx, ky) with |f| < fc; kx >= 0 unless ``full``."""
+    Kx, Ky = int(np.floor(fc * Lx)), int(np.floor(fc * Ly))
+    kx = np.arange(-Kx if full else 0, Kx + 1)
+    ky = np.arange(-Ky, Ky + 1)
+    KX, KY = np.meshgrid(kx, ky)
+    keep = (KX / Lx) ** 2 + (KY / Ly) ** 2 < fc * fc
+    return KX[keep], KY[keep]
+
+
+def _fold_plan(kx: NDArray, ky: NDArray, Mx: int, My: int):
+    """Where each half-plane frequency lands on the (My, Mx // 2 + 1) rfft grid.
+
+    Returns two sparse matrices ``(direct, conj)`` with ``folded = direct @ s + conj @ conj(s)``
+    (flat rfft grid): a frequency whose folded column lies in the redundant half, or on
+    column 0 / Nyquist, enters conjugated at the mirrored row.
+    """
+    h = Mx // 2
+    ncol = h + 1
+    kxm = np.mod(kx, Mx)
+    idx = np.arange(kx.size)
+    src, tgt, cj = [], [], []
+    direct = kxm <= h
+    src.append(idx[direct])
+    tgt.append(np.mod(ky[direct], My) * ncol + kxm[direct])
+    cj.append(np.zeros(direct.sum(), bool))
+    # Partner (-kx, -ky) of every kx > 0 whose folded column is 0 or the Nyquist column.
+    edge = (kx > 0) & ((kxm == 0) | ((Mx % 2 == 0) & (kxm == h)))
+    mirror = (kx > 0) & (kxm > h)
+    both = edge | mirror
+    col = np.where(kxm == 0, 0, Mx - kxm)
+    src.append(idx[both])
+    tgt.append(np.mod(-ky[both], My) * ncol + col[both])
+    cj.append(np.ones(both.sum(), bool))
+    src, tgt, cj = (np.concatenate(x) for x in (src, tgt, cj))
+    shape = (My * ncol, kx.size)
+    ones = np.ones(src.size)
+    direct = sparse.csr_matrix((ones[~cj], (tgt[~cj], src[~cj])), shape=shape)
+    conj = sparse.csr_matrix((ones[cj], (tgt[cj], src[cj])), shape=shape)
+    return direct, conj
+
+
+class OpticalModel:
+    """The model image of a polygon on a pixel window, with derivatives w.r.t. its lines.
+
+    Parameters
+    ----------
+    grid : PixelGrid
+        The image's grid.
+    region : tuple of int
+        ``(u0, v0, width, height)``: the pixels modelled (a window of the image).
+    transfer : callable
+        ``transfer(fx, fy) -> complex array`` at world frequencies (cycles/mm): the OTF
+        (incoherent) or the pupil's amplitude transfer (coherent). Ignored with ``strips``.
+    cutoff : float
+        Cycles/mm beyond which the transfer vanishes (``2 NA / lambda`` incoherent,
+        ``NA / lambda`` coherent).
+    coherent : bool
+    fill : float
+        Pixel fill factor in (0, 1].
+    pad_px : int, optional
+        Pixels of padding around the region (default ``max(32, 0.5 * max side)``).
+    strips : sequence of (vertices, transfer), optional
+        Space-variant transfer: convex ccw strips (world mm) tiling the polygon.
+    """
+
+    def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
+                 cutoff: float, coherent: bool = False, fill: float = 1.0,
+                 pad_px: int | None = None,
+                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None) -> None:
+        if not (np.isfinite(cutoff) and cutoff > 0):
+            raise SolverError(f"cutoff must be a positive frequency, got {cutoff}")
+        if not (0 < fill <= 1):
+            raise SolverError(f"fill factor must be in (0, 1], got {fill}")
+        u0, v0, w, h = (int(x) for x in region)
+        if w < 1 or h < 1:
+            raise SolverError("empty model region")
+        p = grid.pixel_mm
+        pad = int(pad_px) if pad_px is not None else max(MIN_PAD_PX,
+                                                         int(np.ceil(PAD_FRACTION * max(w, h))))
+        self.grid, self.region, self.pad, self.coherent = grid, (u0, v0, w, h), pad, coherent
+        self.Mx = sfft.next_fast_len(w + 2 * pad, real=True)
+        self.My = sfft.next_fast_len(h + 2 * pad, real=True)
+        # Local frame: origin at the centre of window pixel (0, 0), eta pointing down (rows).
+        origin_uv = np.array([u0 - pad + 0.5, v0 - pad + 0.5])
+        self.origin = grid.pixel_to_world(origin_uv)
+        self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
+        tfs = [tf for _, tf in self.strips] if self.strips else [transfer]
+        Lx, Ly = self.Mx * p, self.My * p
+        side = np.sqrt(fill) * p
+        if coherent:
+            self.m = int(np.floor(4.0 * cutoff * p)) + 1
+            kx, ky = _half_disk(Lx, Ly, cutoff, full=True)
+            self.fx, self.fy = kx / Lx, ky / Ly
+            Nx, Ny = self.m * self.Mx, self.m * self.My
+            self.field_index = np.mod(ky, Ny) * Nx + np.mod(kx, Nx)
+            self.weights = [np.asarray(tf(self.fx, -self.fy), complex) for tf in tfs]
+            ikx, iky = _half_disk(Lx, Ly, 2.0 * cutoff)
+            self.int_index = np.mod(iky, Ny) * (Nx // 2 + 1) + ikx
+            pix = np.sinc(ikx / Lx * side) * np.sinc(iky / Ly * side)
+            self.int_weight = pix * (p / self.m) ** 2
+            self.plan = _fold_plan(ikx, iky, self.Mx, self.My)
+        else:
+            kx, ky = _half_disk(Lx, Ly, cutoff)
+            self.fx, self.fy = kx / Lx, ky / Ly
+            pix = np.sinc(self.fx * side) * np.sinc(self.fy * side)
+            self.weights = [np.asarray(tf(self.fx, -self.fy), complex) * pix for tf in tfs]
+            self.plan = _fold_plan(kx, ky, self.Mx, self.My)
+        self.n_freq = self.fx.size
+
+    # ------------------------------------------------------------------------------------
+
+    def _parts(self, angle: NDArray, offset: NDArray):
+        """Local-frame vertices and their line derivatives of each part (strip) of the polygon."""
+        k = len(angle)
+        flip = np.array([1.0, -1.0])
+        parts = []
+        if self.strips is None:
+            groups = [(angle, offset, polygon_tags(k))]
+        else:
+            groups = [clipped_tags(angle, offset, sv) for sv, _ in self.strips]
+        for all_a, all_o, tags in groups:
+            if len(tags) < 3:
+                parts.append(None)
+                continue
+            v, dv = intersect(all_a, all_o, tags, k)
+            loc = (v - self.origin) * flip
+            parts.append((loc, dv * flip[None, :, None]))
+        return parts
+
+    def _spectra(self, angle, offset, jac: bool):
+        """Spectrum (weighted by the transfers) and its derivatives at the frequency points."""
+        parts = self._parts(angle, offset)
+        P = 2 * len(angle)
+        spec = np.zeros(self.n_freq, complex)
+        dspec = np.zeros((P, self.n_freq), complex) if jac else None
+        for c0 in range(0, self.n_freq, CHUNK):
+            sl = slice(c0, min(c0 + CHUNK, self.n_freq))
+            fx, fy = self.fx[sl], self.fy[sl]
+            for part, wt in zip(parts, self.weights, strict=True):
+                if part is None:
+                    continue
+                loc, dv = part
+                F, dF = polygon_ft_grad(loc, fx, fy, orientation=-1.0)  # the flip reverses it
+                spec[sl] += F * wt[sl]
+                if jac:
+                    dvc = dv.reshape(-1, P).T.astype(complex)
+                    dspec[:, sl] += (dvc @ dF.reshape(dvc.shape[1], -1)) * wt[sl]
+        return spec, dspec
+
+    def _fold(self, spec: NDArray[np.complex128]) -> NDArray[np.float64]:
+        """Fold spectra (..., n) onto the rfft grid and inverse-transform to pixel samples."""
+        direct, conj = self.plan
+        lead = spec.shape[:-1]
+        spec2 = np.ascontiguousarray(spec.reshape(-1, spec.shape[-1]).T)
+        out = np.ascontiguousarray((direct @ spec2 + conj @ np.conj(spec2)).T)
+        out = out.reshape(lead + (self.My, self.Mx // 2 + 1))
+        img = sfft.irfft2(out, s=(self.My, self.Mx), axes=(-2, -1), workers=-1)
+        img /= self.grid.pixel_mm ** 2
+        _, _, w, h = self.region
+        return img[..., self.pad:self.pad + h, self.pad:self.pad + w]
+
+    def _coherent(self, spec, dspec):
+        Nx, Ny = self.m * self.Mx, self.m * self.My
+        delta2 = (self.grid.pixel_mm / self.m) ** 2
+
+        def field(s):
+            buf = np.zeros(Ny * Nx, complex)
+            buf[self.field_index] = s
+            return sfft.ifft2(buf.reshape(Ny, Nx), workers=-1, overwrite_x=True) / delta2
+
+        def intensity_spectrum(j):
+            sp = sfft.rfft2(j, workers=-1).ravel()[self.int_index]
+            return sp * self.int_weight
+
+        E = field(spec)
+        specs = [intensity_spectrum(np.abs(E) ** 2)]
+        if dspec is not None:
+            Ec = np.conj(E)
+            for ds in dspec:
+                specs.append(intensity_spectrum(2.0 * np.real(Ec * field(ds))))
+        return self._fold(np.array(specs))
+
+    def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False):
+        """Image of the unit-level polygon (a = 1, b = 0) on the region.
+
+        Parameters
+        ----------
+        angle, offset : array_like, shape (k,)
+            The polygon's lines (world frame, ccw, rad and mm).
+        jac : bool
+            Also return the derivatives.
+
+        Returns
+        -------
+        S : ndarray, shape (height, width)
+        dS : ndarray, shape (2 k, height, width), only with ``jac``
+            Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm).
+        """
+        angle = np.asarray(angle, float)
+        offset = np.asarray(offset, float)
+        spec, dspec = self._spectra(angle, offset, jac)
+        if self.coherent:
+            imgs = self._coherent(spec, dspec)
+        else:
+            imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
+                                                                                 dspec]))
+        return (imgs[0], imgs[1:]) if jac else imgs[0]
+
+
+def model_image(vertices: ArrayLike, grid: PixelGrid, transfer: Transfer, cutoff: float,
+                a: float = 1.0, b: float = 0.0, coherent: bool = False, fill: float = 1.0,
+                pad_px: int | None = None,
+                strips: Sequence[tuple[ArrayLike, Transfer]] | None = None
+                ) -> NDArray[np.float64]:
+    """Noise-free image ``b + a * S`` of a convex ccw polygon (world mm) on the whole grid.
+
+    See :class:`OpticalModel` for the parameters.
+    """
+    angle, offset = lines_of_polygon(vertices)
+    model = OpticalModel(grid, (0, 0, grid.width, grid.height), transfer, cutoff, coherent,
+                         fill, pad_px, strips)
+    return b + a * model.unit_image(angle, offset)

@@ -1,0 +1,57 @@
+"""Diffraction-limited test images made independently of :mod:`solver.imagefit`.
+
+Route: exact coverage (solver.raster) on a grid ``FINE`` times finer than the pixels, zero
+padded, FFT, multiplied by the analytic transfer of a circular pupil, inverse FFT, binned
+``FINE x FINE`` to pixels. Incoherent: the fine coverage already carries the fine box, and a
+``FINE x FINE`` bin of fine boxes is the pixel's box, so the binned image is the pixel
+integral. Coherent: the fine box is divided out of the field's spectrum (it must not filter
+the field), ``|field|^2`` is sampled on the fine grid (its Nyquist frequency is above the
+intensity's bandwidth ``2 NA / lambda``), the fine box is applied to the intensity's spectrum
+and the result binned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft as sfft
+
+from solver.pixel_grid import PixelGrid
+from solver.raster import coverage
+
+WAVELENGTH_MM = 632.8e-6
+FINE = 4
+
+
+def otf_circular(fx, fy, na, wavelength=WAVELENGTH_MM):
+    """Incoherent OTF of an aberration-free circular pupil, (2/pi)(acos v - v sqrt(1 - v^2))."""
+    v = np.minimum(np.hypot(fx, fy) / (2.0 * na / wavelength), 1.0)
+    return (2.0 / np.pi) * (np.arccos(v) - v * np.sqrt(1.0 - v * v))
+
+
+def atf_circular(fx, fy, na, wavelength=WAVELENGTH_MM):
+    """Coherent amplitude transfer of a circular pupil: 1 inside NA / lambda, 0 outside."""
+    return (np.hypot(fx, fy) <= na / wavelength).astype(float)
+
+
+def diffraction_image(vertices, grid: PixelGrid, na: float, coherent: bool = False,
+                      fft_size: int = 4096):
+    """Noise-free unit-level image of a polygon through a circular pupil (independent route)."""
+    W, H, p = grid.width, grid.height, grid.pixel_mm
+    pf = p / FINE
+    cov = coverage(vertices, W * FINE, H * FINE, pf, (grid.center_x, grid.center_y))
+    n = max(fft_size, sfft.next_fast_len(2 * max(W, H) * FINE, real=True))
+    buf = np.zeros((n, n))
+    buf[:H * FINE, :W * FINE] = cov
+    fx = sfft.rfftfreq(n, pf)[None, :]
+    fy = sfft.fftfreq(n, pf)[:, None]
+    if coherent:
+        box = np.sinc(fx * pf) * np.sinc(fy * pf)
+        spec = sfft.rfft2(buf, workers=-1) * atf_circular(fx, fy, na) / box
+        field = sfft.irfft2(spec, s=(n, n), workers=-1)  # real: the ATF is symmetric
+        inten = sfft.rfft2(field * field, workers=-1) * box
+        img = sfft.irfft2(inten, s=(n, n), workers=-1)
+    else:
+        img = sfft.irfft2(sfft.rfft2(buf, workers=-1) * otf_circular(fx, fy, na), s=(n, n),
+                          workers=-1)
+    img = img[:H * FINE, :W * FINE]
+    return img.reshape(H, FINE, W, FINE).mean(axis=(1, 3))
