@@ -55,3 +55,17 @@ def diffraction_image(vertices, grid: PixelGrid, na: float, coherent: bool = Fal
                           workers=-1)
     img = img[:H * FINE, :W * FINE]
     return img.reshape(H, FINE, W, FINE).mean(axis=(1, 3))
+
+
+def hexagon(radius_mm: float = 3.0, shift=(0.013, -0.021)):
+    """An irregular convex hexagon about ``2 radius`` across (world mm, ccw)."""
+    ang = np.deg2rad([5.0, 62.0, 118.0, 183.0, 245.0, 301.0])
+    r = radius_mm * np.array([1.0, 0.967, 1.017, 0.983, 1.033, 0.973])
+    return np.stack([r * np.cos(ang), r * np.sin(ang)], -1) + np.asarray(shift)
+
+
+def transfer(na: float, coherent: bool):
+    """The pupil's transfer callable and its cutoff (cycles/mm)."""
+    if coherent:
+        return (lambda fx, fy: atf_circular(fx, fy, na)), na / WAVELENGTH_MM
+    return (lambda fx, fy: otf_circular(fx, fy, na)), 2.0 * na / WAVELENGTH_MM

@@ -39,8 +39,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.fft as sfft
-from scipy import sparse
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 
 from solver.errors import SolverError
 from solver.imagefit.lines import clipped_tags, intersect, lines_of_polygon, polygon_tags
