@@ -18,11 +18,12 @@ def test_model_matches_the_independent_route(coherent):
     ref = diffraction_image(v, grid, NA, coherent, fft_size=2048)
     tf, fc = transfer(NA, coherent)
     img = model_image(v, grid, tf, fc, coherent=coherent)
-    # Both are periodised (the reference with period 10.2 mm, the model 9.0 mm): the tails'
-    # wrap-around differs by ~lambda / (pi^2 NA d) ~ 1e-4 (incoherent) and its coherent
-    # cross term ~2 lambda / (2 pi^2 NA d) ~ 1e-3 at d ~ 8 mm; the reference's own
-    # fine-grid aliasing adds ~1e-4 at the edges. The images span [0, 1].
-    tol = 3e-3 if coherent else 1e-3
+    # Both are periodised (the reference with period 10.2 mm, the model 7.0 mm, coherent
+    # 9.6 mm): the copies' tails differ. Incoherent edge tail lambda / (pi^2 NA d) ~ 1.5e-4
+    # per edge at d ~ 5 mm; coherent amplitude tail 1 / (2 pi^2 (NA / lambda) d) ~ 7e-4, whose
+    # cross term with the image is ~1.5e-3 per edge, several edges adding up to ~4x. The
+    # reference's own fine-grid aliasing adds ~1e-4 at the edges. The images span [0, 1].
+    tol = 6e-3 if coherent else 1e-3
     assert np.max(np.abs(img - ref)) < tol
 
 

@@ -131,7 +131,7 @@ def measure_polygon_optics(
     pad_px: int | None = None,
     strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
     max_iter: int = 20,
-    tol_px: float = 1e-6,
+    tol_px: float = 1e-4,
 ) -> OpticsPolygonMeasurement:
     """Measure the returned-light polygon by fitting the whole polygon through the optics.
 

@@ -51,9 +51,10 @@ Transfer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.compl
 
 #: Frequencies evaluated per chunk (bounds the memory of the vertex derivatives).
 CHUNK = 1 << 16
-#: Default padding: this fraction of the larger window side, at least MIN_PAD_PX pixels.
-PAD_FRACTION = 0.5
-MIN_PAD_PX = 32
+#: Default padding of the periodic window, pixels (docs/imagefit.md: the wrap-around error).
+PAD_PX = 64
+#: The same for coherent light, whose amplitude tails (~1 / x) interfere with the image.
+PAD_PX_COHERENT = 128
 
 
 def _half_disk(Lx: float, Ly: float, fc: float, full: bool = False):
@@ -69,9 +70,10 @@ def _half_disk(Lx: float, Ly: float, fc: float, full: bool = False):
 def _fold_plan(kx: NDArray, ky: NDArray, Mx: int, My: int):
     """Where each half-plane frequency lands on the (My, Mx // 2 + 1) rfft grid.
 
-    Returns two sparse matrices ``(direct, conj)`` with ``folded = direct @ s + conj @ conj(s)``
-    (flat rfft grid): a frequency whose folded column lies in the redundant half, or on
-    column 0 / Nyquist, enters conjugated at the mirrored row.
+    Returns ``(targets, sources, extra, conj, size)``: ``folded[targets] = s[sources]``, then
+    ``+= extra @ s + conj @ conj(s)`` (flat rfft grid of ``size``): a frequency whose folded
+    column lies in the redundant half, or on column 0 / Nyquist, enters conjugated at the
+    mirrored row.
     """
     h = Mx // 2
     ncol = h + 1
@@ -91,11 +93,16 @@ def _fold_plan(kx: NDArray, ky: NDArray, Mx: int, My: int):
     tgt.append(np.mod(-ky[both], My) * ncol + col[both])
     cj.append(np.ones(both.sum(), bool))
     src, tgt, cj = (np.concatenate(x) for x in (src, tgt, cj))
+    # The first direct entry of every target is a plain copy; the rest (aliases, mirrored
+    # conjugates) is added by small sparse matrices.
+    sd, td = src[~cj], tgt[~cj]
+    _, first = np.unique(td, return_index=True)
+    rest = np.ones(sd.size, bool)
+    rest[first] = False
     shape = (My * ncol, kx.size)
-    ones = np.ones(src.size)
-    direct = sparse.csr_matrix((ones[~cj], (tgt[~cj], src[~cj])), shape=shape)
-    conj = sparse.csr_matrix((ones[cj], (tgt[cj], src[cj])), shape=shape)
-    return direct, conj
+    extra = sparse.csr_matrix((np.ones(rest.sum()), (td[rest], sd[rest])), shape=shape)
+    conj = sparse.csr_matrix((np.ones(cj.sum()), (tgt[cj], src[cj])), shape=shape)
+    return td[first], sd[first], extra, conj, My * ncol
 
 
 class OpticalModel:
@@ -117,7 +124,8 @@ class OpticalModel:
     fill : float
         Pixel fill factor in (0, 1].
     pad_px : int, optional
-        Pixels of padding around the region (default ``max(32, 0.5 * max side)``).
+        Pixels of padding around the region (default :data:`PAD_PX`, coherent
+        :data:`PAD_PX_COHERENT`).
     strips : sequence of (vertices, transfer), optional
         Space-variant transfer: convex ccw strips (world mm) tiling the polygon.
     """
@@ -134,8 +142,9 @@ class OpticalModel:
         if w < 1 or h < 1:
             raise SolverError("empty model region")
         p = grid.pixel_mm
-        pad = int(pad_px) if pad_px is not None else max(MIN_PAD_PX,
-                                                         int(np.ceil(PAD_FRACTION * max(w, h))))
+        if pad_px is None:
+            pad_px = PAD_PX_COHERENT if coherent else PAD_PX
+        pad = int(pad_px)
         self.grid, self.region, self.pad, self.coherent = grid, (u0, v0, w, h), pad, coherent
         self.Mx = sfft.next_fast_len(w + 2 * pad, real=True)
         self.My = sfft.next_fast_len(h + 2 * pad, real=True)
@@ -208,10 +217,13 @@ class OpticalModel:
 
     def _fold(self, spec: NDArray[np.complex128]) -> NDArray[np.float64]:
         """Fold spectra (..., n) onto the rfft grid and inverse-transform to pixel samples."""
-        direct, conj = self.plan
+        tgt, src, extra, conj, size = self.plan
         lead = spec.shape[:-1]
-        spec2 = np.ascontiguousarray(spec.reshape(-1, spec.shape[-1]).T)
-        out = np.ascontiguousarray((direct @ spec2 + conj @ np.conj(spec2)).T)
+        spec2 = spec.reshape(-1, spec.shape[-1])
+        out = np.zeros((spec2.shape[0], size), complex)
+        out[:, tgt] = spec2[:, src]
+        if extra.nnz or conj.nnz:
+            out += (extra @ spec2.T + conj @ np.conj(spec2.T)).T
         out = out.reshape(lead + (self.My, self.Mx // 2 + 1))
         img = sfft.irfft2(out, s=(self.My, self.Mx), axes=(-2, -1), workers=-1)
         img /= self.grid.pixel_mm ** 2

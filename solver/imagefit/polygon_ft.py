@@ -47,22 +47,26 @@ def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _sinc_m1(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """sin(x) / x - 1 without cancellation."""
-    x2 = x * x
-    series = -x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (
-        1.0 - x2 / 110.0))))
+    out = np.empty_like(x)
     small = np.abs(x) < _SINC_SERIES
-    safe = np.where(small, 1.0, x)
-    return np.where(small, series, np.sin(safe) / safe - 1.0)
+    s2 = x[small] ** 2
+    out[small] = -s2 / 6.0 * (1.0 - s2 / 20.0 * (1.0 - s2 / 42.0 * (1.0 - s2 / 72.0 * (
+        1.0 - s2 / 110.0))))
+    b = x[~small]
+    out[~small] = np.sin(b) / b - 1.0
+    return out
 
 
 def _q(a: NDArray[np.float64]) -> NDArray[np.float64]:
     """q(a) = int_{-1/2}^{1/2} s sin(a s) ds."""
-    a2 = a * a
-    series = a / 12.0 - a * a2 / 480.0 + a * a2 * a2 / 53760.0 - a * a2**3 / 11612160.0
+    out = np.empty_like(a)
     small = np.abs(a) < _Q_SERIES
-    safe = np.where(small, 1.0, a)
-    direct = (2.0 * np.sin(0.5 * safe) - safe * np.cos(0.5 * safe)) / (safe * safe)
-    return np.where(small, series, direct)
+    s = a[small]
+    s2 = s * s
+    out[small] = s * (1.0 / 12.0 - s2 / 480.0 + s2 * s2 / 53760.0 - s2 * s2 * s2 / 11612160.0)
+    b = a[~small]
+    out[~small] = (2.0 * np.sin(0.5 * b) - b * np.cos(0.5 * b)) / (b * b)
+    return out
 
 
 def _check(vertices: ArrayLike) -> NDArray[np.float64]:
