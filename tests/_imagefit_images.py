@@ -34,14 +34,17 @@ def atf_circular(fx, fy, na, wavelength=WAVELENGTH_MM):
 
 
 def diffraction_image(vertices, grid: PixelGrid, na: float, coherent: bool = False,
-                      fft_size: int = 4096):
-    """Noise-free unit-level image of a polygon through a circular pupil (independent route)."""
+                      fft_size: int = 4096, fine: int = FINE):
+    """Noise-free unit-level image of a polygon through a circular pupil (independent route).
+
+    ``fft_size`` fine samples make the (periodic) FFT's period; ``fine`` sub-pixels per pixel.
+    """
     W, H, p = grid.width, grid.height, grid.pixel_mm
-    pf = p / FINE
-    cov = coverage(vertices, W * FINE, H * FINE, pf, (grid.center_x, grid.center_y))
-    n = max(fft_size, sfft.next_fast_len(2 * max(W, H) * FINE, real=True))
+    pf = p / fine
+    cov = coverage(vertices, W * fine, H * fine, pf, (grid.center_x, grid.center_y))
+    n = max(fft_size, sfft.next_fast_len(2 * max(W, H) * fine, real=True))
     buf = np.zeros((n, n))
-    buf[:H * FINE, :W * FINE] = cov
+    buf[:H * fine, :W * fine] = cov
     fx = sfft.rfftfreq(n, pf)[None, :]
     fy = sfft.fftfreq(n, pf)[:, None]
     if coherent:
@@ -53,8 +56,8 @@ def diffraction_image(vertices, grid: PixelGrid, na: float, coherent: bool = Fal
     else:
         img = sfft.irfft2(sfft.rfft2(buf, workers=-1) * otf_circular(fx, fy, na), s=(n, n),
                           workers=-1)
-    img = img[:H * FINE, :W * FINE]
-    return img.reshape(H, FINE, W, FINE).mean(axis=(1, 3))
+    img = img[:H * fine, :W * fine]
+    return img.reshape(H, fine, W, fine).mean(axis=(1, 3))
 
 
 def hexagon(radius_mm: float = 3.0, shift=(0.013, -0.021)):

@@ -12,7 +12,8 @@ derivatives (chain rule), through the same transfer and folding as the image.
 Initial lines: :func:`solver.measure.measure_polygon` with a generous Gaussian blur, or,
 when it fails, a threshold + convex hull (OpenCV). Noise: unless given, the initial
 measurement's level spreads, then re-estimated once from the converged fit's residuals
-(regression of ``r^2`` on the model level).
+(mean ``r^2`` over the dark and over the bright pixels: two equations for ``s_b^2`` and the
+gain).
 
 Covariance: the inverse Fisher matrix ``(J^T W J)^-1`` of all ``2 k + 2`` parameters. The
 lines are correlated through their shared vertices (and the levels); each
@@ -276,12 +277,18 @@ def measure_polygon_optics(
             raise SolverError(f"the polygon fit did not converge in {max_iter} iterations")
         if not re_noise:
             break
-        # Noise from the residuals: E[r^2] = s_b^2 + gain * a S (+ quantisation).
+        # Noise from the residuals, E[r^2] = s_b^2 + gain * a S (+ quantisation), averaged
+        # over the dark pixels (a S < 2 % of a) and over the bright ones (> 98 %): two
+        # equations for s_b^2 and the gain.
         level = th[2 * k] * S
-        A = np.stack([np.ones_like(level), level], -1)
-        coef = np.linalg.lstsq(A, r * r - var_q, rcond=None)[0]
-        s_b2 = max(float(coef[0]), 0.0)
-        gain = max(float(coef[1]), 0.0)
+        r2 = r * r - var_q
+        dark_px = level < 0.02 * th[2 * k]
+        bright_px = level > 0.98 * th[2 * k]
+        if dark_px.sum() >= 50 and bright_px.sum() >= 50:
+            ld, lb = float(np.mean(level[dark_px])), float(np.mean(level[bright_px]))
+            md, mb = float(np.mean(r2[dark_px])), float(np.mean(r2[bright_px]))
+            gain = max((mb - md) / (lb - ld), 0.0)
+            s_b2 = max(md - gain * ld, 0.0)
         re_noise = False
         Hm, g, chi2, r = normal(th, S, dS)
         max_iter = it + 5

@@ -52,9 +52,7 @@ Transfer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.compl
 #: Frequencies evaluated per chunk (bounds the memory of the vertex derivatives).
 CHUNK = 1 << 16
 #: Default padding of the periodic window, pixels (docs/imagefit.md: the wrap-around error).
-PAD_PX = 64
-#: The same for coherent light, whose amplitude tails (~1 / x) interfere with the image.
-PAD_PX_COHERENT = 128
+PAD_PX = 128
 
 
 def _half_disk(Lx: float, Ly: float, fc: float, full: bool = False):
@@ -124,8 +122,7 @@ class OpticalModel:
     fill : float
         Pixel fill factor in (0, 1].
     pad_px : int, optional
-        Pixels of padding around the region (default :data:`PAD_PX`, coherent
-        :data:`PAD_PX_COHERENT`).
+        Pixels of padding around the region (default :data:`PAD_PX`).
     strips : sequence of (vertices, transfer), optional
         Space-variant transfer: convex ccw strips (world mm) tiling the polygon.
     """
@@ -142,9 +139,7 @@ class OpticalModel:
         if w < 1 or h < 1:
             raise SolverError("empty model region")
         p = grid.pixel_mm
-        if pad_px is None:
-            pad_px = PAD_PX_COHERENT if coherent else PAD_PX
-        pad = int(pad_px)
+        pad = int(pad_px) if pad_px is not None else PAD_PX
         self.grid, self.region, self.pad, self.coherent = grid, (u0, v0, w, h), pad, coherent
         self.Mx = sfft.next_fast_len(w + 2 * pad, real=True)
         self.My = sfft.next_fast_len(h + 2 * pad, real=True)
