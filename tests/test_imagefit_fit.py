@@ -6,6 +6,7 @@ from scipy import stats
 
 from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
+from solver.errors import SolverError
 from solver.forward import returned_polygon
 from solver.imagefit.fit import measure_polygon_optics
 from solver.imagefit.lines import lines_of_polygon
@@ -123,8 +124,8 @@ def test_noise_is_estimated():
     tf, fc = transfer(NA, False)
     m = measure_polygon_optics(img, grid, tf, fc, pad_px=64)
     # Mean r^2 over ~1e4 dark and ~5e3 bright pixels (relative error sqrt(2 / n) ~ 1.5 % and
-    # 2 %); the dark pixels' mean level (~10 e- of tails) is taken out with the gain, whose
-    # error (~2 %) then moves s_b^2 by ~0.2 / 25.
+    # 2 %); the dark pixels' shot noise from the tails is taken out with the gain, whose error
+    # moves s_b^2 by a few % more (seeds 7 to 9: -6 % to -1 % in sigma).
     assert m.noise_dark == pytest.approx(read_e, rel=0.1)
     assert m.noise_bright == pytest.approx(np.sqrt(a + read_e**2), rel=0.03)
     assert m.dof > 0 and 0.9 < m.chi2 / m.dof < 1.1  # 1 +- 0.01 for ~2e4 dof
@@ -146,3 +147,34 @@ def test_orientation_from_the_optical_fit():
     # Lines within 1e-5 px (2e-7 mm) move the angles by ~2e-7 mm / 4.2 mm ~ 0.01 arcsec, and
     # phi by that over sin(theta) = 0.14 (measured: 0.03 arcsec for phi, 0.005 the others).
     assert np.all(np.abs(got - angles) * ARCSEC < 0.05), (got - angles) * ARCSEC
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("coherent", [False, True])
+def test_high_na_lines(coherent):
+    """NA 0.03: the cutoff (95 /mm incoherent) is far above the pixels' Nyquist (25 /mm)."""
+    na = 0.03
+    v = hexagon(3.0)
+    grid = PixelGrid(384, 384, P_MM)
+    # 8 sub-pixels: the reference's fine-grid aliasing falls as ~fine^-2.5 (6e-3, 9e-4 of the
+    # level at the edges for 4 and 8, incoherent); the coherent field needs its intensity
+    # bandwidth (95 /mm) below the fine Nyquist frequency (200 /mm).
+    img = B_LEVEL + A_LEVEL * diffraction_image(v, grid, na, coherent, fine=8)
+    tf, fc = transfer(na, coherent)
+    m = measure_polygon_optics(img, grid, tf, fc, coherent=coherent)
+    # Tails and wrap-around are 3.4x smaller than at NA 0.0087 (lambda / NA); the floor is
+    # the reference's aliasing, alternating along the edges.
+    assert np.max(line_error_px(m, v)) < 1e-3
+
+
+def test_bad_input_is_a_solver_error():
+    grid = PixelGrid(64, 64, P_MM)
+    tf, fc = transfer(NA, False)
+    with pytest.raises(SolverError, match="pixel grid"):
+        measure_polygon_optics(np.zeros((32, 64)), grid, tf, fc)
+    with pytest.raises(SolverError, match="flat"):
+        measure_polygon_optics(np.zeros((64, 64)), grid, tf, fc)
+    img = np.zeros((64, 64))
+    img[10, 10] = np.nan
+    with pytest.raises(SolverError, match="non-finite"):
+        measure_polygon_optics(img, grid, tf, fc)
