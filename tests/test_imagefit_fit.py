@@ -73,14 +73,15 @@ def test_the_edge_measurement_is_biased_on_the_same_image(hexagon_images):
 
 
 def test_coherent_lines():
-    v = hexagon(1.5)
-    grid = PixelGrid(224, 224, P_MM)
+    v = hexagon(1.0)  # small, to keep the coherent model's finer field grid cheap
+    grid = PixelGrid(144, 144, P_MM)
     img = B_LEVEL + A_LEVEL * diffraction_image(v, grid, NA, coherent=True)
     tf, fc = transfer(NA, True)
-    m = measure_polygon_optics(img, grid, tf, fc, coherent=True)
-    # Floor ~2e-3 px: coherent amplitude tails fall off only as 1 / x and interfere with the
-    # image, so the periodisation of both routes (model 12 mm, reference 20 mm) leaves
-    # oscillating errors ~1e-3 of the level at the edges (docs/imagefit.md).
+    m = measure_polygon_optics(img, grid, tf, fc, coherent=True, pad_px=64)
+    # Floor ~2e-3 px (measured 1.6e-3 here, 1.65e-3 for a 3 mm hexagon with pad 128):
+    # coherent amplitude tails fall off only as 1 / x and interfere with the image, so the
+    # periodisation of both routes (model 5.4 mm, reference 20 mm) leaves oscillating errors
+    # ~1e-3 of the level at the edges (docs/imagefit.md).
     assert np.max(line_error_px(m, v)) < 3e-3
 
 
@@ -93,14 +94,15 @@ def test_reported_sigma_matches_the_scatter():
     ang, off = _truth(v)
     truth = np.stack([ang, off], -1).ravel()
     # Start every noisy fit at the noise-free fit's lines (only to save time).
-    start = measure_polygon_optics(clean, grid, tf, fc, pad_px=64)
+    # pad 32: the wrap-around's line bias (~2e-4 px) is 0.1 sigma, a 1 % change of chi^2.
+    start = measure_polygon_optics(clean, grid, tf, fc, pad_px=32)
     noise = (read_e, 1.0)  # passed in here; test_noise_is_estimated checks the estimate
     seeds = np.random.SeedSequence(20261215).spawn(20)
     chi2_all, chi2_off = 0.0, 0.0
     for ss in seeds:
         rng = np.random.default_rng(ss)
         img = clean + rng.normal(size=clean.shape) * np.sqrt(read_e**2 + np.maximum(clean, 0))
-        m = measure_polygon_optics(img, grid, tf, fc, pad_px=64, initial=start, noise=noise)
+        m = measure_polygon_optics(img, grid, tf, fc, pad_px=32, initial=start, noise=noise)
         est = np.stack([m.line_angles, m.line_offsets], -1).ravel()
         d = est - truth
         d[0::2] = np.angle(np.exp(1j * d[0::2]))
