@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from solver.conventions import rotation_matrix
+from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon
@@ -13,7 +13,7 @@ from solver.imagefit.lines import lines_of_polygon
 from solver.invert import invert_lines
 from solver.measure import measure_polygon
 from solver.pixel_grid import PixelGrid
-from solver.solve import ARCSEC, features_of
+from solver.solve import features_of
 from tests._imagefit_images import diffraction_image, hexagon, transfer
 
 P_MM = 0.02
@@ -148,7 +148,7 @@ def test_orientation_from_the_optical_fit():
     got = np.array([res.phi[0], res.theta[0], res.gamma[0]])
     # Lines within 1e-5 px (2e-7 mm) move the angles by ~2e-7 mm / 4.2 mm ~ 0.01 arcsec, and
     # phi by that over sin(theta) = 0.14 (measured: 0.03 arcsec for phi, 0.005 the others).
-    assert np.all(np.abs(got - angles) * ARCSEC < 0.05), (got - angles) * ARCSEC
+    assert np.all(np.abs(got - angles) * ARCSEC_PER_RAD < 0.05), (got - angles) * ARCSEC_PER_RAD
 
 
 @pytest.mark.slow
