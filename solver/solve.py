@@ -38,6 +38,7 @@ from solver.invert import (
     invert_lines,
 )
 from solver.measure import PolygonMeasurement, measure_polygon
+from solver.optics import OpticalSystem, coherent_atf, otf_grid
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper")
@@ -60,6 +61,11 @@ class SolveOptions:
     free_translation : bool
         Fit the apex position too (the tilt sign is then ambiguous; see :mod:`solver.invert`).
         Default: the apex is on the optical axis (t = 0).
+    optics : solver.optics.OpticalSystem or None
+        The imaging optics of the camera: the polygon is then measured by the whole-polygon
+        fit through the system's transfer function (:mod:`solver.imagefit`), in focus (the
+        defocus across the face is not yet in the solver's model: docs/optics.md). None: the
+        geometric edge model (box pixels, optionally ``blur_sigma_px``).
     blur_sigma_px : float
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
@@ -74,6 +80,7 @@ class SolveOptions:
     free_translation: bool = False
     blur_sigma_px: float = 0.0
     dark_frame: str | None = None
+    optics: OpticalSystem | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -249,7 +256,31 @@ def measure_array(image: ArrayLike, options: SolveOptions,
         quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
     grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
                      options.center_y)
+    if options.optics is not None:
+        return measure_with_optics(img, grid, options.optics, quantization_step, dark)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
+
+
+def optics_transfer(system: OpticalSystem, z: float = 0.0):
+    """The transfer callable ``(fx, fy) -> array`` (cycles/mm) of a system at defocus ``z``:
+    the OTF for incoherent light, the amplitude transfer function for coherent light."""
+    if system.coherent:
+        return lambda fx, fy: coherent_atf(np.hypot(fx, fy), system, z)
+    return lambda fx, fy: otf_grid(fx, fy, system, z)
+
+
+def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
+                        quantization_step: float, dark: ArrayLike | None = None
+                        ) -> PolygonMeasurement:
+    """The whole-polygon measurement through ``system`` (in focus)."""
+    from solver.imagefit.fit import measure_polygon_optics
+
+    pixels = np.asarray(img, dtype=np.float64)
+    if dark is not None:
+        pixels = pixels - np.asarray(dark, dtype=np.float64)
+    return measure_polygon_optics(pixels, grid, optics_transfer(system), system.cutoff,
+                                  coherent=system.coherent, fill=system.fill_factor,
+                                  quantization_step=quantization_step)
 
 
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",

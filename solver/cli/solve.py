@@ -11,6 +11,7 @@ import json
 import math
 
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, CubeCorner
+from solver.errors import SolverError
 
 
 def _positive(text: str) -> float:
@@ -44,16 +45,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "with --free-translation).",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="PNG, TIFF or EXR files")
-    p.add_argument("--pixel-size", type=_positive, required=True, metavar="MM",
-                   help="pixel pitch in object space, mm")
-    p.add_argument("--center-x", type=_finite, default=0.0, metavar="MM",
-                   help="world x at the image centre, mm (default 0: the apex)")
-    p.add_argument("--center-y", type=_finite, default=0.0, metavar="MM",
-                   help="world y at the image centre, mm (default 0)")
-    p.add_argument("--l", type=_positive, default=DEFAULT_L_MM, metavar="MM",
-                   help=f"apex to entrance face, mm (default {DEFAULT_L_MM})")
-    p.add_argument("--n", type=_positive, default=DEFAULT_N, metavar="N",
-                   help=f"refractive index (default {DEFAULT_N})")
+    p.add_argument("--pixel-size", type=_positive, default=None, metavar="MM",
+                   help="pixel pitch in object space, mm (required unless a label gives it)")
+    p.add_argument("--center-x", type=_finite, default=None, metavar="MM",
+                   help="world x at the image centre, mm (default: the label's, else 0)")
+    p.add_argument("--center-y", type=_finite, default=None, metavar="MM",
+                   help="world y at the image centre, mm (default: the label's, else 0)")
+    p.add_argument("--l", type=_positive, default=None, metavar="MM",
+                   help=f"apex to entrance face, mm (default: the label's, else {DEFAULT_L_MM})")
+    p.add_argument("--n", type=_positive, default=None, metavar="N",
+                   help=f"refractive index (default: the label's, else {DEFAULT_N})")
     p.add_argument("--method", choices=("lsq", "paper"), default="lsq",
                    help="lsq: weighted least squares over all edges (default); paper: the "
                    "seed's double bisection")
@@ -63,21 +64,97 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--free-translation", action="store_true",
                    help="fit the apex position too (then the tilt sign is ambiguous: the "
                    "solution with the smaller apex offset is reported)")
+    optics = p.add_argument_group(
+        "optics", "the camera's diffraction-limited optics (a label's 'optics' block gives them "
+        "too): the polygon is then fitted whole through the system's transfer function")
+    optics.add_argument("--optics", choices=("ideal", "diffraction"), default=None,
+                        help="force the geometric edge model (ideal) or the optics model "
+                        "(default: diffraction when --na or a label's optics say so)")
+    optics.add_argument("--na", type=_positive, default=None, metavar="NA",
+                        help="object-side numerical aperture of the telecentric stop")
+    optics.add_argument("--wavelength", type=_positive, default=None, metavar="NM",
+                        help="wavelength, nm (default: the label's, else 632.8)")
+    optics.add_argument("--coherent", action="store_true", default=None,
+                        help="coherent (laser) illumination (default: the label's, else "
+                        "incoherent)")
+    optics.add_argument("--focus-mm", type=_finite, default=None, metavar="Z",
+                        help="best-focus plane relative to B, mm (recorded; the solver's model "
+                        "is in focus)")
+    optics.add_argument("--defocus", choices=("on", "off"), default=None,
+                        help="recorded with the system; the solver's model is in focus")
+    labels = p.add_mutually_exclusive_group()
+    labels.add_argument("--label", metavar="FILE.json", default=None,
+                        help="take pixel size, image centre, l, n and optics from this label "
+                        "(default: each IMAGE's sidecar label when it exists)")
+    labels.add_argument("--no-label", action="store_true",
+                        help="ignore sidecar labels: only the options count")
     p.add_argument("--json", action="store_true",
                    help="accepted for compatibility: the output is always JSON lines")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Solve every image; print one JSON line each; 0 if all ok, 1 if any failed."""
-    from solver.solve import SolveOptions, solve_files
+def options_for(args: argparse.Namespace, image: str):
+    """The :class:`SolveOptions` of one image: defaults, then its label, then the options."""
+    from solver.optics import OpticalSystem
+    from solver.sidecar import find_label, label_values, read_label
+    from solver.solve import SolveOptions
 
-    # A SolverError here (bad l, n, ...) is printed by solver.cli.main, which exits 2.
-    cube = CubeCorner(l=args.l, n=args.n)
-    options = SolveOptions(args.pixel_size, args.center_x, args.center_y, cube, args.method,
-                           args.free_translation, args.blur, args.dark)
+    values: dict = {"pixel_mm": None, "center_x": 0.0, "center_y": 0.0, "l": DEFAULT_L_MM,
+                    "n": DEFAULT_N, "optics": None}
+    label_path = None if args.no_label else (args.label or find_label(image))
+    if label_path is not None:
+        values.update(label_values(read_label(label_path), label_path))
+    for name, given in (("pixel_mm", args.pixel_size), ("center_x", args.center_x),
+                        ("center_y", args.center_y), ("l", args.l), ("n", args.n)):
+        if given is not None:
+            values[name] = given
+    if values["pixel_mm"] is None:
+        raise SolverError("no pixel size: give --pixel-size, or a label (--label FILE, or "
+                          "IMAGE's sidecar .json)")
+    optics = values["optics"]
+    if args.na is not None or args.optics == "diffraction":
+        optics = dict(optics or {})
+    if args.optics == "ideal":
+        optics = None
+    if optics is not None:
+        for key, given in (("na", args.na), ("wavelength_nm", args.wavelength),
+                           ("focus_mm", args.focus_mm)):
+            if given is not None:
+                optics[key] = given
+        if args.coherent:
+            optics["illumination"] = "coherent"
+        if args.defocus is not None:
+            optics["defocus"] = args.defocus == "on"
+        optics = OpticalSystem(**optics)
+    cube = CubeCorner(l=values["l"], n=values["n"])
+    return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
+                        args.method, args.free_translation, args.blur, args.dark, optics)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Solve every image; print one JSON line each; 0 if all ok, 1 if any failed.
+
+    Images whose options are the same are solved together (one vectorised inversion).
+    """
+    from solver.solve import error_record, solve_files
+
+    groups: dict = {}
+    records: dict[int, dict] = {}
+    for i, image in enumerate(args.images):
+        try:
+            options = options_for(args, image)
+        except SolverError as exc:
+            if args.label is not None or len(args.images) == 1:
+                raise  # printed by solver.cli.main (exit 2): the same for every image
+            records[i] = error_record(image, args.method, str(exc))
+            continue
+        groups.setdefault(options, []).append(i)
+    for options, members in groups.items():
+        for i, rec in zip(members, solve_files([args.images[i] for i in members], options),
+                          strict=True):
+            records[i] = rec
     all_ok = True
-    for rec in solve_files(args.images, options):
-        all_ok &= rec["status"] == "ok"
-        print(json.dumps(rec), flush=True)
+    for i in range(len(args.images)):
+        all_ok &= records[i]["status"] == "ok"
+        print(json.dumps(records[i]), flush=True)
     return 0 if all_ok else 1

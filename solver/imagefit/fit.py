@@ -40,6 +40,9 @@ from solver.pixel_grid import PixelGrid
 
 #: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
 AIRY_SIGMA = 0.42
+#: Default half-width of the fitted band around the polygon's boundary, pixels (plus five
+#: PSF sigmas): the geometric edge model's band (solver.measure) is 4 px plus three sigmas.
+DEFAULT_BAND_PX = 6.0
 #: The initial edge measurement's blur is this times the Airy core sigma (generous).
 INITIAL_BLUR_FACTOR = 1.5
 
@@ -133,6 +136,7 @@ def measure_polygon_optics(
     strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
     max_iter: int = 20,
     tol_px: float = 1e-4,
+    band_px: float | None = DEFAULT_BAND_PX,
 ) -> OpticsPolygonMeasurement:
     """Measure the returned-light polygon by fitting the whole polygon through the optics.
 
@@ -163,6 +167,13 @@ def measure_polygon_optics(
         Padding of the model's periodic window (see :class:`OpticalModel`).
     strips : sequence of (vertices, transfer), optional
         Space-variant transfer (see :class:`OpticalModel`).
+    band_px : float or None
+        Fit only the pixels within this many pixels, plus five Gaussian-equivalent sigmas of
+        the PSF, of the initial polygon's boundary (None: every pixel of the region). The
+        model still holds the whole polygon, so the long tails of every edge are in it; the
+        band keeps light the model does not describe (the ghost returns of an uncoated
+        entrance face, T^2 R^2 ~ 0.2 % of the level, whose own edges cross the polygon) out
+        of the fit except where it meets an edge band.
     max_iter : int
         Levenberg-Marquardt iterations at most.
     tol_px : float
@@ -214,6 +225,7 @@ def measure_polygon_optics(
     region = (u0, v0, u1 - u0, v1 - v0)
     model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips)
     y = img[v0:v1, u0:u1].ravel()
+    inband = _edge_band(grid, region, ang, off, band_px, cutoff_inc)
     var_q = quantization_step**2 / 12.0
     P = 2 * k + 2
 
@@ -225,7 +237,7 @@ def measure_polygon_optics(
     def weights(S, th):
         level = np.maximum(th[2 * k] * S, 0.0)
         floor = (1e-6 * abs(th[2 * k])) ** 2
-        return 1.0 / (s_b2 + gain * level + var_q + floor)
+        return inband / (s_b2 + gain * level + var_q + floor)
 
     def normal(th, S, dS):
         J = np.empty((P, S.size))
@@ -282,8 +294,8 @@ def measure_polygon_optics(
         # equations for s_b^2 and the gain.
         level = th[2 * k] * S
         r2 = r * r - var_q
-        dark_px = level < 0.02 * th[2 * k]
-        bright_px = level > 0.98 * th[2 * k]
+        dark_px = (level < 0.02 * th[2 * k]) & (inband > 0)
+        bright_px = (level > 0.98 * th[2 * k]) & (inband > 0)
         if dark_px.sum() >= 50 and bright_px.sum() >= 50:
             ld, lb = float(np.mean(level[dark_px])), float(np.mean(level[bright_px]))
             md, mb = float(np.mean(r2[dark_px])), float(np.mean(r2[bright_px]))
@@ -294,6 +306,28 @@ def measure_polygon_optics(
         max_iter = it + 5
     cov = np.linalg.inv(Hm)
     return _result(th, cov, chi2, y.size, it, region, model, S, r, grid, s_b2, gain, var_q, k)
+
+
+def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
+               off: NDArray, band_px: float | None, cutoff_inc: float) -> NDArray[np.float64]:
+    """1 for the region's pixels within the band around the convex polygon of the lines, else 0.
+
+    The signed distance of a point from a convex polygon ``max_j (u_j . x - o_j)`` is exact
+    inside (minus the distance to the nearest edge) and a lower bound outside; the band is
+    ``|d| <= (band_px + 5 sigma) p`` with ``sigma`` the PSF's Gaussian equivalent
+    (``0.235 lambda / NA = 0.47 / cutoff``).
+    """
+    u0, v0, w, h = region
+    if band_px is None:
+        return np.ones(w * h)
+    p = grid.pixel_mm
+    half = band_px * p + 5.0 * 0.47 / cutoff_inc
+    xs, ys = grid.pixel_centers()
+    x, y = xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None]
+    d = np.full((h, w), -np.inf)
+    for a, o in zip(ang, off, strict=True):
+        d = np.maximum(d, np.cos(a) * x + np.sin(a) * y - o)
+    return (np.abs(d) <= half).astype(np.float64).ravel()
 
 
 def _result(th, cov, chi2, n, it, region, model, S, r, grid, s_b2, gain, var_q, k):
