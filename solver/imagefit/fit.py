@@ -305,7 +305,8 @@ def measure_polygon_optics(
         Hm, g, chi2, r = normal(th, S, dS)
         max_iter = it + 5
     cov = np.linalg.inv(Hm)
-    return _result(th, cov, chi2, y.size, it, region, model, S, r, grid, s_b2, gain, var_q, k)
+    return _result(th, cov, chi2, int(inband.sum()), it, region, model, S, r, grid, s_b2, gain,
+                   var_q, k)
 
 
 def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
