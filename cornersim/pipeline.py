@@ -185,8 +185,8 @@ def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: An
         The rendered returned light (mean irradiance per sub-pixel).
     optics : solver.optics.OpticalSystem or None
         ``None``: the ideal geometric image, returned unchanged. Else diffraction at the stop
-        (incoherent OTF, or for coherent light the amplitude transfer on the field
-        ``sqrt(irradiance)``: the primary return of a perfect corner is a plane wave), defocus
+        (incoherent OTF, or for coherent light the amplitude transfer on the field of
+        :func:`coherent_field`: the primary return of a perfect corner is a plane wave), defocus
         across the tilted entrance face (:func:`solver.optics.defocus_map`) when
         ``optics.defocus``, and integration over each pixel's active area
         (``optics.fill_factor``); docs/optics.md.
@@ -213,9 +213,28 @@ def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: An
     if optics.defocus:
         depth = defocus_map(grid, k, params.rotation(), CubeCorner(params.l, params.index()),
                             params.t, optics.focus_mm)
-    field = np.sqrt(irradiance.astype(np.float64)) if optics.coherent else irradiance
+    field = coherent_field(irradiance) if optics.coherent else irradiance
     image = form_image(field, optics, params.pixel_mm, k, depth, optics.fill_factor)
     return np.maximum(image, 0.0).astype(np.float32)
+
+
+def coherent_field(irradiance: NDArray[np.float32]) -> NDArray[np.float64]:
+    """The mean field per sub-pixel of a rendered irradiance image, for coherent imaging.
+
+    The returned light of a perfect corner is a plane wave of uniform phase, so inside the
+    polygon the field is ``sqrt(E)``. A sub-pixel that the polygon covers by the fraction ``c``
+    has the mean irradiance ``c E`` but the mean field ``c sqrt(E)``, not ``sqrt(c E)``: the
+    field is ``irradiance / sqrt(E_local)`` with ``E_local`` the largest irradiance of the
+    sub-pixel's 3 x 3 neighbourhood (the level of the lit side of an edge; exact wherever a
+    fully lit sub-pixel touches the edge sub-pixel, i.e. everywhere but at the polygon's
+    sharpest corners).
+    """
+    import cv2
+
+    e = irradiance.astype(np.float32)
+    local = cv2.dilate(e, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    local = local.astype(np.float64)
+    return np.where(local > 0, e / np.sqrt(np.where(local > 0, local, 1.0)), 0.0)
 
 
 def optics_label(optics: Any = None, k: int = 1) -> dict[str, Any]:

@@ -177,3 +177,28 @@ def test_optics_system_rejects_bad_focus_and_fill():
     with pytest.raises(OpticsError, match="fill factor"):
         OpticalSystem(fill_factor=0.0)
     assert dataclasses.asdict(OpticalSystem())["fill_factor"] == 1.0
+
+
+def test_coherent_image_matches_the_analytic_polygon_model():
+    """Two independent routes to the coherent image of the same pose: the renderer through the
+    optics stage, and the analytic polygon transform through the amplitude transfer
+    (solver.imagefit.model). The render without the ghost (one round trip) is a uniform
+    polygon up to the Fresnel variation of the level (< 2e-3 at 20 deg); the mean field per
+    sub-pixel must be ``c sqrt(E)`` at a partly covered sub-pixel: ``sqrt(c E)`` (the naive
+    field) puts the edges off by tens of millipixels and the pixels off by ~4 % of the level.
+    """
+    from cornersim.pipeline import coherent_field  # noqa: F401 - the function under test
+    from solver.imagefit.model import model_image
+    from solver.solve import optics_transfer
+
+    params = dataclasses.replace(_params(width=96, pixel=0.04), round_trips=1)
+    system = OpticalSystem(defocus=False, illumination="coherent")
+    img = run_sample(SampleSpec(render=params, optics=system)).irradiance.astype(float)
+    ideal = run_sample(SampleSpec(render=params)).irradiance
+    level = float(np.median(ideal[ideal > 0.5 * ideal.max()]))
+    R = rotation_matrix(*np.deg2rad(POSE))
+    poly = returned_polygon(R, CubeCorner(L_MM))
+    grid = PixelGrid(96, 96, 0.04, *params.center)
+    model = level * np.asarray(model_image(poly.vertices, grid, optics_transfer(system),
+                                           system.cutoff, coherent=True))
+    assert np.max(np.abs(img - model)) < 0.01 * level
