@@ -10,13 +10,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _dataset_helpers import config_from, tree_bytes
 
 from cornersim.dataset import layout
-from cornersim.dataset.config import validate_config
 from cornersim.dataset.generate import generate
 from cornersim.errors import CornersimError
 
@@ -30,16 +29,8 @@ SMALL = {
 
 
 def small_config(**changes):
-    raw = json.loads(json.dumps(SMALL))
-    for section, values in changes.items():
-        raw.setdefault(section, {}).update(values)
-    return validate_config(raw)
+    return config_from(SMALL, **changes)
 
-
-def tree_bytes(root: Path) -> dict[str, bytes]:
-    """Every file of a dataset that must be reproducible (dataset.json holds the timings)."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != layout.DATASET_JSON}
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ import time
 from pathlib import Path
 
 import pytest
+from _dataset_helpers import config_from, tree_bytes
 
 from cornersim.dataset import layout
-from cornersim.dataset.config import validate_config
 from cornersim.dataset.generate import MAX_SAMPLES, generate
 from cornersim.dataset.lock import LOCK_NAME, folder_lock
 
@@ -29,16 +29,8 @@ TINY = {"name": "tiny", "seed": 5, "samples": 3,
 
 
 def tiny_config(**changes):
-    raw = json.loads(json.dumps(TINY))
-    for section, values in changes.items():
-        raw.setdefault(section, {}).update(values)
-    return validate_config(raw)
+    return config_from(TINY, **changes)
 
-
-def tree_bytes(root: Path) -> dict[str, bytes]:
-    """Every file of a dataset that must be reproducible (dataset.json holds the timings)."""
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != layout.DATASET_JSON}
 
 
 def cli(*args, timeout=120, **kwargs):

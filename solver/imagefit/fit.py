@@ -36,6 +36,7 @@ from solver.errors import SolverError
 from solver.imagefit.lines import intersect, lines_of_polygon, polygon_tags
 from solver.imagefit.model import OpticalModel, Transfer
 from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
+from solver.measure.measurement import image_on_grid
 from solver.pixel_grid import PixelGrid
 
 #: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
@@ -184,14 +185,8 @@ def measure_polygon_optics(
     SolverError
         Bad input, no polygon, or the fit does not converge.
     """
-    img = np.asarray(image)
-    if img.ndim != 2:
-        raise SolverError(f"image must be 2-D (grey), got shape {img.shape}")
+    img = image_on_grid(image, grid)
     H, W = img.shape
-    if (W, H) != (grid.width, grid.height):
-        raise SolverError(f"image is {W}x{H} but the pixel grid is {grid.width}x{grid.height}")
-    if img.dtype.kind not in "biuf":
-        raise SolverError(f"image pixels must be numbers, got dtype {img.dtype}")
     img = img.astype(np.float64)
     if not np.all(np.isfinite(img)):
         raise SolverError("image has non-finite pixel values (NaN or inf)")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from solver.centroid import least_squares_point
 from solver.errors import SolverError
@@ -127,6 +127,25 @@ class PolygonMeasurement:
         return {"x_p": float(d[lower]), "y_p": float(d[y_edge]), "gamma_p": gamma_p}
 
 
+def image_on_grid(image: ArrayLike, grid: PixelGrid) -> NDArray:
+    """``image`` as an array, checked to be a 2-D grey image of numbers the size of ``grid``.
+
+    Raises
+    ------
+    SolverError
+        One line naming what is wrong.
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise SolverError(f"image must be 2-D (grey), got shape {img.shape}")
+    H, W = img.shape
+    if (W, H) != (grid.width, grid.height):
+        raise SolverError(f"image is {W}x{H} but the pixel grid is {grid.width}x{grid.height}")
+    if img.dtype.kind not in "biuf":
+        raise SolverError(f"image pixels must be numbers, got dtype {img.dtype}")
+    return img
+
+
 def measure_polygon(
     image: NDArray,
     grid: PixelGrid,
@@ -157,16 +176,10 @@ def measure_polygon(
     SolverError
         No polygon, clipped polygon, too little contrast, saturated, unusable shape.
     """
-    img = np.asarray(image)
-    if img.ndim != 2:
-        raise SolverError(f"image must be 2-D (grey), got shape {img.shape}")
+    img = image_on_grid(image, grid)
     H, W = img.shape
-    if (W, H) != (grid.width, grid.height):
-        raise SolverError(f"image is {W}x{H} but the pixel grid is {grid.width}x{grid.height}")
     if H < 8 or W < 8:
         raise SolverError(f"image too small ({W}x{H} pixels) to hold a polygon")
-    if img.dtype.kind not in "biuf":
-        raise SolverError(f"image pixels must be numbers, got dtype {img.dtype}")
     img = img.astype(np.float64, copy=False)
     if dark_frame is not None:
         dark = np.asarray(dark_frame, dtype=np.float64)
