@@ -21,10 +21,17 @@ from solver.solve import METHODS, SolveOptions, solve_files
 
 
 def _options(label: dict[str, Any], method: str) -> SolveOptions:
-    cx, cy = label["image_center_mm"]
-    return SolveOptions(pixel_mm=label["pixel_mm"], center_x=cx, center_y=cy,
-                        cube=CubeCorner(label["l_mm"], label["n"]), method=method,
-                        blur_sigma_px=blur_sigma_px(label.get("sensor")))
+    """The solver's options of a sample: camera, cube and optics from its label
+    (:func:`solver.sidecar.label_values`, as ``python -m solver solve`` reads them)."""
+    from solver.optics import OpticalSystem
+    from solver.sidecar import label_values
+
+    values = label_values(label)
+    optics = values.get("optics")
+    return SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
+                        center_y=values["center_y"], cube=CubeCorner(values["l"], values["n"]),
+                        method=method, blur_sigma_px=blur_sigma_px(label.get("sensor")),
+                        optics=None if optics is None else OpticalSystem(**optics))
 
 
 def solve_dataset(root: Path, labels: list[dict[str, Any]], method: str) -> list[dict[str, Any]]:

@@ -137,6 +137,23 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "outline": Field(kind=bool, default=False,
                          doc="draw the ideal polygon's outline on previews/NNNNNN.png"),
     },
+    "optics": {
+        "model": Field(kind=str, default="ideal", choices=("ideal", "diffraction"),
+                       doc="imaging optics: the geometric image, or diffraction at the stop "
+                           "(docs/optics.md)"),
+        "na": Field(kind=float, default=0.0, lo=0.0, hi=1.0, hi_open=True,
+                    doc="object-side NA of the telecentric stop; 0: the render's "
+                        "acceptance_deg as asin(NA) (one stop)"),
+        "illumination": Field(kind=str, default="incoherent",
+                              choices=("incoherent", "coherent"),
+                              doc="incoherent (LED) or coherent (laser)"),
+        "defocus": Field(kind=bool, default=True,
+                         doc="defocus across the tilted entrance face"),
+        "focus_mm": Field(kind=float, default=0.0, lo=-1e3, hi=1e3, unit="mm",
+                          doc="best-focus plane from B, > 0 nearer the lens"),
+        "fill_factor": Field(kind=float, default=1.0, lo=0.0, lo_open=True, hi=1.0,
+                             doc="active area fraction of a pixel"),
+    },
 }
 
 #: Keys added after the first dataset format, recorded only where they differ from their
@@ -146,10 +163,11 @@ LATE_KEYS: dict[str, tuple[str, ...]] = {
     "poses": ("phi_min_deg", "phi_max_deg", "gamma_min_deg", "gamma_max_deg"),
     "nuisance": tuple(SCHEMA["nuisance"]),
     "preview": tuple(SCHEMA["preview"]),
+    "optics": tuple(SCHEMA["optics"]),
 }
 
 #: Sections made of late keys alone: left out of the record when they hold none.
-LATE_SECTIONS = ("nuisance", "preview")
+LATE_SECTIONS = ("nuisance", "preview", "optics")
 
 
 def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
@@ -175,7 +193,9 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
             out[section] = validate(raw.get(section, {}), keys,
                                     name=f"config key {section}.{{key}}")
     _check_poses(out["poses"])
-    return _drop_late_defaults(out)
+    out = _drop_late_defaults(out)
+    optical_system(out)  # a bad stop or focus fails here, before any work
+    return out
 
 
 def setting(config: dict[str, Any], section: str, key: str) -> Any:
@@ -185,6 +205,32 @@ def setting(config: dict[str, Any], section: str, key: str) -> Any:
     """
     values = config if section == "" else config.get(section, {})
     return values[key] if key in values else SCHEMA[section][key].default
+
+
+def optical_system(config: dict[str, Any]) -> Any:
+    """The :class:`solver.optics.OpticalSystem` of a validated config (None: ideal optics).
+
+    The stop is ``optics.na``, or when that is 0 the render's acceptance half-angle; the
+    wavelength is the cube's (one value for the glass index and the optics).
+    """
+    if setting(config, "optics", "model") == "ideal":
+        return None
+    import math
+
+    from cornersim.render import DEFAULT_ACCEPTANCE_DEG
+    from solver.optics import OpticalSystem, OpticsError
+
+    na = setting(config, "optics", "na") or math.sin(math.radians(
+        config["render"]["acceptance_deg"] or DEFAULT_ACCEPTANCE_DEG))
+    try:
+        return OpticalSystem(
+            na=float(na), wavelength_nm=float(config["cube"]["wavelength_nm"]),
+            illumination=setting(config, "optics", "illumination"),
+            defocus=bool(setting(config, "optics", "defocus")),
+            focus_mm=float(setting(config, "optics", "focus_mm")),
+            fill_factor=float(setting(config, "optics", "fill_factor")))
+    except OpticsError as exc:
+        raise CornersimError(f"config section optics: {exc}") from None
 
 
 def _drop_late_defaults(config: dict[str, Any]) -> dict[str, Any]:

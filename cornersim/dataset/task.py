@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cornersim.dataset import layout
-from cornersim.dataset.config import setting
+from cornersim.dataset.config import optical_system, setting
 from cornersim.dataset.nuisance import sample_nuisances
 from cornersim.dataset.poses import noise_seed, sample_pose_draws
 
@@ -131,7 +131,7 @@ def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> di
         sensor, scale = nuisance["sensor_preset"], scale * nuisance["exposure_scale"]
         apex = (nuisance["apex_x_mm"], nuisance["apex_y_mm"])
     spec = SampleSpec(
-        render=render_params(config, pose, apex),
+        render=render_params(config, pose, apex), optics=optical_system(config),
         exposures=(Exposure(sensor=sensor, seed=frame_seed, exposure_scale=scale),))
     result = run_sample(spec)
     frame = result.frames[0]

@@ -1,0 +1,60 @@
+"""Dataset configs' [optics] section: diffraction-limited samples, recorded in the labels."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from _dataset_helpers import config_from
+
+from cornersim.dataset.config import optical_system
+from cornersim.dataset.generate import generate
+from cornersim.errors import CornersimError
+
+RAW = {"name": "optics", "seed": 3, "cube": {"l_mm": 2.0},
+       "render": {"width_px": 64, "height_px": 64, "pixel_mm": 0.06},
+       "poses": {"theta_max_deg": 20.0}, "sensor": {"preset": "default"}}
+
+
+def test_ideal_optics_record_no_section():
+    # The section holds only late keys: a config without it records the bytes it always did.
+    assert "optics" not in config_from(RAW)
+    assert optical_system(config_from(RAW)) is None
+
+
+def test_the_stop_is_the_acceptance_unless_na_is_given():
+    system = optical_system(config_from(RAW, optics={"model": "diffraction"}))
+    assert system.na == pytest.approx(math.sin(math.radians(0.5)), rel=1e-12)
+    system = optical_system(config_from(RAW, render={"acceptance_deg": 1.0},
+                                        optics={"model": "diffraction"}))
+    assert system.na == pytest.approx(math.sin(math.radians(1.0)), rel=1e-12)
+    system = optical_system(config_from(RAW, cube={"wavelength_nm": 850.0},
+                                        optics={"model": "diffraction", "na": 0.02,
+                                                "illumination": "coherent"}))
+    assert (system.na, system.wavelength_nm, system.coherent) == (0.02, 850.0, True)
+
+
+@pytest.mark.parametrize(("optics", "words"), [
+    ({"model": "blurry"}, "optics.model"),
+    ({"model": "diffraction", "na": 1.5}, "optics.na"),
+    ({"model": "diffraction", "fill_factor": 0.0}, "optics.fill_factor"),
+    ({"model": "diffraction", "focus_mm": 1e6}, "optics.focus_mm"),
+    ({"model": "diffraction", "colour": "red"}, "colour"),
+])
+def test_bad_optics_fail_before_any_work(optics, words):
+    with pytest.raises(CornersimError, match=words):
+        config_from(RAW, optics=optics)
+
+
+def test_diffraction_dataset_labels_its_optics(tmp_path):
+    config = config_from(RAW, optics={"model": "diffraction", "defocus": False})
+    generate(config, tmp_path / "ds", n=2, show_progress=False)
+    label = json.loads((tmp_path / "ds" / "labels" / "000000.json").read_text())
+    assert label["optics"]["model"] == "diffraction"
+    assert label["optics"]["defocus"] is False
+    # k = ceil(2 * 4 NA p / lambda) at 0.06 mm = ceil(6.6) = 7 sub-pixels per pixel.
+    assert label["optics"]["supersampling"] == 7
+    assert (label["pixel_mm"], label["width"]) == (0.06, 64)
+    recorded = json.loads((tmp_path / "ds" / "config.json").read_text())["config"]
+    assert recorded["optics"] == {"model": "diffraction", "defocus": False}
