@@ -38,19 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the ``cornersim`` command line; return the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except CornersimError as exc:
-        print(f"cornersim {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"cornersim {args.command}: interrupted", file=sys.stderr)
-        return 130
+    from solver.cli import run_command
+
+    return run_command(build_parser(), CornersimError, "cornersim", argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

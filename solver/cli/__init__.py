@@ -43,17 +43,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the command line and return its exit status."""
-    parser = build_parser()
+def run_command(parser: argparse.ArgumentParser, errors: type[Exception] | tuple,
+                prog: str, argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the chosen sub-command's ``func``; return the exit status.
+
+    No sub-command: the help on stderr, exit 2. An expected error (``errors``): one line
+    ``PROG COMMAND: error: ...`` on stderr, exit 2. Ctrl-C: exit 130. Shared by
+    ``python -m solver`` and ``cornersim``.
+    """
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
     try:
         return int(args.func(args) or 0)
-    except SolverError as exc:
-        print(f"solver {args.command}: error: {exc}", file=sys.stderr)
+    except errors as exc:
+        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print(f"{prog} {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line and return its exit status."""
+    return run_command(build_parser(), SolverError, "solver", argv)
