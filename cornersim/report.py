@@ -36,6 +36,9 @@ REPORT = "report.md"
 ERRORS_CSV = "errors.csv"
 ERRORS_PARQUET = "errors.parquet"
 PLOTS = ("error_vs_theta.png", "error_map.png", "sigma_vs_error.png")
+#: The report's contact sheet of the samples' previews (the first :data:`SHEET_SAMPLES`).
+CONTACT_SHEET = "contact_sheet.png"
+SHEET_SAMPLES = 48
 #: Folder of the reports made without ``--out`` (``cornersim score``), inside the dataset.
 REPORTS = "reports"
 
@@ -265,8 +268,9 @@ def report_dir(root: Path, out: str | Path | None, name: str) -> tuple[Path, boo
 
 def write_report(out: Path, created: bool, title: str, intro: str,
                  facts: list[tuple[str, str]], rows: list[dict[str, Any]],
-                 summary: dict[str, Any]) -> None:
-    """Write the per-sample tables, the plots and ``report.md`` (last) into ``out``.
+                 summary: dict[str, Any], previews: list[Path] | None = None) -> None:
+    """Write the per-sample tables, the plots, the contact sheet of ``previews`` (when there
+    are any) and ``report.md`` (last) into ``out``.
 
     The files are written to temporaries and renamed into place together once all are
     written, so a failed write (a full disk) changes none of them; a folder ``created`` for
@@ -289,13 +293,22 @@ def write_report(out: Path, created: bool, title: str, intro: str,
               *(f"- {k}: {v}" for k, v in facts), "", "## Errors", "", table(summary), "",
               f"Per-sample errors: `{ERRORS_CSV}`, `{ERRORS_PARQUET}` (joins `labels.parquet` on "
               "`sample_index`). Plots: " + ", ".join(f"`{p}`" for p in PLOTS) + "."]
+    sheet = list(previews or [])[:SHEET_SAMPLES]
+    if sheet:
+        report += ["", "## Samples", "",
+                   f"The first {len(sheet)} samples' previews (`previews/` of the dataset):", "",
+                   f"![contact sheet]({CONTACT_SHEET})"]
     text = "\n".join(report) + "\n"
     try:
         with contextlib.ExitStack() as stack:
             # Every file goes to a temporary first and all are renamed together at the end
             # (report.md last): a failed write (a full disk) replaces none of them.
-            tmp = {name: stack.enter_context(atomic_path(out / name))
-                   for name in (REPORT, *PLOTS, ERRORS_PARQUET, ERRORS_CSV)}
+            names = (REPORT, *PLOTS, ERRORS_PARQUET, ERRORS_CSV, *([CONTACT_SHEET] * bool(sheet)))
+            tmp = {name: stack.enter_context(atomic_path(out / name)) for name in names}
+            if sheet:
+                from cornersim.preview import contact_sheet
+
+                contact_sheet(sheet, tmp[CONTACT_SHEET])
             tmp[ERRORS_CSV].write_text(csv_text(), encoding="utf-8")
             frame.to_parquet(tmp[ERRORS_PARQUET], index=False)
             _plots([tmp[p] for p in PLOTS], rows)
@@ -344,7 +357,11 @@ def evaluate(root: Path, check: Any, records: list[dict[str, Any]], out: str | P
     summary = summarize(rows)
     facts = context(check.info, check.labels, rows, check.hashed)
     folder, created = report_dir(root, out, name)
-    write_report(folder, created, title, intro, facts, rows, summary)
+    from cornersim.dataset import layout
+
+    previews = [layout.preview_path(root, int(lb["sample"]["index"])) for lb in check.labels]
+    write_report(folder, created, title, intro, facts, rows, summary,
+                 [p for p in previews if p.is_file()])
     summary["context"] = [list(f) for f in facts]
     summary["report_dir"] = str(folder)
     return summary

@@ -431,3 +431,16 @@ def test_score_refuses_a_matrix_that_is_no_rotation(copy, tmp_path, matrix, frag
 def test_score_refuses_unknown_format_and_missing_file(dataset, tmp_path):
     one_line_error(cli("score", dataset, tmp_path / "p.xlsx"), 2, "unknown predictions format")
     one_line_error(cli("score", dataset, tmp_path / "p.csv"), 2, "no such file")
+
+
+def test_report_has_a_contact_sheet_of_the_previews(dataset, tmp_path):
+    import cv2
+
+    out = tmp_path / "sheet"
+    res = cli("validate", dataset, "--out", out, "--no-bound")
+    assert res.returncode == 0, res.stderr
+    assert "![contact sheet](contact_sheet.png)" in (out / "report.md").read_text()
+    sheet = cv2.imread(str(out / "contact_sheet.png"), cv2.IMREAD_UNCHANGED)
+    # Three samples tile a 2 x 2 sheet of 256-px tiles (cornersim.preview.TILE_PX), 8-bit.
+    assert sheet is not None and sheet.dtype == np.uint8
+    assert sheet.shape[:2] == (512, 512)
