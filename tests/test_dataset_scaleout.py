@@ -158,6 +158,26 @@ def test_resume_refuses_a_changed_sensor_file(tmp_path):
     assert tree_bytes(out) == before
 
 
+def test_resume_refuses_a_changed_nuisance_sensor_file(tmp_path):
+    # The same rule for a sensor file named by a per-sample nuisance (was: not hashed, so a
+    # resume mixed 12-bit and 10-bit samples silently).
+    sensor = tmp_path / "cam.toml"
+    sensor.write_text('base = "default"\n')
+    config = tmp_path / "cfg.toml"
+    config.write_text(TINY_TOML + f'[nuisance]\nsensor_preset = {{choice = ["{sensor}", '
+                      '"default"]}\n')
+    out = tmp_path / "ds"
+    res = cli(str(config), "--out", str(out), "-n", "2", "--quiet")
+    assert res.returncode == 0, res.stderr
+    record = json.loads((out / layout.CONFIG_JSON).read_text())
+    assert len(record["inputs"]["nuisance.sensor_preset.choice[0]"]["sha256"]) == 64
+    before = tree_bytes(out)
+    sensor.write_text('base = "lowcost8"\n')
+    res = cli(str(config), "--out", str(out), "--resume", "--quiet")
+    one_line_error(res, "another nuisance.sensor_preset.choice[0] file")
+    assert tree_bytes(out) == before
+
+
 def test_workers_die_with_a_killed_parent(tiny_toml, tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(

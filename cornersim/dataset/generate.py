@@ -25,6 +25,7 @@ from tqdm import tqdm
 from cornersim.atomic import remove_temporaries, write_text_atomic
 from cornersim.dataset import layout
 from cornersim.dataset.card import write_card
+from cornersim.dataset.config import setting
 from cornersim.dataset.engines import check_engine, run_tasks
 from cornersim.dataset.lock import LOCK_NAME, folder_lock
 from cornersim.dataset.manifest import MANIFEST, write_manifest
@@ -51,12 +52,27 @@ def check_count(n: int, what: str = "-n") -> None:
                              f"six-digit indices), got {n}")
 
 
+def _is_file_preset(preset: Any) -> bool:
+    """A sensor preset given as a file path (the rule of :func:`resolve_sensor`)."""
+    return isinstance(preset, str) and (preset.endswith(".toml") or "/" in preset)
+
+
 def input_files(config: dict[str, Any]) -> dict[str, Path]:
-    """The files ``config`` refers to by path, keyed ``section.key`` (a sensor TOML file)."""
+    """The files ``config`` refers to by path, keyed ``section.key``: the sensor TOML files of
+    ``sensor.preset`` and of the ``nuisance.sensor_preset`` distribution (``[i]`` per choice)."""
+    out: dict[str, Path] = {}
     preset = config["sensor"]["preset"]
-    if preset.endswith(".toml") or "/" in preset:  # the rule of resolve_sensor
-        return {"sensor.preset": Path(preset)}
-    return {}
+    if _is_file_preset(preset):
+        out["sensor.preset"] = Path(preset)
+    dist = setting(config, "nuisance", "sensor_preset")
+    for form, value in (dist or {}).items():
+        values = value if isinstance(value, list) else [value]
+        for i, v in enumerate(values):
+            if _is_file_preset(v):
+                key = f"nuisance.sensor_preset.{form}" + (f"[{i}]" if isinstance(value, list)
+                                                          else "")
+                out[key] = Path(v)
+    return out
 
 
 def input_hashes(config: dict[str, Any]) -> dict[str, dict[str, str]]:
