@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
                     resume=args.resume, address=args.address, show_progress=not args.quiet)
     run_info = info["run"]
     stages = ", ".join(f"{k} {v:.2f} s" for k, v in run_info["stage_s"].items())
-    print(f"cornersim generate: {info['samples']} samples in {args.out} "
-          f"({run_info['made_now']} made now in {run_info['wall_s']:.2f} s; {stages})")
+    made = f"{run_info['made_now']} made now in {run_info['wall_s']:.2f} s"
+    detail = f"{made}; {stages}" if stages else made
+    print(f"cornersim generate: {info['samples']} samples in {args.out} ({detail})")
     return 0
