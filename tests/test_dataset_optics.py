@@ -58,3 +58,15 @@ def test_diffraction_dataset_labels_its_optics(tmp_path):
     assert (label["pixel_mm"], label["width"]) == (0.06, 64)
     recorded = json.loads((tmp_path / "ds" / "config.json").read_text())["config"]
     assert recorded["optics"] == {"model": "diffraction", "defocus": False}
+
+
+def test_per_sample_focus_nuisance_moves_the_focus_plane(tmp_path):
+    config = config_from(RAW, optics={"model": "diffraction", "focus_mm": 0.5},
+                         nuisance={"focus_mm": {"uniform": [-2.0, 2.0]}})
+    generate(config, tmp_path / "ds", n=2, show_progress=False)
+    for i in range(2):
+        label = json.loads((tmp_path / "ds" / "labels" / f"00000{i}.json").read_text())
+        drawn = label["nuisance"]["focus_mm"]
+        assert -2.0 <= drawn <= 2.0
+        # The sample's optics: the section's focus plus the sample's draw.
+        assert label["optics"]["focus_mm"] == pytest.approx(0.5 + drawn, abs=1e-12)

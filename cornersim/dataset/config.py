@@ -132,6 +132,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                         lo=0.0, lo_open=True, hi=1e6),
         "sensor_preset": _distribution("", "per-sample sensor preset name or TOML path; "
                                        "none: sensor.preset", strings=True, nonempty=True),
+        "focus_mm": _distribution(0.0, "per-sample shift of the best-focus plane, added to "
+                                  "optics.focus_mm (diffraction optics only)", "mm",
+                                  lo=-1e2, hi=1e2),
     },
     "preview": {
         "outline": Field(kind=bool, default=False,

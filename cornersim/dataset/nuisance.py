@@ -1,4 +1,4 @@
-"""Per-sample random nuisances of a dataset: apex offset, exposure, sensor preset.
+"""Per-sample random nuisances of a dataset: apex offset, exposure, sensor preset, focus.
 
 Each key of the config's ``[nuisance]`` section is a distribution (``{fixed = x}``,
 ``{uniform = [a, b]}``, ``{normal = [mu, sigma]}`` or ``{choice = [x, ...]}``, checked by
@@ -19,7 +19,8 @@ from cornersim.errors import CornersimError
 from cornersim.schema import Field, check
 
 #: Spawn-key stream of each nuisance (0 and 1 are the pose and the sensor noise).
-STREAMS = {"apex_x_mm": 2, "apex_y_mm": 3, "exposure_scale": 4, "sensor_preset": 5}
+STREAMS = {"apex_x_mm": 2, "apex_y_mm": 3, "exposure_scale": 4, "sensor_preset": 5,
+           "focus_mm": 6}
 
 #: Redraws of a truncated normal before it gives up.
 MAX_REDRAWS = 1000
@@ -58,7 +59,8 @@ def sample_nuisances(config: dict[str, Any], index: int) -> dict[str, Any] | Non
     -------
     dict or None
         ``apex_x_mm``, ``apex_y_mm`` (mm), ``exposure_scale`` (the factor on
-        ``sensor.exposure_scale``) and ``sensor_preset`` (the preset used); recorded in the
+        ``sensor.exposure_scale``), ``sensor_preset`` (the preset used) and ``focus_mm`` (mm
+        added to the optics' focus plane; no effect with ideal optics); recorded in the
         label's ``nuisance`` block.
     """
     from cornersim.dataset.poses import sample_seed_sequence

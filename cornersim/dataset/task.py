@@ -130,8 +130,11 @@ def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> di
     if nuisance is not None:
         sensor, scale = nuisance["sensor_preset"], scale * nuisance["exposure_scale"]
         apex = (nuisance["apex_x_mm"], nuisance["apex_y_mm"])
+    optics = optical_system(config)
+    if nuisance is not None and optics is not None:
+        optics = dataclasses.replace(optics, focus_mm=optics.focus_mm + nuisance["focus_mm"])
     spec = SampleSpec(
-        render=render_params(config, pose, apex), optics=optical_system(config),
+        render=render_params(config, pose, apex), optics=optics,
         exposures=(Exposure(sensor=sensor, seed=frame_seed, exposure_scale=scale),))
     result = run_sample(spec)
     frame = result.frames[0]
