@@ -170,7 +170,7 @@ CORNERSIM_LAYERS = {
     "pipeline": {"errors", "optics", "render", "scoring", "sensor"},
     "dataset": {"__version__", "atomic", "bounds", "errors", "io", "optics", "pipeline",
                 "preview", "render", "schema", "sensor"},
-    "report": {"atomic", "bounds", "errors", "io", "preview", "scoring", "study"},
+    "report": {"atomic", "bounds", "dataset", "errors", "io", "preview", "scoring", "study"},
     "predictions": {"dataset", "errors", "report"},
     "validate": {"atomic", "bounds", "dataset", "errors", "io", "pipeline", "report",
                  "scoring", "sensor", "study"},
