@@ -1,6 +1,7 @@
 """The Cramér–Rao bound of a labelled sample: the sensor's noise terms and one bound per label.
 
-The bound is :mod:`solver.crb`'s (pixel coverage of the exact forward model, the levels ``A``
+The bound is :mod:`solver.crb`'s (pixel coverage of the exact forward model, or its image through
+the label's diffraction-limited optics where the label has them, the levels ``A``
 and ``B`` as nuisance parameters, the apex position known, as the solver assumes) with the
 sample's own sensor: shot noise, read noise with DSNU, dark current, PRNU and quantisation. The
 light level ``A`` is the electrons of a lit pixel: the median of the lit part (above half the
@@ -71,7 +72,9 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True) -> dict
     ----------
     label : dict
         The sample's label (pose ``R``, ``pixel_mm``, ``width``, ``height``,
-        ``image_center_mm``, ``l_mm``, ``n``, the ``sensor`` block).
+        ``image_center_mm``, ``l_mm``, ``n``, the ``sensor`` block and, where the image is
+        diffraction-limited, the ``optics`` block: the bound is then taken through those
+        optics, in focus, :func:`solver.crb_optics.optics_image_jacobian`).
     level : float
         The lit level of the sample's irradiance (:func:`lit_level` of its linear EXR).
     bound : bool
@@ -88,7 +91,9 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True) -> dict
     from cornersim.sensor import SensorParams
     from solver.crb import fisher_bound, image_jacobian
     from solver.cube_corner import CubeCorner
+    from solver.optics import OpticalSystem
     from solver.pixel_grid import PixelGrid
+    from solver.sidecar import label_values
 
     block = label["sensor"]
     sensor = SensorParams(**block["parameters"])
@@ -98,7 +103,10 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True) -> dict
     cx, cy = label["image_center_mm"]
     grid = PixelGrid(int(label["width"]), int(label["height"]), float(label["pixel_mm"]),
                      float(cx), float(cy))
+    fields = label_values(label).get("optics")
+    system = OpticalSystem(**fields) if fields is not None else None
     jac = image_jacobian(np.asarray(label["R"], float), grid,
-                         CubeCorner(float(label["l_mm"]), float(label["n"])))
-    bound = fisher_bound(jac, bright_e, **noise_terms(sensor), blur=blur_sigma_px(block))
+                         CubeCorner(float(label["l_mm"]), float(label["n"])), optics=system)
+    blur = None if system is not None else blur_sigma_px(block)
+    bound = fisher_bound(jac, bright_e, **noise_terms(sensor), blur=blur)
     return {"bright_e": bright_e, "sigma": bound.sigmas()}

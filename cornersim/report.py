@@ -156,6 +156,10 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
     bright = [r["bright_e"] for r in rows]
     psf = _span([f"{p['psf']} {p['psf_sigma_px']:g} px" if p["psf"] == "gaussian" else p["psf"]
                  for p in params], "s")
+    # cornersim.bounds.label_bound images the coverage through a diffraction label's optics.
+    through = (" through the label's optics (in focus)"
+               if any((lb.get("optics") or {}).get("model") == "diffraction" for lb in labels)
+               else "")
     return [
         ("samples", str(len(labels))),
         ("pixel size", _span([lb["pixel_mm"] for lb in labels], "g", " mm")),
@@ -170,8 +174,8 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
         ("electrons of a lit pixel",
          f"{min(bright):.4g} .. {max(bright):.4g} e- (median {np.median(bright):.4g})"),
         ("tilt theta", f"{_span([round(r['theta_true_deg'], 3) for r in rows])} deg" + cap),
-        ("bound", "Cramér–Rao, per sample (solver.crb: exact pixel coverage, the sensor's "
-                  "noise, levels as nuisance, apex known)"),
+        ("bound", f"Cramér–Rao, per sample (solver.crb: exact pixel coverage{through}, the "
+                  "sensor's noise, levels as nuisance, apex known)"),
         ("integrity", "counts, files, tables, angles vs R checked; "
                       + (f"{hashed} SHA-256 verified" if hashed is not None
                          else "no sha256sums.txt (made before hashes were recorded)")),

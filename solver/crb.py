@@ -14,7 +14,9 @@ error is ``sqrt(trace cov(omega))``, on the normal's ``sqrt(trace cov(omega) - n
 
 Two steps, so that one pose's derivatives serve many exposures: :func:`image_jacobian` (the
 coverage and its central-difference derivatives, independent of light and noise) and
-:func:`fisher_bound` (light, noise, optics). :func:`crb_image` chains them.
+:func:`fisher_bound` (light, noise, optics). :func:`crb_image` chains them. Through
+diffraction-limited optics (``image_jacobian(..., optics=system)``,
+:mod:`solver.crb_optics`) the unit image is the solver's optical model instead of ``O c``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.metrics import PHI_MIN_THETA, wrap_angle
+from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
 from solver.raster import coverage
 
@@ -170,6 +173,7 @@ def image_jacobian(
     t_xy: ArrayLike | None = None,
     translation: bool = False,
     step: float = CRB_STEP,
+    optics: OpticalSystem | None = None,
 ) -> ImageJacobian:
     """Coverage of a pose and its central-difference derivatives.
 
@@ -185,12 +189,19 @@ def image_jacobian(
         Also differentiate along the apex position ``t``.
     step : float
         Step, radians (and ``step * l`` mm for ``t``).
+    optics : OpticalSystem, optional
+        Image through these optics instead of box pixels:
+        :func:`solver.crb_optics.optics_image_jacobian` (then ``fisher_bound(blur=None)``).
 
     Returns
     -------
     ImageJacobian
-        Independent of light, noise and optics: reusable across exposures.
+        Independent of light and noise: reusable across exposures.
     """
+    if optics is not None:
+        from solver.crb_optics import optics_image_jacobian
+
+        return optics_image_jacobian(R, grid, cube, optics, t_xy, translation, step)
     cube = cube or CubeCorner()
     R = np.asarray(R, float)
     t0 = np.zeros(2) if t_xy is None else np.asarray(t_xy, float)
