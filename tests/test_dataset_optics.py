@@ -58,3 +58,34 @@ def test_diffraction_dataset_labels_its_optics(tmp_path):
     assert (label["pixel_mm"], label["width"]) == (0.06, 64)
     recorded = json.loads((tmp_path / "ds" / "config.json").read_text())["config"]
     assert recorded["optics"] == {"model": "diffraction", "defocus": False}
+
+
+def test_the_bound_of_a_diffraction_sample_goes_through_its_optics(tmp_path):
+    # What validate does per sample (cornersim.bounds.label_bound), in-process; the CLI run
+    # is tests/test_validate_score.py's slow test.
+    from cornersim.bounds import label_bound, lit_level
+    from cornersim.io import read_exr
+    from cornersim.report import context
+
+    config = config_from(RAW, optics={"model": "diffraction", "defocus": False})
+    generate(config, tmp_path / "ds", n=2, show_progress=False)
+    labels, rows = [], []
+    for i in range(2):
+        label = json.loads((tmp_path / "ds" / "labels" / f"{i:06d}.json").read_text())
+        level = lit_level(read_exr(tmp_path / "ds" / "linear" / f"{i:06d}.exr"))
+        optics = label_bound(label, level)
+        box = label_bound({k: v for k, v in label.items() if k != "optics"}, level)
+        # NA 0.0087 at 0.06 mm: lambda / (NA p) = 1.2; the Airy edge spread (Gaussian-equivalent
+        # sigma 0.25 px, long tails) loses information: the bound rises above the box pixels'
+        # (tests/test_crb_optics.py: by 14 % already at lambda / (NA p) = 0.2), though less
+        # than the 2.35 times of the same stop at 0.02 mm, a 3 times wider blur in pixels.
+        ratio = optics["sigma"]["geodesic"] / box["sigma"]["geodesic"]
+        assert 1.2 < ratio < 2.35, ratio
+        assert optics["bright_e"] == box["bright_e"]
+        labels.append(label)
+        rows.append({"bright_e": optics["bright_e"], "theta_true_deg": 10.0})
+    text = dict(context({}, labels, rows, None))["bound"]
+    assert "through the label's optics" in text
+    plain = dict(context({}, [{k: v for k, v in lb.items() if k != "optics"} for lb in labels],
+                         rows, None))["bound"]
+    assert "optics" not in plain and "exact pixel coverage, the sensor's noise" in plain

@@ -444,3 +444,33 @@ def test_report_has_a_contact_sheet_of_the_previews(dataset, tmp_path):
     # Three samples tile a 2 x 2 sheet of 256-px tiles (cornersim.preview.TILE_PX), 8-bit.
     assert sheet is not None and sheet.dtype == np.uint8
     assert sheet.shape[:2] == (512, 512)
+
+
+@pytest.mark.slow  # ~25 s: the whole-polygon fit through the optics solves each sample
+def test_validate_bound_goes_through_the_labels_optics(tmp_path):
+    """A diffraction-limited dataset: validate's bound is taken through the label's optics
+    (the default suite checks the same in-process: tests/test_dataset_optics.py)."""
+    from cornersim.bounds import label_bound, lit_level
+    from cornersim.io import read_exr
+
+    config = (CONFIG.replace("samples = 3", "samples = 2").replace("l_mm = 3.0", "l_mm = 2.0")
+              .replace("_px = 128", "_px = 80") + '[optics]\nmodel = "diffraction"\n'
+              "defocus = false\n")
+    ds = make_dataset(tmp_path / "diffr", config)
+    out = tmp_path / "rep"
+    res = cli("validate", ds, "--out", out)
+    assert res.returncode == 0, res.stderr
+    assert "through the label's optics" in (out / "report.md").read_text()
+    errors = pd.read_parquet(out / "errors.parquet")
+    for i, row in errors.iterrows():
+        label = json.loads((ds / f"labels/{i:06d}.json").read_text())
+        assert label["optics"]["model"] == "diffraction"
+        level = lit_level(read_exr(ds / f"linear/{i:06d}.exr"))
+        box = label_bound({k: v for k, v in label.items() if k != "optics"}, level)
+        box_arcsec = np.rad2deg(box["sigma"]["geodesic"]) * 3600
+        # NA 0.0087 at 0.06 mm: lambda / (NA p) = 1.2, the edge spread (sigma ~ 0.28 px, with
+        # the Airy pattern's long tails) loses information, so the bound is above the box
+        # pixels' one (tests/test_crb_optics.py: by 14 % already at lambda / (NA p) = 0.2),
+        # yet below the 2.35 times of the same stop at 0.02 mm, a 3 times wider blur in pixels.
+        ratio = row["crb_geodesic_arcsec"] / box_arcsec  # measured 1.47, 1.56
+        assert 1.2 < ratio < 2.35, (row["crb_geodesic_arcsec"], box_arcsec)
