@@ -203,21 +203,28 @@ def image_jacobian(
 
         return optics_image_jacobian(R, grid, cube, optics, t_xy, translation, step)
     cube = cube or CubeCorner()
+    return jacobian_of(lambda Rk, t: image_mean(Rk, cube, grid, 1.0, 0.0, t), R, cube.l, t_xy,
+                       translation, step)
+
+
+def jacobian_of(unit: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
+                R: ArrayLike, l_mm: float, t_xy: ArrayLike | None = None,  # noqa: E741
+                translation: bool = False, step: float = CRB_STEP) -> ImageJacobian:
+    """The :class:`ImageJacobian` of any unit-image model ``unit(R, t_xy)``: the image at the
+    pose and its central differences along the rotation vector (step ``step`` rad) and, with
+    ``translation``, along the apex position (step ``step * l_mm`` mm)."""
     R = np.asarray(R, float)
     t0 = np.zeros(2) if t_xy is None else np.asarray(t_xy, float)
-
-    def cov(Rk: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-        return image_mean(Rk, cube, grid, 1.0, 0.0, t)
-
     plus, minus = _small_rotations(step)
-    d_w = np.stack([(cov(plus[k] @ R, t0) - cov(minus[k] @ R, t0)) / (2.0 * step)
+    d_w = np.stack([(unit(plus[k] @ R, t0) - unit(minus[k] @ R, t0)) / (2.0 * step)
                     for k in range(3)])
     d_t = None
     if translation:
-        dt = step * cube.l
+        dt = step * l_mm
         e = dt * np.eye(2)
-        d_t = np.stack([(cov(R, t0 + e[k]) - cov(R, t0 - e[k])) / (2.0 * dt) for k in range(2)])
-    return ImageJacobian(R, cov(R, t0), d_w, d_t)
+        d_t = np.stack([(unit(R, t0 + e[k]) - unit(R, t0 - e[k])) / (2.0 * dt)
+                        for k in range(2)])
+    return ImageJacobian(R, unit(R, t0), d_w, d_t)
 
 
 def angle_jacobian(R: ArrayLike, h: float = ANGLE_STEP) -> NDArray[np.float64]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.crb import CRB_STEP, ImageJacobian, _small_rotations
+from solver.crb import CRB_STEP, ImageJacobian, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.imagefit.model import model_image
@@ -61,8 +61,6 @@ def optics_image_jacobian(
         ``coverage`` holds the unit image (the mean of a pixel at unit light, 0..~1).
     """
     cube = cube or CubeCorner()
-    R = np.asarray(R, float)
-    t0 = np.zeros(2) if t_xy is None else np.asarray(t_xy, float)
     transfer = optics_transfer(system)
 
     def unit(Rk: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -70,13 +68,4 @@ def optics_image_jacobian(
         return model_image(vertices, grid, transfer, system.cutoff, coherent=system.coherent,
                            fill=system.fill_factor, pad_px=pad_px)
 
-    plus, minus = _small_rotations(step)
-    d_w = np.stack([(unit(plus[k] @ R, t0) - unit(minus[k] @ R, t0)) / (2.0 * step)
-                    for k in range(3)])
-    d_t = None
-    if translation:
-        dt = step * cube.l
-        e = dt * np.eye(2)
-        d_t = np.stack([(unit(R, t0 + e[k]) - unit(R, t0 - e[k])) / (2.0 * dt)
-                        for k in range(2)])
-    return ImageJacobian(R, unit(R, t0), d_w, d_t)
+    return jacobian_of(unit, R, cube.l, t_xy, translation, step)
