@@ -9,7 +9,6 @@ shared with ``cornersim score``.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +36,11 @@ def _options(label: dict[str, Any], method: str) -> SolveOptions:
 def solve_dataset(root: Path, labels: list[dict[str, Any]], method: str) -> list[dict[str, Any]]:
     """Solve every sample with the label's pixel size, centre, cube and sensor blur."""
     records: list[dict[str, Any] | None] = [None] * len(labels)
-    groups: dict[str, list[int]] = {}
+    # Samples with equal options (hashable: frozen dataclasses) are solved together.
+    groups: dict[SolveOptions, list[int]] = {}
     for i, label in enumerate(labels):
-        key = json.dumps([label["pixel_mm"], label["image_center_mm"], label["l_mm"],
-                          label["n"], blur_sigma_px(label.get("sensor"))])
-        groups.setdefault(key, []).append(i)
-    for members in groups.values():
-        opts = _options(labels[members[0]], method)
+        groups.setdefault(_options(label, method), []).append(i)
+    for opts, members in groups.items():
         paths = [root / labels[i]["sample"]["image"] for i in members]
         for i, rec in zip(members, solve_files(paths, opts), strict=True):
             records[i] = rec
