@@ -315,15 +315,21 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
                       status_note(r.status[0]))
 
 
+def _read_file(name: str, options: SolveOptions):
+    """The image of ``name`` and the dark frame of ``options`` (None without one)."""
+    img = read_image(name)
+    dark = None
+    if options.dark_frame is not None:
+        dark = read_dark_frame(options.dark_frame, img.pixels.shape)
+    return img, dark
+
+
 def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     """Solve one image file; returns its record (never raises)."""
     name = os.fspath(path)
 
     def work() -> dict:
-        img = read_image(name)
-        dark = None
-        if options.dark_frame is not None:
-            dark = read_dark_frame(options.dark_frame, img.pixels.shape)
+        img, dark = _read_file(name, options)
         try:
             m = measure_array(img.pixels, options, img.quantization_step, dark)
             return solve_measurement(m, options, name)
@@ -336,8 +342,8 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
 def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> list[dict]:
     """Solve many image files (one record each, in order).
 
-    The measurement runs per image; all lsq inversions of the batch run in one vectorised
-    call when many images are given.
+    The measurement runs per image (:func:`measure_array`, the same as :func:`solve_file`'s);
+    all lsq inversions of the batch run in one vectorised call when many images are given.
     """
     paths = list(paths)
     if options.method != "lsq" or len(paths) < 8:
@@ -346,22 +352,20 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
     meas: list[tuple[int, PolygonMeasurement]] = []
     for i, p in enumerate(paths):
         name = os.fspath(p)
-        try:
-            img = read_image(name)
-            dark = (read_dark_frame(options.dark_frame, img.pixels.shape)
-                    if options.dark_frame else None)
-            grid = PixelGrid(img.pixels.shape[1], img.pixels.shape[0], options.pixel_mm,
-                             options.center_x, options.center_y)
+
+        def measure(name: str = name) -> dict:
+            img, dark = _read_file(name, options)
             try:
-                meas.append((i, measure_polygon(img.pixels, grid, dark,
-                                                options.blur_sigma_px, img.quantization_step)))
+                m = measure_array(img.pixels, options, img.quantization_step, dark)
             except SolverError as exc:
                 raise negative_hint(exc, img.pixels) from None
-        except SolverError as exc:
-            records[i] = error_record(name, options.method, str(exc))
-        except Exception as exc:  # noqa: BLE001
-            records[i] = error_record(name, options.method,
-                                      f"internal error: {type(exc).__name__}: {exc}")
+            return {"measurement": m}
+
+        rec = guarded_record(measure, name, options.method)
+        if "measurement" in rec:
+            meas.append((i, rec["measurement"]))
+        else:
+            records[i] = rec
     if meas:
         t = None if options.free_translation else (0.0, 0.0)
         r = invert_lines(features_of([m for _, m in meas]), options.cube, t,

@@ -105,3 +105,19 @@ def test_a_diffraction_label_solves_with_the_optics(tmp_path):
                            .strip().splitlines()[-1])
     if geometric["status"] == "ok":  # the geometric edge model is biased on such images
         assert abs(geometric["theta_deg"] - 20.0) > abs(rec["theta_deg"] - 20.0)
+
+
+def test_a_batch_of_diffraction_images_uses_the_optics_too(tmp_path):
+    # solve_files inverts 8 or more images in one vectorised call; its measurement must be the
+    # one solve_file uses (it once ran the box-pixel edge model there, whatever the optics).
+    from solver.cube_corner import CubeCorner
+    from solver.optics import OpticalSystem
+    from solver.solve import SolveOptions, solve_file, solve_files
+
+    _cornersim(*POSE, *CAMERA, "--optics", "diffraction", "--defocus", "off",
+               "--out", str(tmp_path / "d.exr"))
+    options = SolveOptions(0.04, 0.5, 0.1, CubeCorner(4.0), optics=OpticalSystem(defocus=False))
+    one = solve_file(tmp_path / "d.exr", options)
+    batch = solve_files([tmp_path / "d.exr"] * 8, options)
+    assert one["status"] == "ok"
+    assert [r["rotation"] for r in batch] == [one["rotation"]] * 8
