@@ -10,8 +10,6 @@ Timings and host facts go only to ``dataset.json``.
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import json
 import os
 import platform
 import shutil
@@ -28,11 +26,12 @@ from cornersim.dataset.card import write_card
 from cornersim.dataset.config import setting
 from cornersim.dataset.engines import check_engine, run_tasks
 from cornersim.dataset.lock import LOCK_NAME, folder_lock
-from cornersim.dataset.manifest import MANIFEST, write_manifest
+from cornersim.dataset.manifest import MANIFEST, sha256_file, write_manifest
 from cornersim.dataset.poses import pose_count
 from cornersim.dataset.table import label_row, write_parquet
 from cornersim.errors import CornersimError
 from cornersim.io import json_text, read_json, write_json
+from cornersim.sensor.presets import is_sensor_file
 
 #: Most samples one dataset may hold: sample files are named by six-digit indices.
 MAX_SAMPLES = 1_000_000
@@ -52,23 +51,18 @@ def check_count(n: int, what: str = "-n") -> None:
                              f"six-digit indices), got {n}")
 
 
-def _is_file_preset(preset: Any) -> bool:
-    """A sensor preset given as a file path (the rule of :func:`resolve_sensor`)."""
-    return isinstance(preset, str) and (preset.endswith(".toml") or "/" in preset)
-
-
 def input_files(config: dict[str, Any]) -> dict[str, Path]:
     """The files ``config`` refers to by path, keyed ``section.key``: the sensor TOML files of
     ``sensor.preset`` and of the ``nuisance.sensor_preset`` distribution (``[i]`` per choice)."""
     out: dict[str, Path] = {}
     preset = config["sensor"]["preset"]
-    if _is_file_preset(preset):
+    if is_sensor_file(preset):
         out["sensor.preset"] = Path(preset)
     dist = setting(config, "nuisance", "sensor_preset")
     for form, value in (dist or {}).items():
         values = value if isinstance(value, list) else [value]
         for i, v in enumerate(values):
-            if _is_file_preset(v):
+            if is_sensor_file(v):
                 key = f"nuisance.sensor_preset.{form}" + (f"[{i}]" if isinstance(value, list)
                                                           else "")
                 out[key] = Path(v)
@@ -83,23 +77,20 @@ def input_hashes(config: dict[str, Any]) -> dict[str, dict[str, str]]:
     CornersimError
         When such a file cannot be read.
     """
-    out = {}
-    for key, path in input_files(config).items():
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise CornersimError(f"cannot read {key} file {path}: {exc.strerror}") from None
-        out[key] = {"path": str(path), "sha256": hashlib.sha256(data).hexdigest()}
-    return out
+    return {key: {"path": str(path), "sha256": sha256_file(path)}
+            for key, path in input_files(config).items()}
 
 
 def _read_record(path: Path) -> dict[str, Any]:
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CornersimError(f"cannot resume: {path} is unreadable ({exc})") from None
-    inputs = record.get("inputs", {}) if isinstance(record, dict) else None
-    if (not isinstance(record, dict) or not isinstance(record.get("samples"), int)
+        record = read_json(path, "config record")
+    except CornersimError as exc:
+        if "not a JSON object" in str(exc):
+            raise CornersimError(f"cannot resume: {path} is not a cornersim config record") \
+                from None
+        raise CornersimError(f"cannot resume: {exc}") from None
+    inputs = record.get("inputs", {})
+    if (not isinstance(record.get("samples"), int)
             or not isinstance(inputs, dict)
             or not all(isinstance(v, dict) for v in inputs.values())):
         raise CornersimError(f"cannot resume: {path} is not a cornersim config record")

@@ -112,11 +112,18 @@ def load_sensor_file(path: str | Path) -> SensorParams:
     return params_from_mapping(data, str(path))
 
 
+def is_sensor_file(sensor: object) -> bool:
+    """Whether ``sensor`` names a TOML file (a Path, or a string ending in ``.toml`` or holding
+    a ``/``) rather than a preset: the rule of :func:`resolve_sensor`."""
+    return isinstance(sensor, Path) or (isinstance(sensor, str)
+                                        and (sensor.endswith(".toml") or "/" in sensor))
+
+
 def resolve_sensor(sensor: str | Path | SensorParams) -> SensorParams:
     """Sensor parameters from a preset name, a ``.toml`` path or ready parameters."""
     if isinstance(sensor, SensorParams):
         return sensor
-    if isinstance(sensor, Path) or str(sensor).endswith(".toml") or "/" in str(sensor):
+    if is_sensor_file(sensor):
         return load_sensor_file(sensor)
     if not isinstance(sensor, str):
         raise CornersimError(f"sensor must be a preset name, a .toml path or SensorParams, "
