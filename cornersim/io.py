@@ -115,16 +115,6 @@ def write_exr(path: str | os.PathLike, image: ArrayLike, attributes: dict | None
     write_bytes_atomic(path, encode_exr(image, attributes, channel))
 
 
-def _exr_reason(exc: Exception) -> str:
-    """The reason in an OpenEXR error, without the temporary file's name: ``'Failed to write
-    pixel data to image file "/x/.tmp-1.exr". No space left on device.'`` gives ``'No space
-    left on device'``."""
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    if '". ' in text:
-        text = text.rsplit('". ', 1)[1]
-    return text.rstrip(".")
-
-
 # -- PNG / TIFF ---------------------------------------------------------------------------------
 
 def check_image_path(path: str | os.PathLike, image_dtype: np.dtype) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,9 +33,11 @@ from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.metrics import PHI_MIN_THETA, wrap_angle
-from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
 from solver.raster import coverage
+
+if TYPE_CHECKING:  # a type only: solver.optics loads scipy's interpolation
+    from solver.optics import OpticalSystem
 
 #: Central-difference step of the image derivatives, radians (``step * l`` mm for ``t``).
 CRB_STEP = 1e-5

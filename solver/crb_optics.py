@@ -19,9 +19,8 @@ from solver.crb import CRB_STEP, ImageJacobian, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
 from solver.imagefit.model import model_image
-from solver.optics import OpticalSystem
+from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
-from solver.solve import optics_transfer
 
 
 def optics_image_jacobian(

@@ -17,9 +17,6 @@ from typing import Any
 
 from solver.errors import SolverError
 
-#: The label keys the solver reads (the rest, ground truth included, is ignored).
-KEYS = ("pixel_mm", "image_center_mm", "l_mm", "n", "optics")
-
 
 def find_label(image: str | os.PathLike) -> Path | None:
     """The sidecar label of ``image``: ``NAME.json`` beside it, else, for an image in a

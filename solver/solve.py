@@ -38,7 +38,7 @@ from solver.invert import (
     invert_lines,
 )
 from solver.measure import PolygonMeasurement, measure_polygon
-from solver.optics import OpticalSystem, coherent_atf, otf_grid
+from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper")
@@ -259,14 +259,6 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
-
-
-def optics_transfer(system: OpticalSystem, z: float = 0.0):
-    """The transfer callable ``(fx, fy) -> array`` (cycles/mm) of a system at defocus ``z``:
-    the OTF for incoherent light, the amplitude transfer function for coherent light."""
-    if system.coherent:
-        return lambda fx, fy: coherent_atf(np.hypot(fx, fy), system, z)
-    return lambda fx, fy: otf_grid(fx, fy, system, z)
 
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,

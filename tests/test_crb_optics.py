@@ -11,8 +11,8 @@ from solver.crb_optics import optics_image_jacobian
 from solver.cube_corner import CubeCorner
 from solver.imagefit.model import model_image
 from solver.metrics import geodesic_error
-from solver.optics import OpticalSystem
-from solver.solve import SolveOptions, optics_transfer, solve_array
+from solver.optics import OpticalSystem, optics_transfer
+from solver.solve import SolveOptions, solve_array
 
 WAVELENGTH_MM = 632.8e-6
 BRIGHT_E = 1.0e4

@@ -189,7 +189,7 @@ def test_coherent_image_matches_the_analytic_polygon_model():
     """
     from cornersim.pipeline import coherent_field  # noqa: F401 - the function under test
     from solver.imagefit.model import model_image
-    from solver.solve import optics_transfer
+    from solver.optics import optics_transfer
 
     params = dataclasses.replace(_params(width=96, pixel=0.04), round_trips=1)
     system = OpticalSystem(defocus=False, illumination="coherent")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import os
 from pathlib import Path
@@ -43,16 +42,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _read_label(exr: Path) -> dict:
     """The label JSON beside ``exr`` (same stem), or an empty dict if there is none."""
+    from cornersim.io import read_json
+
     path = exr.with_suffix(".json")
-    if not path.is_file():
-        return {}
-    try:
-        label = json.loads(path.read_text("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CornersimError(f"cannot read label {path}: {str(exc).splitlines()[0]}") from None
-    if not isinstance(label, dict):
-        raise CornersimError(f"label {path} is not a JSON object")
-    return label
+    return read_json(path, "label") if path.is_file() else {}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -112,8 +112,8 @@ def _png_size(path: Path) -> tuple[int, int] | None:
 def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
     """Every sample's image and EXR read and have the label's size; return the lit levels."""
     from cornersim.bounds import lit_level
+    from cornersim.io import read_exr
     from solver.errors import SolverError
-    from solver.image_io import read_exr as solver_read_exr
     from solver.image_io import read_image
 
     out = []
@@ -134,10 +134,7 @@ def check_files(root: Path, labels: list[dict[str, Any]]) -> list[float]:
             raise CornersimError(f"{image} is corrupt: {exc}") from None
         except Exception:  # noqa: BLE001 - OpenCV raises cv2.error (assertion text) on some files
             raise CornersimError(f"{image} is corrupt: it cannot be decoded") from None
-        try:
-            irradiance = solver_read_exr(linear)
-        except SolverError as exc:
-            raise CornersimError(str(exc)) from None  # the reader's message names the file
+        irradiance = read_exr(linear)  # its one-line error names the file
         for path, arr in ((image, pixels), (linear, irradiance)):
             if arr.shape != shape:
                 raise CornersimError(f"{path} is {arr.shape[1]} x {arr.shape[0]} pixels; its "

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cornersim import __version__
-from cornersim.io import json_text, write_json
+from cornersim.io import write_json
 from cornersim.render import coatings
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError
@@ -93,11 +93,6 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
                      "drjit": drjit.__version__},
         "seed": int(params.seed),
     }
-
-
-def dumps(label: dict[str, Any]) -> str:
-    """Serialise a label deterministically (the JSON policy of :func:`cornersim.io.json_text`)."""
-    return json_text(label)
 
 
 def write_label(path: str | os.PathLike, label: dict[str, Any]) -> None:

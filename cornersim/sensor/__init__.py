@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from cornersim.sensor.fixed_pattern import FixedPattern, fixed_pattern
-from cornersim.sensor.model import check_irradiance, make_rng, sense
+from cornersim.sensor.model import make_rng, sense
 from cornersim.sensor.params import SensorParams
 from cornersim.sensor.presets import known_presets, load_preset, load_sensor_file, resolve_sensor
 
@@ -84,6 +84,5 @@ def apply_sensor(irradiance: np.ndarray, sensor: str | Path | SensorParams = "de
     """
     params = resolve_sensor(sensor).with_exposure_scale(exposure_scale)
     rng = make_rng(seed)
-    arr = check_irradiance(irradiance)
-    image = sense(arr, params, rng)
+    image = sense(irradiance, params, rng)  # sense() checks the irradiance
     return image, sensor_metadata(params, seed, exposure_scale)

@@ -40,11 +40,6 @@ _SINC_SERIES = 0.3
 _Q_SERIES = 0.2
 
 
-def _sinc(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    """sin(x) / x (unnormalised)."""
-    return np.sinc(x / np.pi)
-
-
 def _sinc_m1(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """sin(x) / x - 1 without cancellation."""
     out = np.empty_like(x)

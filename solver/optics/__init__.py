@@ -11,6 +11,7 @@ from solver.optics.system import OpticalSystem, OpticsError
 from solver.optics.transfer import (
     coherent_atf,
     defocus_phase,
+    optics_transfer,
     otf_autocorrelation_fft,
     otf_grid,
     otf_incoherent_focus,
@@ -34,5 +35,6 @@ __all__ = [
     "otf_autocorrelation_fft",
     "otf_grid",
     "otf_incoherent_focus",
+    "optics_transfer",
     "otf_slice",
 ]

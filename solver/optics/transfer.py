@@ -183,3 +183,12 @@ def otf_autocorrelation_fft(system: OpticalSystem, z: float = 0.0, radius_sample
     auto = sfft.fftshift(sfft.ifft2(spec * np.conj(spec)))
     auto /= auto[n // 2, n // 2]
     return idx / r * system.pupil_cutoff, auto
+
+
+def optics_transfer(system: OpticalSystem, z: float = 0.0):
+    """The transfer callable ``(fx, fy) -> array`` (cycles/mm) of a system at defocus ``z``:
+    the OTF for incoherent light (:func:`otf_grid`), the amplitude transfer function for
+    coherent light (:func:`coherent_atf`)."""
+    if system.coherent:
+        return lambda fx, fy: coherent_atf(np.hypot(fx, fy), system, z)
+    return lambda fx, fy: otf_grid(fx, fy, system, z)
