@@ -161,14 +161,27 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     Ideal optics (``None``) render on the camera's grid (``k = 1``). Diffraction optics render
     the returned light ``k x k`` finer (:func:`cornersim.optics.supersampling_factor`), with the
     renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both.
+
+    Raises
+    ------
+    CornersimError
+        When the finer grid exceeds the renderer's largest side: named as the camera's size
+        times ``k``, not as a size the user never gave.
     """
     if optics is None:
         return params, 1
     import dataclasses
 
+    from cornersim.errors import CornersimError
     from cornersim.optics import supersampling_factor
+    from cornersim.render.params import MAX_SIDE
 
     k = supersampling_factor(optics, params.pixel_mm)
+    side = max(int(params.width), int(params.height))
+    if side * k > MAX_SIDE:
+        raise CornersimError(
+            f"diffraction optics render {k} x {k} sub-pixels per pixel at {params.pixel_mm:g} mm: "
+            f"{side} x {k} = {side * k} px per side exceeds {MAX_SIDE}; use a smaller frame")
     fine = dataclasses.replace(
         params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
         height=int(params.height) * k, acceptance_deg=optics.acceptance_deg)

@@ -69,6 +69,9 @@ def test_ideal_and_acceptance_keep_the_geometric_image(tmp_path):
     (("--optics", "diffraction", "--fill-factor", "0"), "fill factor"),
     (("--optics", "diffraction", "--focus-mm", "nan"), "focus"),
     (("--optics", "blurry"), "invalid choice"),
+    # 6000 px at 0.02 mm renders 3 x 3 finer: named as such, not as a --width of 18000.
+    (("--optics", "diffraction", "--width", "6000", "--height", "48", "--pixel-size", "0.02"),
+     "6000 x 3 = 18000 px per side exceeds 16384"),
 ])
 def test_bad_optics_options_fail_in_one_line(tmp_path, args, message):
     out = tmp_path / "x.exr"
