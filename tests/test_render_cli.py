@@ -109,3 +109,14 @@ def test_failed_label_after_images_leaves_no_result_set(tmp_path):
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot write" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cc.json"]
+
+
+def test_a_sensor_whose_images_no_png_holds_is_refused_before_the_render(tmp_path):
+    # The noise-free preset writes float32 DN; FILE.png cannot hold them. Refused up front
+    # (was: after the whole render), leaving nothing.
+    out = tmp_path / "x.exr"
+    r = _run("--phi", "10", "--theta", "20", "--gamma", "0", *SMALL, "--sensor", "ideal",
+             "--out", str(out))
+    assert r.returncode == 2
+    assert "PNG cannot hold float32" in r.stderr and "rendered" not in r.stdout
+    assert list(tmp_path.iterdir()) == []

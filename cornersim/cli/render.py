@@ -58,7 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"edge-cell refinement, a power of two (default {DEFAULT_REFINE}: edge "
                    "cells are split exactly along their edge, so more buys nothing there)")
     p.add_argument("--sensor", default=None, metavar="NAME",
-                   help="also write FILE.png through cornersim.sensor (when installed)")
+                   help="also write FILE.png through cornersim.sensor (an integer-DN sensor: PNG "
+                   "cannot hold the float32 of a noise-free one)")
     p.add_argument("--out", required=True, metavar="FILE.exr")
     p.set_defaults(func=run)
 
@@ -98,9 +99,13 @@ def run(args: argparse.Namespace) -> int:
     params.validate()
     exposures = ()
     if args.sensor is not None:
+        from cornersim.io import check_image_path
         from cornersim.sensor import resolve_sensor
 
-        exposures = (Exposure(sensor=resolve_sensor(args.sensor), seed=args.seed),)
+        sensor = resolve_sensor(args.sensor)
+        # FILE.png must hold the sensor's images: refused before the render, not after it.
+        check_image_path(os.path.splitext(out)[0] + ".png", sensor.output_dtype)
+        exposures = (Exposure(sensor=sensor, seed=args.seed),)
     optics = optical_system(args, params.wavelength_nm, DEFAULT_ACCEPTANCE_DEG)
     result = run_sample(SampleSpec(render=params, optics=optics, exposures=exposures))
     wall = result.timing_s["render"] + result.timing_s["optics"]
