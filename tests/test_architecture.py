@@ -164,6 +164,7 @@ CORNERSIM_LAYERS = {
     "schema": {"errors"},
     "render": {"__version__", "errors", "io", "schema"},
     "optics": {"errors"},
+    "polarization": {"errors", "render"},
     "sensor": {"errors", "io", "schema"},
     "scoring": {"errors"},
     "bounds": {"errors", "sensor"},
