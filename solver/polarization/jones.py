@@ -178,7 +178,8 @@ def retarder_decomposition(J: ArrayLike) -> tuple[float, float, float]:
 
     Every lossless system is ``J = c Rot(alpha) L(delta, psi)`` (Player, "Polarization
     properties of a cube-corner reflector"), ``Rot`` a rotation of the field by ``alpha`` from
-    +x toward +y, ``L`` a linear retarder of retardance ``delta`` with fast/slow axis at ``psi``.
+    +x toward +y, ``L = retarder(delta, psi)`` of :mod:`solver.polarization.elements` (the
+    field along ``psi + pi/2`` delayed by ``delta`` against the field along ``psi``).
     With ``U = J / sqrt(det J)``, ``Re U = cos(delta / 2) Rot(alpha)`` and
     ``Im U = sin(delta / 2) Rot(alpha) S`` (S a reflection matrix), so
     ``cos^2(delta / 2) = det Re U``.
@@ -186,8 +187,8 @@ def retarder_decomposition(J: ArrayLike) -> tuple[float, float, float]:
     Returns
     -------
     delta, alpha, psi : float
-        Retardance in [0, pi], rotation and retarder axis, radians (``alpha`` modulo pi:
-        ``U`` and ``-U`` are the same system; ``psi`` modulo pi/2).
+        Retardance in [0, pi], rotation and fast axis, radians (``alpha`` modulo pi:
+        ``U`` and ``-U`` are the same system; ``psi`` in [0, pi)).
     """
     J = np.asarray(J, complex)
     U = J / np.sqrt(np.linalg.det(J))
@@ -196,6 +197,6 @@ def retarder_decomposition(J: ArrayLike) -> tuple[float, float, float]:
     delta = 2.0 * float(np.arccos(min(c, 1.0)))
     alpha = float(np.arctan2(re[1, 0], re[0, 0]))
     rot = np.array([[np.cos(alpha), -np.sin(alpha)], [np.sin(alpha), np.cos(alpha)]])
-    S = rot.T @ im  # sin(delta/2) [[cos 2psi, sin 2psi], [sin 2psi, -cos 2psi]]
-    psi = 0.5 * float(np.arctan2(S[0, 1], S[0, 0]))
-    return delta, alpha, psi
+    S = rot.T @ im  # sin(delta/2) [[cos 2b, sin 2b], [sin 2b, -cos 2b]]: b is advanced
+    psi = 0.5 * float(np.arctan2(S[0, 1], S[0, 0])) + 0.5 * np.pi
+    return delta, alpha, float(np.remainder(psi, np.pi))
