@@ -41,6 +41,7 @@ def read_spectrum_csv(path: str) -> Spectrum:
     except UnicodeDecodeError:
         raise CornersimError(f"--spectrum: {path} is not UTF-8 text") from None
     rows: list[tuple[float, float]] = []
+    header_allowed = True
     for number, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
@@ -49,11 +50,13 @@ def read_spectrum_csv(path: str) -> Spectrum:
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            if not rows and number == 1:  # a header
+            if header_allowed:  # the first line that is not a comment may be a header
+                header_allowed = False
                 continue
             raise CornersimError(
                 f"--spectrum: {path} line {number}: expected two numbers "
                 f"'wavelength_nm,relative_power', got {line!r}") from None
+        header_allowed = False
         if len(values) != 2 or not all(math.isfinite(v) for v in values):
             raise CornersimError(
                 f"--spectrum: {path} line {number}: expected two finite numbers "
