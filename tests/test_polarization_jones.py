@@ -127,3 +127,19 @@ def test_a_metal_corner_loses_light_and_is_not_unitary():
         sv = np.linalg.svd(J, compute_uv=False)
         assert np.all(sv < 1) and np.all(sv > 0.9**1.5)
         assert not np.allclose(J @ J.conj().T, np.eye(2), atol=1e-3)
+
+
+@pytest.mark.parametrize("metal", [0.1352 + 3.9858j, 1.3729 + 7.6177j])
+def test_normal_incidence_metal_corner_is_three_diattenuating_retarders(metal):
+    """The same factorisation with a metal: each face is a perfect mirror times
+    diag(-rs, rp) in its (s, p) axes, so J = D_c D_b D_a exactly at theta = 0 (AR face)."""
+    from solver.polarization.elements import rotation
+    from solver.polarization.fresnel import amplitudes
+
+    a = amplitudes(1 / np.sqrt(3), N, metal)
+    for trip, J in trip_matrices(np.eye(3), N, metal, "ar").items():
+        M = np.eye(2, dtype=complex)
+        for k in trip:
+            r = rotation(EDGE_AZIMUTHS[k] + np.pi / 2)
+            M = r @ np.diag([-a.rs, a.rp]) @ r.T @ M
+        assert np.allclose(J, M, atol=1e-13)

@@ -15,6 +15,7 @@ from solver.polarization.sectors import (
     scalar_level,
     sector_levels,
     sector_of_image_points,
+    sector_of_pixels,
 )
 
 N = 1.51
@@ -83,6 +84,9 @@ def test_sector_map_follows_the_independent_ray_trace():
     assert set(near.tolist()) == set(range(6))
     # the number of wedge changes around the centroid is six
     assert np.count_nonzero(near != np.roll(near, 1)) == 6
+    # the point reflection through the centroid shows the reversed trip
+    opposite = sector_of_image_points(R, cube, c - 0.5 * rays)
+    assert all(TRIPS[o] == TRIPS[t][::-1] for o, t in zip(opposite, near, strict=True))
 
 
 def _tir(R):
@@ -106,3 +110,51 @@ def test_unpolarized_variation_is_bounded_by_the_entrance_diattenuation(pose):
     assert np.all(np.abs(dev) <= bound * (1 + 1e-9))
     # ... and the spread is a sizeable part of the bound (not an artefact of a tiny value).
     assert np.abs(dev).max() > 0.2 * bound
+
+
+def test_whole_sector_pixels_are_six_wedges_of_the_aperture():
+    """On a coarse grid: six trips present, each pixel's four corners agree, and the pixels
+    counted cover the aperture's area less a band about the six wedge lines and the outline
+    (at most ~ (perimeter + 6 radii) x pixel diagonal)."""
+    from solver.pixel_grid import PixelGrid
+
+    R = rotation_matrix(*POSE)
+    cube = CubeCorner(4.0, N)
+    poly = returned_polygon(R, cube)
+    grid = PixelGrid(48, 48, 0.2, float(poly.centroid[0]), float(poly.centroid[1]))
+    trips = sector_of_pixels(R, cube, grid)
+    assert set(np.unique(trips).tolist()) == {-1, 0, 1, 2, 3, 4, 5}
+    covered = np.count_nonzero(trips >= 0) * 0.2**2
+    v = poly.vertices
+    perimeter = np.linalg.norm(np.roll(v, -1, 0) - v, axis=1).sum()
+    radius = np.linalg.norm(v - poly.centroid, axis=1).max()
+    band = (perimeter + 6 * radius) * 0.2 * np.sqrt(2)
+    assert poly.area - band < covered < poly.area
+
+
+@pytest.mark.parametrize("pose", [(10.0, 20.0, 0.0), (95.0, 30.0, 0.0), (85.0, 45.0, 0.0)])
+def test_unpolarized_level_is_the_mixing_formula(pose):
+    """The identity behind the bound, exactly: J = D_out J_AR D_in with D diagonal in the
+    entrance s/p frame (|D|^2 = Ts, Tp), so level = c (Ts^2 + Tp^2)/2 + (1 - c) Ts Tp with
+    c = |s^T J_AR s|^2, s = (-z) x n the entrance face's s direction."""
+    R = rotation_matrix(*np.deg2rad(pose))
+    Ts, Tp = fresnel_entrance_powers(np.deg2rad(pose[1]), N)
+    s = np.array([R[1, 2], -R[0, 2]])
+    s /= np.linalg.norm(s)
+    levels = sector_levels(R, N, UNPOLARIZED)
+    for trip, J in trip_matrices(R, N, None, "ar").items():
+        c = abs(s @ J @ s) ** 2
+        assert 0.0 <= c <= 1.0
+        expected = c * (Ts**2 + Tp**2) / 2 + (1 - c) * Ts * Tp
+        assert levels[trip] == pytest.approx(expected, abs=1e-13)
+
+
+def test_reversed_trips_have_equal_unpolarized_levels():
+    """J(reverse) = J^T keeps tr(J J^H): unpolarised, the six sectors show three levels, the
+    sector and its point reflection through the centroid alike (any back face)."""
+    from solver.polarization.sectors import scalar_model_error
+
+    for back in (None, 0.1352 + 3.9858j, 1.3729 + 7.6177j):
+        err = scalar_model_error(rotation_matrix(*POSE), N, back)
+        for trip in TRIPS:
+            assert err[trip] == pytest.approx(err[trip[::-1]], abs=1e-13)

@@ -11,6 +11,7 @@ from cornersim.polarization.spectrum import (
     glass_indices,
     hermite_error_bound,
     integrate,
+    integrate_with_error,
     quadrature,
 )
 from solver.conventions import rotation_matrix
@@ -97,3 +98,19 @@ def test_centroid_quadrature_converges_like_gauss_hermite(theta):
     for a, b in zip(err, err[1:], strict=False):
         assert 1e-5 * a < b < 1e-2 * a
     assert err[2] < 1e-9  # mm: three nodes are exact to 1e-6 um
+
+
+def test_stated_error_is_the_true_error():
+    """The stated error (next rule minus this one) matches the true error of the centroid's
+    spectral mean to 1 % for N = 1, 2, 3 (the next rule is hundreds of times better)."""
+    R = rotation_matrix(*np.deg2rad([10.0, 30.0, 0.0]))
+
+    def centroid(lam, n):
+        return returned_polygon(R, CubeCorner(12.1, n)).centroid
+
+    ref = integrate(centroid, LED, "N-BK7", 12)
+    for k in (1, 2, 3):
+        value, stated = integrate_with_error(centroid, LED, "N-BK7", k)
+        true = np.abs(value - ref).max()
+        assert stated == pytest.approx(true, rel=0.01)
+    assert integrate_with_error(centroid, Spectrum("laser", 632.8), "N-BK7")[1] == 0.0

@@ -144,3 +144,19 @@ def integrate(fn: Callable[[float, float], Any], spectrum: Spectrum, glass: str,
         term = wi * np.asarray(fn(float(li), float(ni)), float)
         total = term if total is None else total + term
     return total
+
+
+def integrate_with_error(fn: Callable[[float, float], Any], spectrum: Spectrum, glass: str,
+                         n_nodes: int = 2) -> tuple[Any, float]:
+    """Spectral mean with ``n_nodes`` nodes and its stated error ``max |Q_(N+1) - Q_N|``.
+
+    Gauss rules of a smooth integrand converge geometrically (each node gains a factor of
+    several hundred on the B-point shift of a 30 nm LED, docs/polarization.md), so the
+    difference to the next rule estimates the error of ``Q_N`` to within a fraction of itself
+    (a laser's single node is exact: error 0).
+    """
+    value = integrate(fn, spectrum, glass, n_nodes)
+    if spectrum.kind == "laser":
+        return value, 0.0
+    finer = integrate(fn, spectrum, glass, n_nodes + 1)
+    return value, float(np.max(np.abs(np.asarray(finer) - np.asarray(value))))

@@ -16,6 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
+from solver.pixel_grid import PixelGrid
+from solver.polarization.elements import UNPOLARIZED
 from solver.polarization.fresnel import amplitudes, power_transmittance
 from solver.polarization.jones import TRIPS, trip_interfaces, trip_matrices
 from solver.raytrace import trace
@@ -80,6 +82,15 @@ def scalar_level(R: ArrayLike, n: float, back_index: complex | None = None,
     return level
 
 
+def scalar_model_error(R: ArrayLike, n: float, back_index: complex | None = None,
+                       entrance: str = "fresnel") -> dict[tuple[int, int, int], float]:
+    """``(level - scalar) / scalar`` of each sector for unpolarised light: how far the
+    renderer's averaged-reflectance level (:func:`scalar_level`) is from the Jones level."""
+    s = scalar_level(R, n, back_index, entrance)
+    return {trip: (v - s) / s
+            for trip, v in sector_levels(R, n, UNPOLARIZED, back_index, entrance).items()}
+
+
 def sector_of_image_points(R: ArrayLike, cube: CubeCorner, xy: ArrayLike,
                            t: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.int_]:
     """Which trip returns the light seen at image points ``xy`` (world xy, mm).
@@ -102,6 +113,26 @@ def sector_of_image_points(R: ArrayLike, cube: CubeCorner, xy: ArrayLike,
     out = np.full(xy.shape[0], -1)
     for i in np.flatnonzero(ok):
         out[i] = index[tuple(int(f) for f in res.faces[i, :3])]
+    return out
+
+
+def sector_of_pixels(R: ArrayLike, cube: CubeCorner, grid: PixelGrid,
+                     t: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.int_]:
+    """Trip index of every pixel lying wholly inside one sector, -1 elsewhere, shape (H, W).
+
+    A pixel counts when its centre and its four corners return by the same trip: a sector is
+    the convex intersection of a wedge about the centroid with the convex aperture, so such a
+    pixel is entirely inside it (its mean is then that sector's level, up to the renderer's
+    ghosts). For a renderer test comparing sector levels with :func:`sector_levels`.
+    """
+    xs, ys = grid.pixel_centers()
+    X, Y = np.meshgrid(xs, ys)
+    h = 0.5 * grid.pixel_mm
+    out = None
+    for dx, dy in ((0.0, 0.0), (-h, -h), (-h, h), (h, -h), (h, h)):
+        pts = np.column_stack([(X + dx).ravel(), (Y + dy).ravel()])
+        trip = sector_of_image_points(R, cube, pts, t).reshape(X.shape)
+        out = trip if out is None else np.where(trip == out, out, -1)
     return out
 
 
