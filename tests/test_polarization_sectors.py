@@ -52,14 +52,14 @@ def test_ideal_corner_behind_polarizers_and_an_isolator():
     eye = trip_matrices(np.eye(3), 1.0, 1e9j, "none")
     assert all(np.allclose(J, np.eye(2), atol=1e-8) for J in eye.values())
     src = SourcePolarization("linear", 20.0)
+    from cornersim.polarization.reference import source_coherency
+
     for analyzer, waveplate, expected in [
             (Analyzer("linear", 20.0), None, 1.0),
             (Analyzer("linear", 80.0), None, np.cos(np.deg2rad(60.0)) ** 2),
             (Analyzer("pbs", 20.0), None, 0.0),
             (Analyzer("pbs", 20.0), WavePlate("quarter", 65.0), 1.0)]:
         out, back = path_matrices(analyzer, waveplate)
-        from cornersim.polarization.reference import source_coherency
-
         levels = sector_levels(np.eye(3), 1.0, source_coherency(src), 1e9j, "none", out, back)
         assert np.allclose(list(levels.values()), expected, atol=1e-8)
     out, back = path_matrices(Analyzer("pbs", 0.0), WavePlate("quarter", 45.0))
@@ -158,3 +158,22 @@ def test_reversed_trips_have_equal_unpolarized_levels():
         err = scalar_model_error(rotation_matrix(*POSE), N, back)
         for trip in TRIPS:
             assert err[trip] == pytest.approx(err[trip[::-1]], abs=1e-13)
+
+
+@pytest.mark.parametrize("coating", ["tir", "silver", "aluminium"])
+@pytest.mark.parametrize("pose", [(10.0, 20.0, 0.0), (0.0, 30.0, 0.0), (40.0, 45.0, 5.0)])
+def test_scalar_level_is_the_renderers_product(coating, pose):
+    """scalar_level is the renderer's model: cornersim.render.coatings' unpolarised
+    reflectances at the angles of the refracted beam on each face (solver.forward), and
+    1 - R through the entrance face both ways. (0, 30, 0) has a face below the critical angle."""
+    from cornersim.polarization.reference import back_face_index
+    from cornersim.render.coatings import back_face_reflectance, fresnel_dielectric
+    from solver.cube_corner import edge_directions
+    from solver.forward import refracted_direction_body
+
+    R = rotation_matrix(*np.deg2rad(pose))
+    d = refracted_direction_body(R, N)
+    cos_k = np.abs(edge_directions() @ d)
+    product = float(np.prod(back_face_reflectance(coating, cos_k, N, 632.8)))
+    product *= float(1.0 - fresnel_dielectric(np.array(R[2, 2]), N)) ** 2
+    assert scalar_level(R, N, back_face_index(coating)) == pytest.approx(product, rel=1e-12)
