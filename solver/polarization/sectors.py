@@ -109,11 +109,11 @@ def sector_of_image_points(R: ArrayLike, cube: CubeCorner, xy: ArrayLike,
     centroid = returned_polygon(R, cube, t[:2]).centroid
     res = trace(R, cube, 2.0 * centroid[None, :] - xy, t)
     ok = res.returned(1e-9) & (res.n_reflections == 3)
-    index = {trip: i for i, trip in enumerate(TRIPS)}
-    out = np.full(xy.shape[0], -1)
-    for i in np.flatnonzero(ok):
-        out[i] = index[tuple(int(f) for f in res.faces[i, :3])]
-    return out
+    lookup = np.full(27, -1)
+    for i, (a, b, c) in enumerate(TRIPS):
+        lookup[9 * a + 3 * b + c] = i
+    f = np.where(ok[:, None], res.faces[:, :3], 0)
+    return np.where(ok, lookup[9 * f[:, 0] + 3 * f[:, 1] + f[:, 2]], -1)
 
 
 def sector_of_pixels(R: ArrayLike, cube: CubeCorner, grid: PixelGrid,
@@ -126,14 +126,17 @@ def sector_of_pixels(R: ArrayLike, cube: CubeCorner, grid: PixelGrid,
     ghosts). For a renderer test comparing sector levels with :func:`sector_levels`.
     """
     xs, ys = grid.pixel_centers()
+    xe, ye = grid.pixel_edges()  # the corners are shared: trace each once
     X, Y = np.meshgrid(xs, ys)
-    h = 0.5 * grid.pixel_mm
-    out = None
-    for dx, dy in ((0.0, 0.0), (-h, -h), (-h, h), (h, -h), (h, h)):
-        pts = np.column_stack([(X + dx).ravel(), (Y + dy).ravel()])
-        trip = sector_of_image_points(R, cube, pts, t).reshape(X.shape)
-        out = trip if out is None else np.where(trip == out, out, -1)
-    return out
+    centre = sector_of_image_points(R, cube, np.column_stack([X.ravel(), Y.ravel()]), t)
+    XE, YE = np.meshgrid(xe, ye)
+    corner = sector_of_image_points(R, cube, np.column_stack([XE.ravel(), YE.ravel()]), t)
+    centre = centre.reshape(X.shape)
+    corner = corner.reshape(XE.shape)
+    same = np.ones(X.shape, bool)
+    for dv, du in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        same &= corner[dv:dv + X.shape[0], du:du + X.shape[1]] == centre
+    return np.where(same, centre, -1)
 
 
 def fresnel_entrance_powers(theta: float, n: float) -> tuple[float, float]:
