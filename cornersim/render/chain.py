@@ -41,7 +41,9 @@ class Optics:
     metal's complex index ``metal_eta + i metal_k`` (vacuum-relative); ``ar`` whether the
     entrance face is AR-coated; ``beam_radius`` the 1/e^2 radius of a Gaussian beam centred on
     (``beam_x``, ``beam_y``), 0 for a uniform beam; ``intersect`` how hits inside the glass are
-    found (``"planes"`` or ``"mesh"``, see :mod:`cornersim.render.integrator`).
+    found (``"planes"`` or ``"mesh"``, see :mod:`cornersim.render.integrator`); ``slots``
+    the hits whose leaves may be recorded (None: all; :mod:`cornersim.render.paths` renders one
+    path class at a time with it).
     """
 
     n: float
@@ -55,6 +57,7 @@ class Optics:
     beam_x: float
     beam_y: float
     intersect: str
+    slots: tuple[int, ...] | None = None
 
 
 def _dr_ops(dr: Any) -> SimpleNamespace:
@@ -162,6 +165,8 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     def record(slot, mask, throughput, p, d_out):
         nonlocal sig_w, sig_bits, any_acc
         acc = mask & (d_out.z >= cos_acc) & (throughput > 0)
+        if optics.slots is not None and slot not in optics.slots:
+            acc = acc & mi.Bool(False)  # another path class: never recorded
         sig_w += dr.select(acc, throughput, 0.0)
         sig_bits |= dr.select(acc, mi.UInt32(1 << slot), mi.UInt32(0))
         sgn = dr.select(jac[0].x < 0.0, -1.0, 1.0) if track else mi.Float(1.0)

@@ -113,7 +113,9 @@ def _define_class() -> type:
         ``metal_eta``, ``metal_k`` (the metal's complex index, vacuum-relative), ``ar`` (bool:
         AR-coated entrance face), ``acceptance_deg``, ``round_trips``, ``refine``,
         ``beam_radius`` (1/e^2 radius of a Gaussian beam, mm; 0 = uniform), ``beam_x``,
-        ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`).
+        ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`), ``slots``
+        (optional: comma-separated hit numbers whose leaves alone are recorded, one path
+        class of :mod:`cornersim.render.paths`; absent: all).
         """
 
         def __init__(self, props: mi.Properties) -> None:
@@ -133,6 +135,7 @@ def _define_class() -> type:
                 beam_x=float(props.get("beam_x", 0.0)),
                 beam_y=float(props.get("beam_y", 0.0)),
                 intersect=intersect,
+                slots=_slots(props),
             )
             self.refine = int(props.get("refine", DEFAULT_REFINE))
             self.last_stats: dict[str, int] = {}
@@ -206,6 +209,14 @@ def _define_class() -> type:
             return mi.TensorXf(image.astype(np.float32), shape=(H, W, 1))
 
     return SpecularIntegrator
+
+
+def _slots(props: Any) -> tuple[int, ...] | None:
+    """The plugin's optional ``slots`` property ("4" or "0,1,2") as a tuple of hit numbers."""
+    if not props.has_property("slots"):
+        return None
+    text = str(props.get("slots")).strip()
+    return tuple(int(s) for s in text.split(",")) if text else ()
 
 
 def grid_of(mi: Any, scene: Any, sensor: Any) -> dict[str, Any]:

@@ -64,6 +64,38 @@ def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:
     label : dict
         The JSON label (see :mod:`cornersim.render.label`).
     """
+    (image,), variant = _render_images(params, [{}])
+    return image, make_label(params, variant)
+
+
+def render_paths(params: RenderParams) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+    """Render the irradiance of each path class (:data:`cornersim.render.paths.PATH_CLASSES`).
+
+    One render per class, each recording only its class's leaves (so each is refined along its
+    own edges and exact like :func:`render`); their sum equals :func:`render`'s image up to the
+    sampling error of the cells at polygon vertices. Specular integrator only.
+
+    Returns
+    -------
+    images : dict of str to ndarray of float32, shape (height, width)
+        ``"primary"``, ``"ghost"``, ``"rest"``: irradiance, 1.0 = the whole beam.
+    label : dict
+        The same label as :func:`render`'s.
+    """
+    from cornersim.render.paths import PATH_CLASSES, class_slots
+
+    if params.integrator != "specular":
+        raise CornersimError("path classes need the specular integrator")
+    props = [{"slots": ",".join(str(s) for s in class_slots(c, params.round_trips))}
+             for c in PATH_CLASSES]
+    images, variant = _render_images(params, props)
+    return dict(zip(PATH_CLASSES, images, strict=True)), make_label(params, variant)
+
+
+def _render_images(params: RenderParams, extra: list[dict[str, Any]]
+                   ) -> tuple[list[NDArray[np.float32]], str]:
+    """One render per entry of ``extra`` (plugin properties added to the integrator's), of one
+    scene; and the Mitsuba variant."""
     params.validate()
     variant = select_variant(params.variant)
     if params.integrator == "specular" and variant.startswith("scalar"):
@@ -76,8 +108,11 @@ def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:
 
     spec = scene_spec(params)
     scene = load_scene(spec, params.integrator)
-    integrator = mi.load_dict(integrator_dict(params))
-    img = mi.render(scene, integrator=integrator, spp=int(params.samples()), seed=int(params.seed))
-    image = np.array(img, dtype=np.float32)
-    image = image.reshape(spec.height, spec.width, -1)[..., 0].copy()
-    return image, make_label(params, variant)
+    images = []
+    for props in extra:
+        integrator = mi.load_dict({**integrator_dict(params), **props})
+        img = mi.render(scene, integrator=integrator, spp=int(params.samples()),
+                        seed=int(params.seed))
+        image = np.array(img, dtype=np.float32)
+        images.append(image.reshape(spec.height, spec.width, -1)[..., 0].copy())
+    return images, variant
