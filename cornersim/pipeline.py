@@ -15,7 +15,8 @@ Stage by stage
 ``scene``
     :func:`scene_stage`: the plain-data scene description (``SceneSpec``).
 ``render``
-    :func:`render_stage`: irradiance (1.0 = the whole beam returned losslessly) and the label.
+    :func:`render_stage`: irradiance (1.0 = the whole beam returned losslessly) and the label;
+    for coherent optics :func:`render_paths_stage`, the irradiance per path class.
 ``optics``
     :func:`optics_stage`: the imaging optics between the returned light and the sensor. ``None``
     is the ideal geometric image (the irradiance unchanged).
@@ -32,6 +33,7 @@ Stage by stage
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -155,6 +157,13 @@ def render_stage(params: Any) -> tuple[NDArray[np.float32], dict[str, Any]]:
     return render(params)
 
 
+def render_paths_stage(params: Any) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+    """Render the returned light per path class (for coherent optics) and the label."""
+    from cornersim.render import render_paths
+
+    return render_paths(params)
+
+
 def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     """The render parameters the optics stage needs, and the supersampling factor ``k``.
 
@@ -188,20 +197,22 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     return fine, k
 
 
-def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: Any = None,
-                 k: int = 1) -> NDArray[np.float32]:
+def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float32]],
+                 optics: Any = None, params: Any = None, k: int = 1) -> NDArray[np.float32]:
     """The imaging optics: the irradiance at the camera's pixels.
 
     Parameters
     ----------
-    irradiance : ndarray, shape (H k, W k)
-        The rendered returned light (mean irradiance per sub-pixel).
+    irradiance : ndarray, shape (H k, W k), or dict of them
+        The rendered returned light (mean irradiance per sub-pixel), or its path classes
+        (:func:`cornersim.render.render_paths`: ``"primary"``, ``"ghost"``, ``"rest"``).
     optics : solver.optics.OpticalSystem or None
-        ``None``: the ideal geometric image, returned unchanged. Else diffraction at the stop
-        (incoherent OTF, or for coherent light the amplitude transfer on the field of
-        :func:`coherent_field`: the primary return of a perfect corner is a plane wave), defocus
-        across the tilted entrance face (:func:`solver.optics.defocus_map`) when
-        ``optics.defocus``, and integration over each pixel's active area
+        ``None``: the ideal geometric image, returned unchanged (classes: their sum).
+        Else diffraction at the stop (incoherent OTF, or for coherent light the amplitude
+        transfer on the field of :func:`phased_field`: each class a plane wave of its own
+        optical path, so the ghost interferes with the primary; a single image is one plane
+        wave), defocus across the tilted entrance face (:func:`solver.optics.defocus_map`)
+        when ``optics.defocus``, and integration over each pixel's active area
         (``optics.fill_factor``); docs/optics.md.
     params : cornersim.render.RenderParams
         The camera's render parameters (pose, cube, pixel grid); needed with optics.
@@ -213,6 +224,9 @@ def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: An
     ndarray of float32, shape (H, W)
         Irradiance, 1.0 = the whole beam returned losslessly; round-off below 0 is set to 0.
     """
+    classes = irradiance if isinstance(irradiance, Mapping) else None
+    if classes is not None and (optics is None or not optics.coherent):
+        irradiance = _class_sum(classes)
     if optics is None:
         return irradiance
     from cornersim.optics import form_image
@@ -226,9 +240,50 @@ def optics_stage(irradiance: NDArray[np.float32], optics: Any = None, params: An
     if optics.defocus:
         depth = defocus_map(grid, k, params.rotation(), CubeCorner(params.l, params.index()),
                             params.t, optics.focus_mm)
-    field = coherent_field(irradiance) if optics.coherent else irradiance
+    if not optics.coherent:
+        field = irradiance
+    elif classes is None:
+        field = coherent_field(irradiance)
+    else:
+        field = phased_field(classes, params, optics.wavelength_mm)
     image = form_image(field, optics, params.pixel_mm, k, depth, optics.fill_factor)
+    rest = None if classes is None else classes.get("rest")
+    if optics.coherent and rest is not None and np.any(rest > 0):
+        # The rest's phase is not modelled: imaged coherently by itself, added in intensity.
+        image = image + form_image(coherent_field(rest), optics, params.pixel_mm, k, depth,
+                                   optics.fill_factor)
     return np.maximum(image, 0.0).astype(np.float32)
+
+
+def _class_sum(classes: Mapping[str, NDArray[np.float32]]) -> NDArray[np.float32]:
+    """The path classes' irradiance summed, in their fixed order."""
+    from cornersim.render.paths import PATH_CLASSES
+
+    total = np.zeros_like(classes[PATH_CLASSES[0]], dtype=np.float64)
+    for name in PATH_CLASSES:
+        if name in classes:
+            total += classes[name]
+    return total.astype(np.float32)
+
+
+def phased_field(classes: Mapping[str, NDArray[np.float32]], params: Any,
+                 wavelength_mm: float) -> NDArray[np.complex128]:
+    """The coherent field of the plane-wave path classes: ``sum_c coherent_field(E_c)
+    exp(i k OPL_c)`` over ``"primary"`` and ``"ghost"``
+    (:func:`cornersim.render.paths.class_phases_rad`, the phase reference the world plane
+    ``z = 0``); the ``"rest"`` is not part of it (see :func:`optics_stage`)."""
+    from cornersim.render.paths import CLASS_TRIPS, class_phases_rad
+
+    phases = class_phases_rad(params, wavelength_mm)
+    field = None
+    for name in CLASS_TRIPS:
+        if name not in classes or not np.any(classes[name] > 0):
+            continue
+        term = coherent_field(classes[name]) * np.exp(1j * phases[name])
+        field = term if field is None else field + term
+    if field is None:
+        field = np.zeros(next(iter(classes.values())).shape, np.complex128)
+    return field
 
 
 def coherent_field(irradiance: NDArray[np.float32]) -> NDArray[np.float64]:
@@ -250,11 +305,24 @@ def coherent_field(irradiance: NDArray[np.float32]) -> NDArray[np.float64]:
     return np.where(local > 0, e / np.sqrt(np.where(local > 0, local, 1.0)), 0.0)
 
 
-def optics_label(optics: Any = None, k: int = 1) -> dict[str, Any]:
-    """The label's ``"optics"`` block."""
+def optics_label(optics: Any = None, k: int = 1, params: Any = None) -> dict[str, Any]:
+    """The label's ``"optics"`` block.
+
+    Coherent optics with the render ``params`` add how the first ghost interferes:
+    ``ghost_interferes`` (its field is added to the primary's), ``ghost_opd_mm`` (its optical
+    path in excess of the primary's, ``4 n l cos theta_t``) and ``ghost_phase_rad`` (``k`` times
+    that, in ``[0, 2 pi)``); :mod:`cornersim.render.paths`.
+    """
     if optics is None:
         return {"model": "ideal"}
-    return {"model": "diffraction", **optics.to_dict(), "supersampling": int(k)}
+    block = {"model": "diffraction", **optics.to_dict(), "supersampling": int(k)}
+    if optics.coherent and params is not None:
+        from cornersim.render.paths import ghost_opd_mm, ghost_phase_rad
+
+        block["ghost_interferes"] = int(params.round_trips) >= 3 and not params.ar_coating
+        block["ghost_opd_mm"] = ghost_opd_mm(params.rotation(), params.l, params.index())
+        block["ghost_phase_rad"] = ghost_phase_rad(params, optics.wavelength_mm)
+    return block
 
 
 def sense_stage(irradiance: NDArray[np.float32], exposure: Exposure
@@ -323,7 +391,10 @@ def run_sample(spec: SampleSpec) -> SampleResult:
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     render_params, k = optics_grid(spec.render, spec.optics)
-    irradiance, label = render_stage(render_params)
+    if spec.optics is not None and spec.optics.coherent:
+        irradiance, label = render_paths_stage(render_params)
+    else:
+        irradiance, label = render_stage(render_params)
     t1 = time.perf_counter()
     irradiance = optics_stage(irradiance, spec.optics, spec.render, k)
     if spec.optics is not None:
@@ -333,7 +404,7 @@ def run_sample(spec: SampleSpec) -> SampleResult:
 
         camera = dataclasses.replace(spec.render, acceptance_deg=spec.optics.acceptance_deg)
         label = make_label(camera, label["variant"])
-    label["optics"] = optics_label(spec.optics, k)
+    label["optics"] = optics_label(spec.optics, k, spec.render)
     t2 = time.perf_counter()
     timing["render"], timing["optics"] = t1 - t0, t2 - t1
     result = SampleResult(R=R, irradiance=irradiance, label=label, timing_s=timing)

@@ -213,9 +213,10 @@ def _define_class() -> type:
 
 def _slots(props: Any) -> tuple[int, ...] | None:
     """The plugin's optional ``slots`` property ("4" or "0,1,2") as a tuple of hit numbers."""
-    if not props.has_property("slots"):
+    value = props.get("slots", None)
+    if value is None:
         return None
-    text = str(props.get("slots")).strip()
+    text = str(value).strip()
     return tuple(int(s) for s in text.split(",")) if text else ()
 
 
