@@ -138,3 +138,37 @@ def test_incoherent_pipeline_images_the_single_render():
     fine, k = optics_grid(p, system)
     irradiance, _ = render_stage(fine)
     assert np.array_equal(got, optics_stage(irradiance, system, p, k))
+
+
+@pytest.mark.parametrize("pose", [(10.0, 0.5, 0.0), (10.0, 8.0, 0.0), (130.0, 8.0, 25.0)])
+def test_scalar_phase_is_the_vector_one_where_the_back_faces_keep_the_polarisation(pose):
+    # The vector trace (tests/_prt.py) of the primary and the ghost through one exit point,
+    # unpolarised light. With perfectly conducting back faces every trip returns the field
+    # unchanged, so the ghost differs only by the two entrance-face reflections: r_s^2 and
+    # r_p^2 are real and > 0 (no phase: psi = 0 to round-off) and nearly equal (visibility
+    # V ~ mean(r_s^2, r_p^2) / rms(r_s^2, r_p^2) >= 0.9995 at <= 8 deg, Cauchy-Schwarz <= 1):
+    # the scalar model's |1 + a exp(i k OPD)|^2.
+    from tests._prt import ghost_coherence
+
+    for q in [(0.05, 0.02), (-0.3, 0.1), (0.0, 0.4)]:
+        r = ghost_coherence(pose, L_MM, N, q, back="conductor")
+        assert r is not None
+        assert abs(r["psi_rad"]) < 1e-9
+        assert 0.9995 <= r["V"] <= 1.0 + 1e-12
+        assert r["sqrt_g"] == pytest.approx(_ghost_amplitude(pose[1]), rel=5e-3)
+
+
+def test_tir_back_faces_change_the_ghost_polarisation():
+    # The documented limit of the scalar model (docs/optics.md): under TIR the s and p phases
+    # of the six extra back-face reflections differ, the ghost leaves in another polarisation
+    # and interferes with the primary with visibility 0.1-0.6 and an extra phase, depending
+    # on the pose and on the sectors (face orders) of its three trips.
+    from tests._prt import ghost_coherence
+
+    vis = []
+    for q in [(0.05, 0.02), (-0.3, 0.1), (0.0, 0.4)]:
+        r = ghost_coherence((10.0, 8.0, 0.0), L_MM, N, q, back="air")
+        vis.append(r["V"])
+        assert 0.05 < r["V"] < 0.7
+        assert abs(r["psi_rad"]) > 0.5
+    assert max(vis) - min(vis) > 0.1  # sector-dependent
