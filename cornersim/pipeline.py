@@ -310,8 +310,9 @@ def optics_label(optics: Any = None, k: int = 1, params: Any = None) -> dict[str
 
     Coherent optics with the render ``params`` add how the first ghost interferes:
     ``ghost_interferes`` (its field is added to the primary's), ``ghost_opd_mm`` (its optical
-    path in excess of the primary's, ``4 n l cos theta_t``) and ``ghost_phase_rad`` (``k`` times
-    that, in ``[0, 2 pi)``); :mod:`cornersim.render.paths`.
+    path in excess of the primary's, ``4 n l cos theta_t``), ``ghost_phase_rad`` (``k`` times
+    that, in ``[0, 2 pi)``) and ``ghost_phase_model`` (``"scalar"``: no polarisation change at
+    the back faces; docs/optics.md); :mod:`cornersim.render.paths`.
     """
     if optics is None:
         return {"model": "ideal"}
@@ -322,6 +323,7 @@ def optics_label(optics: Any = None, k: int = 1, params: Any = None) -> dict[str
         block["ghost_interferes"] = int(params.round_trips) >= 3 and not params.ar_coating
         block["ghost_opd_mm"] = ghost_opd_mm(params.rotation(), params.l, params.index())
         block["ghost_phase_rad"] = ghost_phase_rad(params, optics.wavelength_mm)
+        block["ghost_phase_model"] = "scalar"
     return block
 
 

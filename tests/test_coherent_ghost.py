@@ -116,6 +116,7 @@ def test_coherent_label_records_the_ghost_phase():
     result = run_sample(SampleSpec(render=p, optics=COHERENT))
     block = result.label["optics"]
     assert block["illumination"] == "coherent" and block["ghost_interferes"] is True
+    assert block["ghost_phase_model"] == "scalar"
     phi = _traced_phase(p.rotation())
     assert math.cos(block["ghost_phase_rad"]) == pytest.approx(math.cos(phi), abs=1e-8)
     assert math.sin(block["ghost_phase_rad"]) == pytest.approx(math.sin(phi), abs=1e-8)
