@@ -16,6 +16,8 @@ import pytest
 from cornersim.render import RenderParams, render, render_paths
 from cornersim.render.coatings import fresnel_dielectric
 from cornersim.render.paths import (
+    class_opl_mm,
+    class_phases_rad,
     class_slots,
     ghost_opd_mm,
     ghost_phase_rad,
@@ -77,6 +79,10 @@ def test_ghost_phase_is_k_times_the_excess_path():
     opd = ghost_opd_mm(p.rotation(), p.l, p.index())
     phi = ghost_phase_rad(p, lam)
     assert 0.0 <= phi < 2 * np.pi
+    opl = class_opl_mm(p)
+    assert opl["ghost"] - opl["primary"] == pytest.approx(opd, abs=1e-12)
+    ph = class_phases_rad(p, lam)
+    assert np.cos(ph["ghost"] - ph["primary"]) == pytest.approx(np.cos(phi), abs=1e-9)
     assert np.cos(phi) == pytest.approx(np.cos(2 * np.pi * opd / lam), abs=1e-9)
     assert np.sin(phi) == pytest.approx(np.sin(2 * np.pi * opd / lam), abs=1e-9)
 

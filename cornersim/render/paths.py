@@ -96,6 +96,14 @@ def ghost_opd_mm(R: Any, l: float, n: float) -> float:  # noqa: E741
     return 4.0 * n * l * ct
 
 
+def class_opl_mm(params: Any) -> dict[str, float]:
+    """The optical path length (mm, :func:`path_opl_mm`) of each plane-wave class of a render
+    (``"primary"``, ``"ghost"``; the ``"rest"`` has no single one)."""
+    R, n = params.rotation(), params.index()
+    return {name: path_opl_mm(R, params.l, n, float(params.t[2]), m)
+            for name, m in CLASS_TRIPS.items()}
+
+
 def class_phases_rad(params: Any, wavelength_mm: float) -> dict[str, float]:
     """Phase ``k OPL`` (rad, reduced to ``[0, 2 pi)``) of the plane-wave classes of a render.
 
@@ -103,15 +111,10 @@ def class_phases_rad(params: Any, wavelength_mm: float) -> dict[str, float]:
     reflections (``r_s^2`` and ``r_p^2`` are both > 0 at every angle below the critical one)
     nor from the back faces (each class is given the same back-face phase; the exact TIR
     phases of the ghost's face-mirrored trip differ, docs/optics.md). ``k OPL`` is reduced in
-    float64 from the OPL itself, not from its rounded product.
+    float64 from ``OPL / lambda``, not from the rounded product ``k OPL``.
     """
-    R = params.rotation()
-    n = params.index()
-    out = {}
-    for name, m in CLASS_TRIPS.items():
-        opl = path_opl_mm(R, params.l, n, float(params.t[2]), m)
-        out[name] = float(2.0 * math.pi * math.fmod(opl / wavelength_mm, 1.0)) % (2 * math.pi)
-    return out
+    return {name: float(2.0 * math.pi * math.fmod(opl / wavelength_mm, 1.0)) % (2 * math.pi)
+            for name, opl in class_opl_mm(params).items()}
 
 
 def ghost_phase_rad(params: Any, wavelength_mm: float) -> float:
