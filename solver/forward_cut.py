@@ -1,0 +1,259 @@
+"""The exact returned region of any :class:`~solver.cube_corner.CubeCorner` (docs/cube_corners.md).
+
+In body xy (module :mod:`solver.forward_geometry`) the clear entrance face is a convex set
+``K``: the triangle's trace on the entrance surface, the cut (circle or hexagon) and the mount's
+hole seen along the beam (an ellipse), each shrunk by the entrance chamfer where it is the face's
+outline. A ray entering at ``P`` leaves at ``Q = 2 B - P``, so it needs ``P`` and ``Q`` in
+``K``; a cut whose axis misses the apex (an apex offset) also needs the three reflection points
+inside the cut's prism (the walls; with the axis through the apex they never bind, see the
+docs). Along a half-line ``P = B + s u`` the faces are met in one order and every reflection
+point is ``s`` times a fixed vector, so each condition holds on an interval ``[0, s_max]``: the
+region is star-shaped about ``B`` and its radial function is the smallest ``s_max``, in closed
+form. Lines stay lines under the affine image map and circles become ellipses, so the region's
+image is found by walking this radial function round ``B``, with the corners (where the
+binding condition changes) found by bisection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.cube_corner import CubeCorner, edge_directions
+from solver.errors import ApertureError
+from solver.forward_geometry import EntranceGeometry, entrance_geometry
+
+#: Directions sampled round B before the corners are refined (the boundary polyline's density).
+N_DIRECTIONS = 2048
+#: Interior points per chord at which the polyline's tolerance is measured.
+TOLERANCE_PROBES = 8
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """The clear entrance face ``K`` in body xy: ``m . P <= o`` and ``|A P + b| <= rho``."""
+
+    m: NDArray[np.float64]  # (h, 2)
+    o: NDArray[np.float64]  # (h,)
+    A: NDArray[np.float64]  # (k, 2, 2)
+    b: NDArray[np.float64]  # (k, 2)
+    rho: NDArray[np.float64]  # (k,)
+    walls: bool  # the cut's walls can bind (its axis misses the apex)
+
+
+def face_constraints(geo: EntranceGeometry, cube: CubeCorner) -> Constraints:
+    """The convex clear entrance face ``K`` of ``cube`` at this pose, in body xy."""
+    u = cube.entrance_chamfer_mm
+    norm = np.linalg.norm(geo.alpha, axis=1)
+    m = [-geo.alpha / norm[:, None]]  # a_k(P) >= 0: inside the back faces' traces
+    o = [geo.beta / norm - (u if cube.cut == "triangle" else 0.0)]
+    A, b, rho = [], [], []
+    cc = cube.cut_center
+    if cube.cut == "hex":
+        mh = cube.cut_normals()
+        m.append(mh)
+        o.append(mh @ cc + cube.cut_inradius - u)
+    elif cube.cut == "round":
+        A.append(np.eye(2))
+        b.append(-cc)
+        rho.append(cube.cut_inradius - u)
+    if cube.mount_diameter_mm is not None:
+        ib = geo.incident
+        A.append(np.eye(2) - np.outer(ib[:2], geo.q) / ib[2])
+        b.append(cube.mount_height_mm * ib[:2] / ib[2] - cc - np.asarray(cube.mount_center_mm))
+        rho.append(cube.mount_diameter_mm / 2.0)
+    walls = cube.cut != "triangle" and bool(np.any(cc != 0.0))
+    return Constraints(np.concatenate(m), np.concatenate(o), np.array(A).reshape(-1, 2, 2),
+                       np.array(b).reshape(-1, 2), np.array(rho), walls)
+
+
+def _conic_exit(p0: NDArray, v: NDArray, rho: float | NDArray) -> NDArray:
+    """Largest ``s`` with ``|p0 + s v| <= rho`` for ``|p0| < rho`` (broadcast over rows)."""
+    a2 = np.sum(v * v, axis=-1)
+    a1 = np.sum(p0 * v, axis=-1)
+    a0 = np.sum(p0 * p0, axis=-1) - rho * rho
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(a2 > 0, (-a1 + np.sqrt(np.maximum(a1 * a1 - a2 * a0, 0.0))) / a2, np.inf)
+    return np.where(a0 < 0, s, 0.0)
+
+
+def _halfplane_exit(slack: NDArray, rate: NDArray) -> NDArray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(rate > 0, slack / np.where(rate > 0, rate, 1.0), np.inf)
+    return np.where(slack > 0, s, 0.0)
+
+
+def face_order(geo: EntranceGeometry, u: NDArray) -> NDArray[np.int_]:
+    """Faces in the order met by rays entering at ``B + s u`` (s > 0), shape ``(n, 3)``."""
+    return np.argsort(-(u @ geo.alpha.T) / geo.g, axis=1, kind="stable")
+
+
+def radial_limits(geo: EntranceGeometry, cube: CubeCorner, con: Constraints,
+                  u: NDArray) -> NDArray[np.float64]:
+    """For unit body-xy directions ``u`` (n, 2): each condition's largest ``s``, ``(n, c)``.
+
+    Columns: the half-planes for ``P``, the same for ``Q``, the conics for ``P``, for ``Q``,
+    then (with walls) the cut for each of the three reflection points.
+    """
+    B = geo.B
+    slack = con.o - con.m @ B
+    rate = u @ con.m.T
+    cols = [_halfplane_exit(slack, rate), _halfplane_exit(slack, -rate)]
+    for A, b, rho in zip(con.A, con.b, con.rho, strict=True):
+        p0 = A @ B + b
+        v = u @ A.T
+        cols.append(_conic_exit(p0, v, rho)[:, None])
+        cols.append(_conic_exit(p0, -v, rho)[:, None])
+    if con.walls:
+        order = face_order(geo, u)
+        au = u @ geo.alpha.T  # (n, 3)
+        for r in range(3):
+            k = order[:, r]
+            w = au - (au[np.arange(len(u)), k] / geo.g[k])[:, None] * geo.g
+            rv = (np.abs(w) @ edge_directions())[:, :2]  # reflection point r = s * rv
+            cc = cube.cut_center
+            if cube.cut == "round":
+                cols.append(_conic_exit(-cc, rv, cube.cut_inradius)[:, None])
+            else:
+                mh = cube.cut_normals()
+                cols.append(_halfplane_exit(cube.cut_inradius + mh @ cc, rv @ mh.T))
+    return np.concatenate(cols, axis=1)
+
+
+@dataclass(frozen=True)
+class ReturnedRegion:
+    """The returned-light region of one pose in the image (world xy, mm).
+
+    Attributes
+    ----------
+    boundary : ndarray (k, 2)
+        Counter-clockwise closed polyline (last point not repeated) whose points lie on the
+        exact boundary; it holds every corner.
+    tolerance_mm : float
+        Largest distance between the polyline and the exact boundary (0 for a polygon).
+    corners : ndarray (m, 2)
+        Where the binding condition changes, counter-clockwise.
+    edges : list of (normal angle rad, distance from centroid mm)
+        The straight pieces of the boundary, in order, each from one corner to the next.
+    straight : bool
+        Every piece is straight: the region is the polygon ``corners``.
+    centroid : ndarray (2,)
+        Image of ``B``, the region's centre of symmetry.
+    area : float
+        Area of the polyline, mm^2 (exact for a polygon).
+    geometry : EntranceGeometry
+    """
+
+    boundary: NDArray[np.float64]
+    tolerance_mm: float
+    corners: NDArray[np.float64]
+    edges: list[tuple[float, float]]
+    straight: bool
+    centroid: NDArray[np.float64]
+    area: float
+    geometry: EntranceGeometry
+
+
+def _keys(lim: NDArray, order: NDArray, n_plain: int) -> NDArray[np.int_]:
+    """Which condition binds, with the face order where a wall binds (it is piecewise)."""
+    col = np.argmin(lim, axis=1)
+    perm = order[:, 0] * 3 + order[:, 1]
+    return np.where(col >= n_plain, col * 16 + perm, col)
+
+
+def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
+                    t_xy: ArrayLike | None = None,
+                    n_directions: int = N_DIRECTIONS) -> ReturnedRegion:
+    """The exact returned region of ``cube`` at rotation ``R``, apex at world xy ``t_xy``.
+
+    Raises
+    ------
+    ApertureError
+        If the corner returns no light at this pose.
+    """
+    cube = cube or CubeCorner()
+    geo = entrance_geometry(R, cube, t_xy)
+    con = face_constraints(geo, cube)
+    n_plain = 2 * len(con.o) + 2 * len(con.rho)
+    curved = np.zeros(n_plain + (3 if con.walls else 0), bool)
+    curved[2 * len(con.o):n_plain] = True
+    if con.walls and cube.cut == "round":
+        curved[n_plain:] = True
+
+    def evaluate(ang: NDArray) -> tuple[NDArray, NDArray]:
+        u = np.stack([np.cos(ang), np.sin(ang)], -1)
+        lim = radial_limits(geo, cube, con, u)
+        return np.min(lim, axis=1)[:, None] * u + geo.B, _keys(lim, face_order(geo, u), n_plain)
+
+    ang = np.linspace(0.0, 2 * np.pi, n_directions, endpoint=False)
+    pts, keys = evaluate(ang)
+    if np.min(np.linalg.norm(pts - geo.B, axis=1)) <= 0.0:
+        raise ApertureError(f"no returned light: the {cube.cut} corner's clear face does not "
+                            "hold the apex ray at this pose")
+    # Corners: bisect every change of the binding condition between neighbouring samples.
+    change = np.flatnonzero(keys != np.roll(keys, -1))
+    lo, hi = ang[change], ang[change] + 2 * np.pi / n_directions
+    klo = keys[change]
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        _, km = evaluate(mid)
+        same = km == klo
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    corner_ang = 0.5 * (lo + hi)
+    corner_pts, _ = evaluate(corner_ang)
+    piece_after = keys[(change + 1) % n_directions]
+    col_after = np.where(piece_after >= 16 * n_plain, piece_after // 16, piece_after)
+    straight_after = ~curved[np.minimum(col_after, len(curved) - 1)]
+
+    all_ang = np.concatenate([ang, corner_ang])
+    all_pts = np.concatenate([pts, corner_pts])
+    is_corner = np.concatenate([np.zeros(len(ang), bool), np.ones(len(corner_ang), bool)])
+    idx = np.argsort(np.mod(all_ang, 2 * np.pi), kind="stable")
+    all_ang, all_pts, is_corner = all_ang[idx], all_pts[idx], is_corner[idx]
+    # Keep samples only on curved pieces: a sample is dropped when the piece it lies in is
+    # straight (the corner that starts the piece says so).
+    straight_of_sample = np.ones(len(all_ang), bool)
+    if len(corner_ang):
+        c_sorted = np.argsort(np.mod(corner_ang, 2 * np.pi))
+        c_ang = np.mod(corner_ang, 2 * np.pi)[c_sorted]
+        c_straight = straight_after[c_sorted]
+        prev = np.searchsorted(c_ang, np.mod(all_ang, 2 * np.pi), side="right") - 1
+        straight_of_sample = c_straight[prev]  # index -1 wraps to the last corner
+    else:
+        straight_of_sample[:] = not curved[np.min(keys) if keys.max() < n_plain else 0]
+    keep = is_corner | ~straight_of_sample
+    poly_ang, poly_body = all_ang[keep], all_pts[keep]
+
+    tol = 0.0
+    if np.any(~straight_of_sample):
+        nxt_ang = np.roll(poly_ang, -1)
+        nxt_ang = np.where(nxt_ang <= poly_ang, nxt_ang + 2 * np.pi, nxt_ang)
+        f = (np.arange(1, TOLERANCE_PROBES + 1) / (TOLERANCE_PROBES + 1))[None, :]
+        probe_ang = poly_ang[:, None] + f * (nxt_ang - poly_ang)[:, None]
+        probe, _ = evaluate(probe_ang.ravel())
+        a_img = geo.to_image(poly_body)
+        b_img = np.roll(a_img, -1, axis=0)
+        p_img = geo.to_image(probe).reshape(len(poly_ang), TOLERANCE_PROBES, 2)
+        chord = b_img - a_img
+        nrm = np.stack([chord[:, 1], -chord[:, 0]], -1)
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+        tol = float(np.max(np.abs(np.einsum("nki,ni->nk", p_img - a_img[:, None], nrm))))
+
+    boundary = geo.to_image(poly_body)
+    corners = geo.to_image(np.asarray(corner_pts)[np.argsort(np.mod(corner_ang, 2 * np.pi))])
+    centroid = geo.centroid
+    edges = []
+    c_st = straight_after[np.argsort(np.mod(corner_ang, 2 * np.pi))]
+    for i in range(len(corners)):
+        if c_st[i]:
+            a, b = corners[i], corners[(i + 1) % len(corners)]
+            nvec = np.array([b[1] - a[1], a[0] - b[0]])
+            nvec /= np.linalg.norm(nvec)
+            edges.append((float(np.mod(np.arctan2(nvec[1], nvec[0]), 2 * np.pi)),
+                          float(nvec @ (a - centroid))))
+    x, y = boundary[:, 0], boundary[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    straight = bool(np.all(c_st)) and len(corners) > 0
+    return ReturnedRegion(boundary, tol, corners, edges, straight, centroid, area, geo)
