@@ -27,8 +27,11 @@ from solver.forward_geometry import EntranceGeometry, entrance_geometry
 
 #: Directions sampled round B before the corners are refined (the boundary polyline's density).
 N_DIRECTIONS = 2048
-#: Interior points per chord at which the polyline's tolerance is measured.
-TOLERANCE_PROBES = 8
+#: Interior points per chord at which the polyline's tolerance is measured (at i / 10 of the
+#: chord, the midpoint among them); the largest gap found is raised by 2 %, the most that
+#: sampling at spacing 1/10 can miss of a gap that varies quadratically along the chord.
+TOLERANCE_PROBES = 9
+TOLERANCE_SAFETY = 1.02
 
 
 @dataclass(frozen=True)
@@ -157,8 +160,13 @@ class ReturnedRegion:
 
 
 def _keys(lim: NDArray, order: NDArray, n_plain: int) -> NDArray[np.int_]:
-    """Which condition binds, with the face order where a wall binds (it is piecewise)."""
-    col = np.argmin(lim, axis=1)
+    """Which condition binds, with the face order where a wall binds (it is piecewise).
+
+    Conditions that bind together (coincident lines, such as a hexagonal cut's side lying on
+    the triangle's) count as the first of them, to rounding.
+    """
+    low = np.min(lim, axis=1, keepdims=True)
+    col = np.argmax(lim <= low * (1.0 + 1e-13) + 1e-14, axis=1)
     perm = order[:, 0] * 3 + order[:, 1]
     return np.where(col >= n_plain, col * 16 + perm, col)
 
@@ -239,7 +247,8 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
         chord = b_img - a_img
         nrm = np.stack([chord[:, 1], -chord[:, 0]], -1)
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-        tol = float(np.max(np.abs(np.einsum("nki,ni->nk", p_img - a_img[:, None], nrm))))
+        gap = np.abs(np.einsum("nki,ni->nk", p_img - a_img[:, None], nrm))
+        tol = TOLERANCE_SAFETY * float(np.max(gap))
 
     boundary = geo.to_image(poly_body)
     corners = geo.to_image(np.asarray(corner_pts)[np.argsort(np.mod(corner_ang, 2 * np.pi))])
