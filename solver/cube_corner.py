@@ -221,7 +221,7 @@ class CubeCorner:
     @property
     def is_ideal_triangle(self) -> bool:
         """True for the seed's ideal solid triangle corner (any l and n > 1)."""
-        return self == CubeCorner(self.l, self.n)
+        return not self.hollow and self == CubeCorner(self.l, self.n)
 
     @property
     def cut_center(self) -> NDArray[np.float64]:

@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError, SolverError
+from solver.forward_cut import returned_region
 
 #: Body azimuth (radians) of the outward normal of each of the six edge lines.
 LINE_NORMAL_AZIMUTHS = np.deg2rad(30.0 + 60.0 * np.arange(6))
@@ -260,11 +261,22 @@ def returned_polygon(
     ------
     ApertureError
         If the cube corner returns no light at this orientation.
+    SolverError
+        If ``cube``'s region is not a polygon (a round cut or a mount):
+        :func:`solver.forward_cut.returned_region` describes it.
+
+    Notes
+    -----
+    A corner other than the ideal triangle (docs/cube_corners.md) is handed to
+    :func:`solver.forward_cut.returned_region`; its ``edge_lines`` are then -1 (the six-line
+    numbering belongs to the ideal corner).
     """
     cube = cube or CubeCorner()
     R = np.asarray(R, float)
     if R.shape != (3, 3):
         raise SolverError(f"R must be a 3x3 rotation matrix, got shape {R.shape}")
+    if not cube.is_ideal_triangle:
+        return _polygon_of_region(R, cube, t_xy)
     batch = returned_polygon_batch(R, cube.l, cube.n, t_xy)
     if not batch.valid[0]:
         tilt = np.rad2deg(np.arctan2(np.hypot(R[0, 2], R[1, 2]), R[2, 2]))
@@ -280,4 +292,23 @@ def returned_polygon(
         edge_distances=batch.line_distance[0, lines],
         edge_lines=lines,
         area=float(batch.area[0]),
+    )
+
+
+def _polygon_of_region(R: NDArray, cube: CubeCorner, t_xy: ArrayLike | None) -> ReturnedPolygon:
+    """The :class:`ReturnedPolygon` of a corner whose returned region is a polygon."""
+    region = returned_region(R, cube, t_xy)
+    if not region.straight:
+        raise SolverError(f"the returned region of this {cube.cut} corner is not a polygon: "
+                          "use solver.forward_cut.returned_region")
+    # Edge i of a ReturnedPolygon ends at vertex i; region edge i starts at corner i.
+    vertices = np.roll(region.corners, -1, axis=0)
+    k = len(vertices)
+    return ReturnedPolygon(
+        vertices=vertices,
+        centroid=region.centroid,
+        edge_normal_angles=np.array([e[0] for e in region.edges]),
+        edge_distances=np.array([e[1] for e in region.edges]),
+        edge_lines=np.full(k, -1),
+        area=region.area,
     )

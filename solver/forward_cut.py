@@ -171,6 +171,38 @@ def _keys(lim: NDArray, order: NDArray, n_plain: int) -> NDArray[np.int_]:
     return np.where(col >= n_plain, col * 16 + perm, col)
 
 
+def _refine_corners(evaluate, ang: NDArray, pts: NDArray, straight_after: NDArray) -> NDArray:
+    """Move each corner between two straight pieces onto the intersection of their lines.
+
+    Bisection leaves a corner where the binding test flips, which rounding ties spread over
+    ~1e-12 mm; the lines, each through two exact boundary points inside its piece, meet to
+    rounding.
+    """
+    if len(ang) < 2:
+        return pts
+    order = np.argsort(np.mod(ang, 2 * np.pi))
+    a = np.mod(ang, 2 * np.pi)[order]
+    span = np.diff(np.concatenate([a, [a[0] + 2 * np.pi]]))  # piece after corner i
+    probe = np.concatenate([a + span / 3, a + 2 * span / 3])
+    p, _ = evaluate(probe)
+    k = len(a)
+    p1, p2 = p[:k], p[k:]  # two points on the piece after each corner
+    out = np.array(pts, float)
+    st = straight_after[order]
+    for i in range(k):
+        before = (i - 1) % k
+        if not (st[i] and st[before]):
+            continue
+        d1, d2 = p2[before] - p1[before], p2[i] - p1[i]
+        det = d1[0] * d2[1] - d1[1] * d2[0]
+        if abs(det) < 1e-9 * np.linalg.norm(d1) * np.linalg.norm(d2):
+            continue  # (nearly) parallel pieces: keep the bisected corner
+        r = p1[i] - p1[before]
+        s1 = (r[0] * d2[1] - r[1] * d2[0]) / det
+        out[order[i]] = p1[before] + s1 * d1
+    return out
+
+
 def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
                     t_xy: ArrayLike | None = None,
                     n_directions: int = N_DIRECTIONS) -> ReturnedRegion:
@@ -214,6 +246,7 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
     piece_after = keys[(change + 1) % n_directions]
     col_after = np.where(piece_after >= 16 * n_plain, piece_after // 16, piece_after)
     straight_after = ~curved[np.minimum(col_after, len(curved) - 1)]
+    corner_pts = _refine_corners(evaluate, corner_ang, corner_pts, straight_after)
 
     all_ang = np.concatenate([ang, corner_ang])
     all_pts = np.concatenate([pts, corner_pts])

@@ -210,8 +210,8 @@ def test_normal_incidence_shapes():
     hexagon = returned_region(R, CubeCorner(cut="hex"))
     assert len(hexagon.corners) == 6
     assert hexagon.area == pytest.approx(np.sqrt(3) * 12.1**2, rel=1e-12)
-    np.testing.assert_allclose(np.sort(hexagon.corners, 0), np.sort(returned_polygon(R).vertices, 0),
-                               atol=1e-12)
+    seed = returned_polygon(R).vertices
+    np.testing.assert_allclose(np.sort(hexagon.corners, 0), np.sort(seed, 0), atol=1e-12)
     # The round cut returns its whole disc at normal incidence, the chords within tolerance.
     disc = returned_region(R, CubeCorner(cut="round", diameter_mm=10.0))
     assert not disc.straight and len(disc.corners) == 0
