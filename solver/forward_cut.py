@@ -230,8 +230,8 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
     ang = np.linspace(0.0, 2 * np.pi, n_directions, endpoint=False)
     pts, keys = evaluate(ang)
     if np.min(np.linalg.norm(pts - geo.B, axis=1)) <= 0.0:
-        raise ApertureError(f"no returned light: the {cube.cut} corner's clear face does not "
-                            "hold the apex ray at this pose")
+        raise ApertureError("no returned light: at this pose the clear aperture (entrance "
+                            f"face of the {cube.cut} cut, mount) does not hold the apex ray")
     # Corners: bisect every change of the binding condition between neighbouring samples.
     change = np.flatnonzero(keys != np.roll(keys, -1))
     lo, hi = ang[change], ang[change] + 2 * np.pi / n_directions
