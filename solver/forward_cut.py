@@ -32,6 +32,8 @@ N_DIRECTIONS = 2048
 #: sampling at spacing 1/10 can miss of a gap that varies quadratically along the chord.
 TOLERANCE_PROBES = 9
 TOLERANCE_SAFETY = 1.02
+#: Angle past a corner at which the next piece is identified (radians).
+HIDDEN_PIECE_RAD = 1e-12
 
 
 @dataclass(frozen=True)
@@ -217,10 +219,10 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
     geo = entrance_geometry(R, cube, t_xy)
     con = face_constraints(geo, cube)
     n_plain = 2 * len(con.o) + 2 * len(con.rho)
-    curved = np.zeros(n_plain + (3 if con.walls else 0), bool)
+    n_cols = radial_limits(geo, cube, con, np.array([[1.0, 0.0]])).shape[1]
+    curved = np.zeros(n_cols, bool)
     curved[2 * len(con.o):n_plain] = True
-    if con.walls and cube.cut == "round":
-        curved[n_plain:] = True
+    curved[n_plain:] = cube.cut == "round"  # a wall binds a reflection point: its cut's shape
 
     def evaluate(ang: NDArray) -> tuple[NDArray, NDArray]:
         u = np.stack([np.cos(ang), np.sin(ang)], -1)
@@ -232,18 +234,36 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
     if np.min(np.linalg.norm(pts - geo.B, axis=1)) <= 0.0:
         raise ApertureError("no returned light: at this pose the clear aperture (entrance "
                             f"face of the {cube.cut} cut, mount) does not hold the apex ray")
-    # Corners: bisect every change of the binding condition between neighbouring samples.
+    # Corners: bisect every change of the binding condition between neighbouring samples;
+    # where the piece found after it is not the next sample's, a piece hid between the two
+    # samples: bisect again from there, until every change is resolved.
+    step = 2 * np.pi / n_directions
     change = np.flatnonzero(keys != np.roll(keys, -1))
-    lo, hi = ang[change], ang[change] + 2 * np.pi / n_directions
-    klo = keys[change]
-    for _ in range(64):
-        mid = 0.5 * (lo + hi)
-        _, km = evaluate(mid)
-        same = km == klo
-        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
-    corner_ang = 0.5 * (lo + hi)
+    lo, hi = ang[change], ang[change] + step
+    klo, kend = keys[change], keys[(change + 1) % n_directions]
+    found_ang, found_key = [], []
+    for _ in range(8):
+        if not len(lo):
+            break
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            _, km = evaluate(mid)
+            same = km == klo
+            lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+        # The piece after the corner, seen a little past it (at the corner itself every
+        # condition through it ties); a piece narrower than that (1e-11 mm at 10 mm) is lost.
+        _, khi = evaluate(hi + HIDDEN_PIECE_RAD)
+        found_ang.append(0.5 * (lo + hi))
+        found_key.append(khi)
+        more = khi != kend
+        lo, klo, kend = hi[more] + HIDDEN_PIECE_RAD, khi[more], kend[more]
+        hi = ang[change[more]] + step
+        change = change[more]
+    corner_ang = np.concatenate(found_ang) if found_ang else np.zeros(0)
+    piece_after = np.concatenate(found_key) if found_key else np.zeros(0, int)
+    srt = np.argsort(np.mod(corner_ang, 2 * np.pi), kind="stable")
+    corner_ang, piece_after = corner_ang[srt], piece_after[srt]
     corner_pts, _ = evaluate(corner_ang)
-    piece_after = keys[(change + 1) % n_directions]
     col_after = np.where(piece_after >= 16 * n_plain, piece_after // 16, piece_after)
     straight_after = ~curved[np.minimum(col_after, len(curved) - 1)]
     corner_pts = _refine_corners(evaluate, corner_ang, corner_pts, straight_after)
@@ -263,7 +283,8 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
         prev = np.searchsorted(c_ang, np.mod(all_ang, 2 * np.pi), side="right") - 1
         straight_of_sample = c_straight[prev]  # index -1 wraps to the last corner
     else:
-        straight_of_sample[:] = not curved[np.min(keys) if keys.max() < n_plain else 0]
+        k0 = int(keys[0])
+        straight_of_sample[:] = not curved[k0 // 16 if k0 >= 16 * n_plain else k0]
     keep = is_corner | ~straight_of_sample
     poly_ang, poly_body = all_ang[keep], all_pts[keep]
 

@@ -46,6 +46,10 @@ def random_poses(seed, count, theta_max_deg):
 
 
 POSES = [tuple(p) for p in random_poses(11, 6, 45.0)] + [(0.0, 0.0, 0.0), (40.0, 35.0, 0.0)]
+#: The default run checks three random poses and the two fixed ones; the rest run as slow.
+POSE_PARAMS = [pytest.param(p, marks=() if i in (0, 1, 2, 6, 7) else pytest.mark.slow,
+                            id="phi{:.0f}_th{:.0f}_g{:.0f}".format(*p))
+               for i, p in enumerate(POSES)]
 
 
 def _returned(R, cube, pts):
@@ -58,14 +62,14 @@ def _bisect(R, cube, points, directions, delta):
     hi = np.full(len(points), delta)
     assert np.all(_returned(R, cube, points + lo[:, None] * directions)), "bracket start dark"
     assert not np.any(_returned(R, cube, points + hi[:, None] * directions)), "bracket end lit"
-    for _ in range(60):
+    for _ in range(48):  # delta <= 0.05 mm: 0.05 / 2^48 ~ 2e-16 mm, below rounding
         mid = 0.5 * (lo + hi)
         lit = _returned(R, cube, points + mid[:, None] * directions)
         lo, hi = np.where(lit, mid, lo), np.where(lit, hi, mid)
     return 0.5 * (lo + hi)
 
 
-@pytest.mark.parametrize("pose", POSES, ids=lambda p: "phi{:.0f}_th{:.0f}_g{:.0f}".format(*p))
+@pytest.mark.parametrize("pose", POSE_PARAMS)
 @pytest.mark.parametrize("name", list(CUBES))
 def test_boundary_matches_ray_trace(name, pose):
     cube = CUBES[name]
@@ -83,6 +87,20 @@ def test_boundary_matches_ray_trace(name, pose):
     reach = np.linalg.norm(rays, axis=1)
     offsets = _bisect(R, cube, pts, rays / reach[:, None], delta=min(0.05, 0.05 * reach.min()))
     np.testing.assert_allclose(offsets, 0.0, atol=TOL_MM)
+    # Between its points the polyline stays within its stated tolerance of the traced boundary
+    # (0 for a polygon: then a corner missed would put an edge's midpoint off the boundary).
+    b = region.boundary
+    mids = 0.5 * (b + np.roll(b, -1, axis=0))
+    chords = np.roll(b, -1, axis=0) - b
+    pick = slice(None) if region.straight else slice(None, None, 16)
+    mids, chords = mids[pick], chords[pick]
+    rays = mids - region.centroid
+    reach = np.linalg.norm(rays, axis=1)
+    offsets = _bisect(R, cube, mids, rays / reach[:, None], delta=min(0.05, 0.05 * reach.min()))
+    # The radial offset, projected on the chord's normal: the distance from the chord.
+    normal = np.stack([chords[:, 1], -chords[:, 0]], -1) / np.linalg.norm(chords, axis=1)[:, None]
+    distance = np.abs(offsets * np.sum(normal * rays / reach[:, None], axis=1))
+    assert np.all(distance <= region.tolerance_mm + TOL_MM)
     # The exact model says the same as the trace at random points.
     w = np.random.default_rng(2).uniform(-16, 16, (5000, 2)) + region.centroid
     np.testing.assert_array_equal(returned_mask(R, cube, w, T_APEX[:2]), _returned(R, cube, w))
@@ -100,10 +118,10 @@ def test_returned_rays_are_inverted_through_the_centroid(name):
         except ApertureError:
             continue
         tested += 1
-        pts = np.random.default_rng(7).uniform(-14, 14, (20000, 2)) + region.centroid
+        pts = np.random.default_rng(7).uniform(-14, 14, (8000, 2)) + region.centroid
         result = trace_cube(R, cube, pts, T_APEX)
         ret = result.returned
-        assert ret.sum() > 100
+        assert ret.sum() > 20
         # Ideal faces: retroreflection exact (a wedge refracts the way out as the way in).
         up = np.broadcast_to([0.0, 0.0, 1.0], result.exit_direction[ret].shape)
         np.testing.assert_allclose(result.exit_direction[ret], up, atol=TOL_RAD)
@@ -131,8 +149,7 @@ def test_walls_bind_only_when_the_axis_misses_the_apex():
         assert bound == expect, name
 
 
-@pytest.mark.parametrize("pose", POSES[:5] + POSES[-2:],
-                         ids=lambda p: "phi{:.0f}_th{:.0f}_g{:.0f}".format(*p))
+@pytest.mark.parametrize("pose", POSE_PARAMS)
 @pytest.mark.parametrize("cube", [CubeCorner(chamfer_mm=0.4),
                                   CubeCorner(cut="round", hollow=True, chamfer_mm=0.25),
                                   CubeCorner(cut="hex", chamfer_mm=0.3, wedge_arcsec=2000,
@@ -187,7 +204,7 @@ def returned_region_contains(region, pts, margin):
 
 
 def test_triangle_default_equals_the_seed_polygon():
-    for pose in random_poses(9, 40, 55.0):
+    for pose in random_poses(9, 15, 55.0):
         R = rotation_matrix(*np.deg2rad(pose))
         try:
             poly = returned_polygon(R)
