@@ -158,7 +158,8 @@ def refracted_direction_body(R: ArrayLike, n: float | ArrayLike) -> NDArray[np.f
 
 
 def returned_polygon_batch(
-    R: ArrayLike, l: float | ArrayLike, n: float | ArrayLike, t_xy: ArrayLike | None = None  # noqa: E741
+    R: ArrayLike, l: float | ArrayLike, n: float | ArrayLike, t_xy: ArrayLike | None = None,  # noqa: E741
+    cube: CubeCorner | None = None,
 ) -> PolygonBatch:
     """Returned-light polygons for a batch of poses (vectorised, no Python loop over poses).
 
@@ -172,6 +173,11 @@ def returned_polygon_batch(
         Refractive index.
     t_xy : array_like, shape (N, 2) or (2,), optional
         World xy position of the apex, mm (default the origin). Its z does not affect the image.
+    cube : CubeCorner, optional
+        A real corner whose region is three slabs about ``B`` (docs/cube_corners.md): a
+        triangle or a hex cut centred on the apex, solid or hollow, with an entrance border,
+        no wedge and no mount. Its slab half-widths replace the triangle's; ``l`` and ``n``
+        must be its own.
 
     Returns
     -------
@@ -190,6 +196,8 @@ def returned_polygon_batch(
     B = l[:, None] * d[:, :2] / d[:, 2:3]
     side_normals = CubeCorner().side_normals()  # (3, 2), independent of l and n
     h = (l / np.sqrt(2.0))[:, None] - B @ side_normals.T  # (N, 3)
+    if cube is not None:
+        h = _cube_half_widths(cube, l, n, B, h, side_normals)
     valid = np.all(h > 0, axis=-1) & (R[:, 2, 2] > 0)
 
     h_line = h[:, SLAB_OF_LINE]  # (N, 6)
@@ -241,6 +249,23 @@ def returned_polygon_batch(
         half_width=h,
         apex_exit_body=B,
     )
+
+
+def _cube_half_widths(cube: CubeCorner, l: NDArray, n: NDArray, B: NDArray, h: NDArray,  # noqa: E741
+                      m: NDArray) -> NDArray:
+    """Slab half-widths of a slab-type real corner: its triangle's less the border, and the
+    hexagon's ``a - u - |m_k . B|`` (hex ∩ its reflection through B is a slab about B)."""
+    if not (np.all(l == cube.l) and np.all(n == cube.n)):
+        raise SolverError("returned_polygon_batch: l and n must be the cube's own")
+    if (cube.cut == "round" or cube.wedge_arcsec or cube.mount_diameter_mm is not None
+            or any(cube.apex_offset_mm)):
+        raise SolverError("returned_polygon_batch takes triangle and centred hex cuts without "
+                          "wedge or mount; use solver.forward_cut.returned_region")
+    u = cube.entrance_chamfer_mm
+    if cube.cut == "triangle":
+        return h - u
+    # Hex normals at 30 + 60 j include +-m_k for every side normal m_k of the triangle.
+    return np.minimum(h, cube.cut_inradius - u - np.abs(B @ m.T))
 
 
 def returned_polygon(

@@ -6,8 +6,8 @@ import pytest
 
 from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
-from solver.errors import ApertureError
-from solver.forward import returned_polygon
+from solver.errors import ApertureError, SolverError
+from solver.forward import returned_polygon, returned_polygon_batch
 from solver.forward_cut import face_constraints, radial_limits, returned_region
 from solver.forward_geometry import entrance_geometry
 from solver.forward_lines import dark_lines, returned_mask
@@ -240,3 +240,33 @@ def test_normal_incidence_shapes():
     # Its tolerance bounds the sagitta of its chords, r (1 - cos(pi / N)), by at most 2 %.
     sagitta = 5 * (1 - np.cos(np.pi / 2048))
     assert sagitta <= disc.tolerance_mm <= 1.02 * sagitta * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("cube", [CubeCorner(cut="hex"), CubeCorner(cut="hex", diameter_mm=12.0),
+                                  CubeCorner(hollow=True, entrance_chamfer_mm=0.3),
+                                  CubeCorner(cut="hex", hollow=True, diameter_mm=14.0,
+                                             entrance_chamfer_mm=0.2)],
+                         ids=["hex", "hex12", "hollow_border", "hex_hollow_border"])
+def test_batch_of_slab_corners_equals_the_region(cube):
+    poses = random_poses(21, 60, 40.0)
+    R = rotation_matrix(*np.deg2rad(poses).T)
+    batch = returned_polygon_batch(R, cube.l, cube.n, T_APEX[:2], cube=cube)
+    checked = 0
+    for i in range(0, 60, 4):
+        try:
+            region = returned_region(R[i], cube, T_APEX[:2])
+        except ApertureError:
+            assert not batch.valid[i]
+            continue
+        checked += 1
+        v = batch.vertices[i][batch.active[i]]
+        assert len(v) == len(region.corners)
+        d = np.linalg.norm(v[:, None] - region.corners[None], axis=2).min(1)
+        np.testing.assert_allclose(d, 0.0, atol=1e-11)
+        assert batch.area[i] == pytest.approx(region.area, rel=1e-12)
+    assert checked >= 5
+
+
+def test_batch_refuses_curved_corners():
+    with pytest.raises(SolverError, match="returned_region"):
+        returned_polygon_batch(np.eye(3), 12.1, 1.51, cube=CubeCorner(cut="round"))
