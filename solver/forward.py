@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from solver.cube_corner import CubeCorner
 from solver.errors import ApertureError, SolverError
+from solver.forward_cut import returned_region
 
 #: Body azimuth (radians) of the outward normal of each of the six edge lines.
 LINE_NORMAL_AZIMUTHS = np.deg2rad(30.0 + 60.0 * np.arange(6))
@@ -157,7 +158,8 @@ def refracted_direction_body(R: ArrayLike, n: float | ArrayLike) -> NDArray[np.f
 
 
 def returned_polygon_batch(
-    R: ArrayLike, l: float | ArrayLike, n: float | ArrayLike, t_xy: ArrayLike | None = None  # noqa: E741
+    R: ArrayLike, l: float | ArrayLike, n: float | ArrayLike, t_xy: ArrayLike | None = None,  # noqa: E741
+    cube: CubeCorner | None = None,
 ) -> PolygonBatch:
     """Returned-light polygons for a batch of poses (vectorised, no Python loop over poses).
 
@@ -171,6 +173,11 @@ def returned_polygon_batch(
         Refractive index.
     t_xy : array_like, shape (N, 2) or (2,), optional
         World xy position of the apex, mm (default the origin). Its z does not affect the image.
+    cube : CubeCorner, optional
+        A real corner whose region is three slabs about ``B`` (docs/cube_corners.md): a
+        triangle or a hex cut centred on the apex, solid or hollow, with an entrance border,
+        no wedge and no mount. Its slab half-widths replace the triangle's; ``l`` and ``n``
+        must be its own.
 
     Returns
     -------
@@ -189,6 +196,8 @@ def returned_polygon_batch(
     B = l[:, None] * d[:, :2] / d[:, 2:3]
     side_normals = CubeCorner().side_normals()  # (3, 2), independent of l and n
     h = (l / np.sqrt(2.0))[:, None] - B @ side_normals.T  # (N, 3)
+    if cube is not None:
+        h = _cube_half_widths(cube, l, n, B, h, side_normals)
     valid = np.all(h > 0, axis=-1) & (R[:, 2, 2] > 0)
 
     h_line = h[:, SLAB_OF_LINE]  # (N, 6)
@@ -242,6 +251,23 @@ def returned_polygon_batch(
     )
 
 
+def _cube_half_widths(cube: CubeCorner, l: NDArray, n: NDArray, B: NDArray, h: NDArray,  # noqa: E741
+                      m: NDArray) -> NDArray:
+    """Slab half-widths of a slab-type real corner: its triangle's less the border, and the
+    hexagon's ``a - u - |m_k . B|`` (hex ∩ its reflection through B is a slab about B)."""
+    if not (np.all(l == cube.l) and np.all(n == cube.n)):
+        raise SolverError("returned_polygon_batch: l and n must be the cube's own")
+    if (cube.cut == "round" or cube.wedge_arcsec or cube.mount_diameter_mm is not None
+            or any(cube.apex_offset_mm)):
+        raise SolverError("returned_polygon_batch takes triangle and centred hex cuts without "
+                          "wedge or mount; use solver.forward_cut.returned_region")
+    u = cube.entrance_chamfer_mm
+    if cube.cut == "triangle":
+        return h - u
+    # Hex normals at 30 + 60 j include +-m_k for every side normal m_k of the triangle.
+    return np.minimum(h, cube.cut_inradius - u - np.abs(B @ m.T))
+
+
 def returned_polygon(
     R: ArrayLike, cube: CubeCorner | None = None, t_xy: ArrayLike | None = None
 ) -> ReturnedPolygon:
@@ -260,11 +286,22 @@ def returned_polygon(
     ------
     ApertureError
         If the cube corner returns no light at this orientation.
+    SolverError
+        If ``cube``'s region is not a polygon (a round cut or a mount):
+        :func:`solver.forward_cut.returned_region` describes it.
+
+    Notes
+    -----
+    A corner other than the ideal triangle (docs/cube_corners.md) is handed to
+    :func:`solver.forward_cut.returned_region`; its ``edge_lines`` are then -1 (the six-line
+    numbering belongs to the ideal corner).
     """
     cube = cube or CubeCorner()
     R = np.asarray(R, float)
     if R.shape != (3, 3):
         raise SolverError(f"R must be a 3x3 rotation matrix, got shape {R.shape}")
+    if not cube.is_ideal_triangle:
+        return _polygon_of_region(R, cube, t_xy)
     batch = returned_polygon_batch(R, cube.l, cube.n, t_xy)
     if not batch.valid[0]:
         tilt = np.rad2deg(np.arctan2(np.hypot(R[0, 2], R[1, 2]), R[2, 2]))
@@ -280,4 +317,23 @@ def returned_polygon(
         edge_distances=batch.line_distance[0, lines],
         edge_lines=lines,
         area=float(batch.area[0]),
+    )
+
+
+def _polygon_of_region(R: NDArray, cube: CubeCorner, t_xy: ArrayLike | None) -> ReturnedPolygon:
+    """The :class:`ReturnedPolygon` of a corner whose returned region is a polygon."""
+    region = returned_region(R, cube, t_xy)
+    if not region.straight:
+        raise SolverError(f"the returned region of this {cube.cut} corner is not a polygon: "
+                          "use solver.forward_cut.returned_region")
+    # Edge i of a ReturnedPolygon ends at vertex i; region edge i starts at corner i.
+    vertices = np.roll(region.corners, -1, axis=0)
+    k = len(vertices)
+    return ReturnedPolygon(
+        vertices=vertices,
+        centroid=region.centroid,
+        edge_normal_angles=np.array([e[0] for e in region.edges]),
+        edge_distances=np.array([e[1] for e in region.edges]),
+        edge_lines=np.full(k, -1),
+        area=region.area,
     )
