@@ -43,7 +43,10 @@ class Optics:
     (``beam_x``, ``beam_y``), 0 for a uniform beam; ``intersect`` how hits inside the glass are
     found (``"planes"`` or ``"mesh"``, see :mod:`cornersim.render.integrator`); ``slots``
     the hits whose leaves may be recorded (None: all; :mod:`cornersim.render.paths` renders one
-    path class at a time with it).
+    path class at a time with it); ``polarization`` the constants of
+    :func:`cornersim.render.polarized.constants` (None: the scalar chain), with which each
+    leaf carries the intensity behind the analyser of the Jones field instead of the scalar
+    product of Fresnel weights.
     """
 
     n: float
@@ -58,6 +61,7 @@ class Optics:
     beam_y: float
     intersect: str
     slots: tuple[int, ...] | None = None
+    polarization: tuple[float, ...] | None = None
 
 
 def _dr_ops(dr: Any) -> SimpleNamespace:
@@ -162,11 +166,14 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         for i in range(2):
             jac[i] = jac[i] - d_in * (dr.dot(nf, jac[i]) / dr.dot(nf, d_in))
 
-    def record(slot, mask, throughput, p, d_out):
+    def record(slot, mask, throughput, p, d_out, value=None):
+        # value: the polarised leaf's intensity (None: the scalar throughput)
         nonlocal sig_w, sig_bits, any_acc
         acc = mask & (d_out.z >= cos_acc) & (throughput > 0)
         if optics.slots is not None and slot not in optics.slots:
             acc = acc & mi.Bool(False)  # another path class: never recorded
+        if value is not None:
+            throughput = value
         sig_w += dr.select(acc, throughput, 0.0)
         sig_bits |= dr.select(acc, mi.UInt32(1 << slot), mi.UInt32(0))
         sgn = dr.select(jac[0].x < 0.0, -1.0, 1.0) if track else mi.Float(1.0)
@@ -201,7 +208,16 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         r_back = r_glass
     r_out = dr.select(is_ent, 0.0 if ar else r_glass, r_back)
     t_out = dr.select(coated, 0.0, 1.0 - r_out)
-    record(0, active, r_out, pos, d - 2.0 * dr.dot(d, nrm) * nrm)
+    d_r = d - 2.0 * dr.dot(d, nrm) * nrm
+    pol = None
+    if optics.polarization is not None:
+        from cornersim.render.polarized import JonesChain
+
+        pol = JonesChain(dr, mi, optics.polarization, optics.n,
+                         complex(optics.metal_eta, optics.metal_k) if metal else None,
+                         ar, dr.width(x))
+        leaf = pol.enter(d, d_r, refract(dr, mi, d, nrm, n), nrm, is_ent, coated)
+    record(0, active, r_out, pos, d_r, None if pol is None else leaf)
     throughput = t_out
     d = refract(dr, mi, d, nrm, n)
     active &= t_out > 0.0
@@ -236,10 +252,12 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         r_in = dr.select(is_ent, r_ent, r_back)
         t_in = dr.select(coated, 0.0, 1.0 - r_in)
         d_exit = refract(dr, mi, d, -nrm, inv_n)
-        record(hit, active & (t_in > 0.0), throughput * t_in, pos, d_exit)
+        d_r = d - 2.0 * dr.dot(d, nrm) * nrm
+        leaf = None if pol is None else pol.hit(d, d_r, d_exit, nrm, is_ent, coated)
+        record(hit, active & (t_in > 0.0), throughput * t_in, pos, d_exit, leaf)
         throughput = throughput * r_in
         active &= r_in > 0.0
-        d = d - 2.0 * dr.dot(d, nrm) * nrm
+        d = d_r
         ray = mi.Ray3f(pos + step * d, d)
     if track:
         # Lit cells: the constraints up to their last accepted leaf (later ones change

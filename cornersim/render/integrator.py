@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from cornersim.render.chain import INF, Faces, Optics, collect, trace
+from cornersim.render.polarized import from_property
 from cornersim.render.refine import DEFAULT_REFINE, DenseLevel, flag_cells, refine_cells
 from cornersim.render.splat import accumulate
 from solver.cube_corner import DEFAULT_N
@@ -115,7 +116,9 @@ def _define_class() -> type:
         ``beam_radius`` (1/e^2 radius of a Gaussian beam, mm; 0 = uniform), ``beam_x``,
         ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`), ``slots``
         (optional: comma-separated hit numbers whose leaves alone are recorded, one path
-        class of :mod:`cornersim.render.paths`; absent: all).
+        class of :mod:`cornersim.render.paths`; absent: all), ``polarization`` (optional: the
+        Jones constants of :func:`cornersim.render.polarized.to_property`; absent: the scalar
+        chain).
         """
 
         def __init__(self, props: mi.Properties) -> None:
@@ -136,6 +139,7 @@ def _define_class() -> type:
                 beam_y=float(props.get("beam_y", 0.0)),
                 intersect=intersect,
                 slots=_slots(props),
+                polarization=from_property(props.get("polarization", None)),
             )
             self.refine = int(props.get("refine", DEFAULT_REFINE))
             self.last_stats: dict[str, int] = {}

@@ -93,6 +93,13 @@ class RenderParams:
                              integer=True, lo=1, hi=10)
     refine: int = param(float, DEFAULT_REFINE, "edge-cell refinement", power_of_two=True,
                         hi=MAX_REFINE)
+    # Polarisation (issue 14; docs/polarization.md): the CLI strings. All three None: the
+    # scalar renderer (Fresnel powers averaged over s and p), bit for bit as before.
+    polarization: str | None = param(str, None, "source polarization (none: scalar render)",
+                                     optional=True)
+    analyzer: str | None = param(str, None, "analyzer (none: scalar render)", optional=True)
+    waveplate: str | None = param(str, None, "quarter-wave plate (none: no plate)",
+                                  optional=True)
 
     def validate(self) -> None:
         """Raise CornersimError (one line) for any out-of-range parameter or combination.
@@ -117,12 +124,24 @@ class RenderParams:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")
         self.index()
+        if self.polarized() and self.integrator != "specular":
+            raise CornersimError("--polarization, --analyzer and --waveplate need the "
+                                 "specular integrator")
         if self.coating != "tir":
             coatings.metal_index(self.coating, self.wavelength_nm)
         if self.integrator == "specular":
             from cornersim.render.budget import check_budget
 
             check_budget(self)
+
+    def polarized(self) -> bool:
+        """Whether the render carries the Jones field (any polarisation option given).
+
+        Parses the options: a bad one raises CornersimError (one line, naming the option).
+        """
+        from cornersim.render.polarized import options_of
+
+        return options_of(self.polarization, self.analyzer, self.waveplate) is not None
 
     def samples(self) -> int:
         """Samples per pixel (the integrator's default when ``spp`` is None)."""

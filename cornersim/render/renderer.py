@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cornersim.errors import CornersimError
-from cornersim.render import coatings
+from cornersim.render import coatings, polarized
 from cornersim.render.label import make_label
 from cornersim.render.params import RenderParams
 from cornersim.render.variants import select_variant
@@ -43,6 +43,10 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
 
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
+    pol = {}
+    options = polarized.options_of(params.polarization, params.analyzer, params.waveplate)
+    if options is not None:
+        pol = {"polarization": polarized.to_property(polarized.constants(*options))}
     return {
         "type": register(), "n": params.index(), "metal": metal is not None,
         "metal_eta": 0.0 if metal is None else metal.real,
@@ -51,6 +55,7 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
         "round_trips": int(params.round_trips), "refine": int(params.refine),
         "beam_radius": float(params.beam_radius_mm),
         "beam_x": float(params.beam_center[0]), "beam_y": float(params.beam_center[1]),
+        **pol,
     }
 
 
