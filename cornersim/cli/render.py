@@ -11,6 +11,7 @@ from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_ACCEPTANCE_DEG, DEFAULT_REFINE
 from cornersim.render.coatings import COATINGS
 from cornersim.render.params import INTEGRATORS
+from cornersim.render.spectral import DEFAULT_SPECTRUM_NODES
 from solver.cube_corner import DEFAULT_L_MM
 
 #: Default object-space pixel pitch, mm.
@@ -45,6 +46,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
     add_optics_arguments(p)
+    pol = p.add_argument_group("polarization and spectrum (docs/polarization.md; angles in the "
+                               "image plane, degrees from +x toward +y)")
+    pol.add_argument("--polarization", default=None, metavar="unpolarized|linear:DEG|circular",
+                     help="source state; any of these three options renders with the Jones "
+                     "field (default: the scalar renderer)")
+    pol.add_argument("--analyzer", default=None, metavar="none|linear:DEG|pbs:DEG",
+                     help="polariser in front of the camera, or a polarising beam splitter "
+                     "that sends DEG to the corner and DEG+90 to the camera")
+    pol.add_argument("--waveplate", default=None, metavar="quarter:DEG",
+                     help="quarter-wave plate (fast axis DEG) between analyzer and corner")
+    pol.add_argument("--spectrum", default=None, metavar="laser:NM|led:NM:FWHM|FILE.csv",
+                     help="source spectrum (replaces --wavelength): renders at its "
+                     "quadrature nodes, summed with their weights")
+    pol.add_argument("--spectrum-nodes", type=int, default=DEFAULT_SPECTRUM_NODES, metavar="N",
+                     help=f"wavelength nodes (default {DEFAULT_SPECTRUM_NODES}; N + 1 more are "
+                     "rendered for the stated quadrature error)")
     p.add_argument("--integrator", default="specular", choices=INTEGRATORS)
     p.add_argument("--spp", type=int, default=None, metavar="N",
                    help="samples per pixel (specular: a square, default 1; path: default 64)")
@@ -95,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height, center=(args.center_x, args.center_y),
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
-        beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine)
+        beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine,
+        polarization=args.polarization, analyzer=args.analyzer, waveplate=args.waveplate,
+        spectrum=args.spectrum, spectrum_nodes=args.spectrum_nodes)
     params.validate()
     exposures = ()
     if args.sensor is not None:
@@ -106,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         # FILE.png must hold the sensor's images: refused before the render, not after it.
         check_image_path(os.path.splitext(out)[0] + ".png", sensor.output_dtype)
         exposures = (Exposure(sensor=sensor, seed=args.seed),)
-    optics = optical_system(args, params.wavelength_nm, DEFAULT_ACCEPTANCE_DEG)
+    optics = optical_system(args, params.spectrum_center_nm(), DEFAULT_ACCEPTANCE_DEG)
     result = run_sample(SampleSpec(render=params, optics=optics, exposures=exposures))
     wall = result.timing_s["render"] + result.timing_s["optics"]
     _write_outputs(out, result)

@@ -61,7 +61,7 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
     n = params.index()
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
-    return {
+    label = {
         "schema": SCHEMA,
         "angles_deg": {"phi": params.phi_deg, "theta": params.theta_deg,
                        "gamma": params.gamma_deg},
@@ -92,6 +92,20 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
         "versions": {"cornersim": __version__, "mitsuba": mitsuba.__version__,
                      "drjit": drjit.__version__},
         "seed": int(params.seed),
+    }
+    if params.polarized():  # new keys only: a scalar render's label is as before
+        label["polarization"] = polarization_label(params)
+    return label
+
+
+def polarization_label(params: RenderParams) -> dict[str, Any]:
+    """The label's ``polarization`` entry: the options as given and the model used."""
+    return {
+        "source": params.polarization or "unpolarized",
+        "analyzer": params.analyzer or "none",
+        "waveplate": params.waveplate,
+        "model": "jones",
+        "angles": "image plane, degrees from +x toward +y",
     }
 
 

@@ -6,7 +6,7 @@ Angles in degrees, lengths in mm. Every out-of-range parameter raises a one-line
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +17,7 @@ from cornersim.render import coatings
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM, get_glass
 from cornersim.render.integrator import DEFAULT_ACCEPTANCE_DEG, DEFAULT_ROUND_TRIPS
 from cornersim.render.refine import DEFAULT_REFINE
+from cornersim.render.spectral import DEFAULT_SPECTRUM_NODES
 from cornersim.schema import Field, param
 from solver.conventions import rotation_matrix
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
@@ -100,6 +101,12 @@ class RenderParams:
     analyzer: str | None = param(str, None, "analyzer (none: scalar render)", optional=True)
     waveplate: str | None = param(str, None, "quarter-wave plate (none: no plate)",
                                   optional=True)
+    # A source spectrum (laser:NM, led:NM:FWHM or FILE.csv) replaces wavelength_nm: the image
+    # is the weighted sum of renders at the quadrature's nodes (cornersim.render.spectral).
+    spectrum: str | None = param(str, None, "source spectrum (none: wavelength_nm)",
+                                 optional=True)
+    spectrum_nodes: int = param(float, DEFAULT_SPECTRUM_NODES, "wavelength nodes",
+                                integer=True, lo=1, hi=39)
 
     def validate(self) -> None:
         """Raise CornersimError (one line) for any out-of-range parameter or combination.
@@ -123,16 +130,35 @@ class RenderParams:
         if self.integrator == "path" and self.ar_coating:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")
-        self.index()
+        if self.spectrum is not None:
+            from cornersim.render.spectral import check_spectrum
+
+            check_spectrum(self)
+            replace(self, wavelength_nm=self.spectrum_center_nm(), spectrum=None
+                    ).validate_wavelength()
+        else:
+            self.validate_wavelength()
         if self.polarized() and self.integrator != "specular":
             raise CornersimError("--polarization, --analyzer and --waveplate need the "
                                  "specular integrator")
-        if self.coating != "tir":
-            coatings.metal_index(self.coating, self.wavelength_nm)
         if self.integrator == "specular":
             from cornersim.render.budget import check_budget
 
             check_budget(self)
+
+    def validate_wavelength(self) -> None:
+        """Raise CornersimError unless the glass and the metal have data at wavelength_nm."""
+        self.index()
+        if self.coating != "tir":
+            coatings.metal_index(self.coating, self.wavelength_nm)
+
+    def spectrum_center_nm(self) -> float:
+        """The spectrum's centre (a table's mean) in nm; wavelength_nm without a spectrum."""
+        if self.spectrum is None:
+            return float(self.wavelength_nm)
+        from cornersim.polarization.options import parse_spectrum
+
+        return float(parse_spectrum(self.spectrum).center_nm)
 
     def polarized(self) -> bool:
         """Whether the render carries the Jones field (any polarisation option given).

@@ -7,6 +7,7 @@ returned losslessly (uniform beam of unit irradiance; for a Gaussian beam, 1.0 i
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -69,8 +70,21 @@ def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:
     label : dict
         The JSON label (see :mod:`cornersim.render.label`).
     """
-    (image,), variant = _render_images(params, [{}])
-    return image, make_label(params, variant)
+    if params.spectrum is None:
+        (image,), variant = _render_images(params, [{}])
+        return image, make_label(params, variant)
+    from cornersim.render.spectral import render_spectrum
+
+    params.validate()
+
+    def one(node: RenderParams) -> tuple[NDArray[np.float32], str]:
+        (img,), var = _render_images(node, [{}])
+        return img, var
+
+    image, variant, entry = render_spectrum(params, one)
+    label = make_label(replace(params, wavelength_nm=params.spectrum_center_nm()), variant)
+    label["spectrum"] = entry
+    return image, label
 
 
 def render_paths(params: RenderParams) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
@@ -91,6 +105,8 @@ def render_paths(params: RenderParams) -> tuple[dict[str, NDArray[np.float32]], 
 
     if params.integrator != "specular":
         raise CornersimError("path classes need the specular integrator")
+    if params.spectrum is not None:
+        raise CornersimError("path classes are rendered at one wavelength: no --spectrum")
     props = [{"slots": ",".join(str(s) for s in class_slots(c, params.round_trips))}
              for c in PATH_CLASSES]
     images, variant = _render_images(params, props)

@@ -1,0 +1,89 @@
+"""A render over a source spectrum: monochromatic renders at the wavelength quadrature's nodes.
+
+``--spectrum laser:NM|led:NM:FWHM|FILE.csv`` (:mod:`cornersim.polarization.options`) replaces
+the single ``wavelength_nm``: the image is ``sum_i w_i I(lambda_i)`` over the ``N``-node Gauss
+rule of the spectrum's own measure (:func:`cornersim.polarization.spectrum.quadrature`), each
+node rendered with its own glass index (the named glass's Sellmeier formula; a fixed ``n``
+stays fixed) and metal index. The stated quadrature error is that of
+:func:`cornersim.polarization.spectrum.integrate_with_error`, ``max |Q_(N+1) - Q_N|`` over the
+pixels (the ``N + 1`` rule is rendered for it, so a spectral render costs ``2 N + 1``
+monochromatic ones; a laser costs one and its error is 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cornersim.errors import CornersimError
+from cornersim.polarization.options import Spectrum, parse_spectrum
+from cornersim.polarization.spectrum import quadrature
+
+#: Default number of wavelength nodes (two are enough for the B-point shift of a 30 nm LED to
+#: 0.03 nm, docs/polarization.md).
+DEFAULT_SPECTRUM_NODES = 2
+
+
+def rules(spectrum: Spectrum, n_nodes: int) -> list[tuple[NDArray, NDArray]]:
+    """The quadrature rules rendered: ``[(nodes, weights)]`` for ``N`` (and ``N + 1`` for the
+    stated error, unless the spectrum is a laser line)."""
+    if spectrum.kind == "laser":
+        return [quadrature(spectrum, 1)]
+    return [quadrature(spectrum, int(n_nodes)), quadrature(spectrum, int(n_nodes) + 1)]
+
+
+def node_params(params: Any, wavelength_nm: float) -> Any:
+    """The monochromatic render parameters of one node (``spectrum`` dropped)."""
+    return dataclasses.replace(params, wavelength_nm=float(wavelength_nm), spectrum=None)
+
+
+def check_spectrum(params: Any) -> Spectrum:
+    """Parse ``params.spectrum`` and check every node's glass and metal index (one-line
+    CornersimError naming ``--spectrum`` otherwise)."""
+    spectrum = parse_spectrum(params.spectrum)
+    for nodes, _ in rules(spectrum, params.spectrum_nodes):
+        for lam in nodes:
+            if not lam > 0:
+                raise CornersimError(f"--spectrum: a quadrature node at {lam:g} nm is not "
+                                     "a wavelength; use fewer --spectrum-nodes")
+            try:
+                node_params(params, lam).validate_wavelength()
+            except CornersimError as exc:
+                raise CornersimError(f"--spectrum: node {lam:.3f} nm: {exc}") from None
+    return spectrum
+
+
+def render_spectrum(params: Any, render_one: Callable[[Any], tuple[NDArray, str]]
+                    ) -> tuple[NDArray[np.float32], str, dict[str, Any]]:
+    """The spectral-mean image, the variant and the label's ``spectrum`` entry.
+
+    ``render_one(params)`` renders one monochromatic image (float32) and returns it with the
+    variant. Images are summed in float64 in node order.
+    """
+    spectrum = check_spectrum(params)
+    means, variant = [], ""
+    for nodes, weights in rules(spectrum, params.spectrum_nodes):
+        total = None
+        for lam, w in zip(nodes, weights, strict=True):
+            image, variant = render_one(node_params(params, lam))
+            term = float(w) * image.astype(np.float64)
+            total = term if total is None else total + term
+        means.append(total)
+    error = 0.0 if len(means) == 1 else float(np.max(np.abs(means[1] - means[0])))
+    nodes, weights = rules(spectrum, params.spectrum_nodes)[0]
+    entry = {
+        "spec": str(params.spectrum),
+        "kind": spectrum.kind,
+        "center_nm": float(spectrum.center_nm),
+        "fwhm_nm": float(spectrum.fwhm_nm) if spectrum.kind == "led" else None,
+        "nodes_nm": [float(v) for v in nodes],
+        "weights": [float(v) for v in weights],
+        "n_at_nodes": [node_params(params, lam).index() for lam in nodes],
+        "quadrature_error": error,
+        "quadrature_error_note": "max over pixels of |Q_(N+1) - Q_N|, irradiance units",
+    }
+    return means[0].astype(np.float32), variant, entry
