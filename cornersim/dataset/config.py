@@ -157,6 +157,18 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "fill_factor": Field(kind=float, default=1.0, lo=0.0, lo_open=True, hi=1.0,
                              doc="active area fraction of a pixel"),
     },
+    "polarization": {
+        "source": Field(kind=str, default="", doc="source state: unpolarized, linear:DEG or "
+                        "circular; '' with analyzer and waveplate '' for the scalar renderer"),
+        "analyzer": Field(kind=str, default="", doc="none, linear:DEG or pbs:DEG ('': none)"),
+        "waveplate": Field(kind=str, default="", doc="quarter:DEG ('': no plate)"),
+    },
+    "spectrum": {
+        "source": Field(kind=str, default="", doc="laser:NM, led:NM:FWHM or FILE.csv (replaces "
+                        "cube.wavelength_nm); '' for one wavelength"),
+        "nodes": Field(kind=int, default=2, lo=1, hi=39,
+                       doc="wavelength quadrature nodes (N + 1 more for the stated error)"),
+    },
 }
 
 #: Keys added after the first dataset format, recorded only where they differ from their
@@ -167,10 +179,12 @@ LATE_KEYS: dict[str, tuple[str, ...]] = {
     "nuisance": tuple(SCHEMA["nuisance"]),
     "preview": tuple(SCHEMA["preview"]),
     "optics": tuple(SCHEMA["optics"]),
+    "polarization": tuple(SCHEMA["polarization"]),
+    "spectrum": tuple(SCHEMA["spectrum"]),
 }
 
 #: Sections made of late keys alone: left out of the record when they hold none.
-LATE_SECTIONS = ("nuisance", "preview", "optics")
+LATE_SECTIONS = ("nuisance", "preview", "optics", "polarization", "spectrum")
 
 
 def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
@@ -196,6 +210,7 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
             out[section] = validate(raw.get(section, {}), keys,
                                     name=f"config key {section}.{{key}}")
     _check_poses(out["poses"])
+    _check_polarization(out)
     out = _drop_late_defaults(out)
     optical_system(out)  # a bad stop or focus fails here, before any work
     return out
@@ -273,6 +288,31 @@ def _check_poses(poses: dict[str, Any]) -> None:
                                  "in degrees")
         if not all(0 <= p[1] < 90 for p in poses["list_deg"]):
             raise CornersimError("config key poses.list_deg: tilts must be in [0, 90) degrees")
+
+
+def _check_polarization(config: dict[str, Any]) -> None:
+    """Parse the [polarization] and [spectrum] strings (their one-line errors, with the key)."""
+    from cornersim.polarization.options import (
+        parse_analyzer,
+        parse_polarization,
+        parse_spectrum,
+        parse_waveplate,
+    )
+
+    for section, key, parse in (("polarization", "source", parse_polarization),
+                                ("polarization", "analyzer", parse_analyzer),
+                                ("polarization", "waveplate", parse_waveplate),
+                                ("spectrum", "source", parse_spectrum)):
+        text = config[section][key]
+        if text:
+            try:
+                parse(text)
+            except CornersimError as exc:
+                raise CornersimError(f"config key {section}.{key}: {exc}") from None
+    pol = config["polarization"]
+    if (any(pol.values()) and config["render"]["integrator"] != "specular"):
+        raise CornersimError("config section polarization: needs render.integrator = "
+                             "'specular'")
 
 
 def load_config(path: str | Path) -> dict[str, Any]:

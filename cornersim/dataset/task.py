@@ -52,6 +52,11 @@ def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float],
         spp=render["spp"] or None,
         variant=None if render["variant"] == "auto" else render["variant"],
         seed=config["seed"],
+        polarization=setting(config, "polarization", "source") or None,
+        analyzer=setting(config, "polarization", "analyzer") or None,
+        waveplate=setting(config, "polarization", "waveplate") or None,
+        spectrum=setting(config, "spectrum", "source") or None,
+        spectrum_nodes=setting(config, "spectrum", "nodes"),
     )
     if render["center_on"] == "polygon":
         params = dataclasses.replace(params, center=_polygon_centre(params))

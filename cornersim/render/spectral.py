@@ -76,7 +76,8 @@ def render_spectrum(params: Any, render_one: Callable[[Any], tuple[NDArray, str]
     error = 0.0 if len(means) == 1 else float(np.max(np.abs(means[1] - means[0])))
     nodes, weights = rules(spectrum, params.spectrum_nodes)[0]
     entry = {
-        "spec": str(params.spectrum),
+        "source": str(params.spectrum),
+        "nodes": int(params.spectrum_nodes) if spectrum.kind != "laser" else 1,
         "kind": spectrum.kind,
         "center_nm": float(spectrum.center_nm),
         "fwhm_nm": float(spectrum.fwhm_nm) if spectrum.kind == "led" else None,
