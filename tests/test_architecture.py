@@ -162,14 +162,16 @@ CORNERSIM_LAYERS = {
     "png": {"errors"},
     "preview": {"errors", "io"},
     "schema": {"errors"},
-    "render": {"__version__", "errors", "io", "schema"},
+    # render parses the polarisation/spectrum options and takes the Jones elements and the
+    # wavelength quadrature from polarization, which takes the glass and metal data from render.
+    "render": {"__version__", "errors", "io", "polarization", "schema"},
     "optics": {"errors"},
     "polarization": {"errors", "render"},
     "sensor": {"errors", "io", "schema"},
     "scoring": {"errors"},
     "bounds": {"errors", "sensor"},
     "pipeline": {"errors", "optics", "render", "scoring", "sensor"},
-    "dataset": {"__version__", "atomic", "bounds", "errors", "io", "optics", "pipeline",
+    "dataset": {"__version__", "atomic", "bounds", "errors", "io", "optics", "pipeline", "polarization",
                 "preview", "render", "schema", "sensor"},
     "report": {"atomic", "bounds", "dataset", "errors", "io", "preview", "scoring", "study"},
     "predictions": {"dataset", "errors", "report"},

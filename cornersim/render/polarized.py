@@ -43,7 +43,6 @@ from cornersim.polarization.options import (
     parse_polarization,
     parse_waveplate,
 )
-from cornersim.polarization.reference import path_matrices, source_coherency
 
 #: Number of floats in the plugin's ``polarization`` property: two source fields (x, y complex)
 #: and the 2 x 2 complex return matrix.
@@ -67,6 +66,9 @@ def constants(source: SourcePolarization, analyzer: Analyzer, waveplate: WavePla
 
     Layout: ``E_0x, E_0y, E_1x, E_1y`` then ``A_00, A_01, A_10, A_11``, each as (re, im).
     """
+    # Imported here: cornersim.polarization.reference imports cornersim.render's data.
+    from cornersim.polarization.reference import path_matrices, source_coherency
+
     outgoing, returning = path_matrices(analyzer, waveplate)
     K = outgoing @ source_coherency(source) @ outgoing.conj().T
     lam, vec = np.linalg.eigh(0.5 * (K + K.conj().T))
