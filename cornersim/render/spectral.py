@@ -21,7 +21,6 @@ from numpy.typing import NDArray
 
 from cornersim.errors import CornersimError
 from cornersim.polarization.options import Spectrum, parse_spectrum
-from cornersim.polarization.spectrum import quadrature
 
 #: Default number of wavelength nodes (two are enough for the B-point shift of a 30 nm LED to
 #: 0.03 nm, docs/polarization.md).
@@ -31,6 +30,9 @@ DEFAULT_SPECTRUM_NODES = 2
 def rules(spectrum: Spectrum, n_nodes: int) -> list[tuple[NDArray, NDArray]]:
     """The quadrature rules rendered: ``[(nodes, weights)]`` for ``N`` (and ``N + 1`` for the
     stated error, unless the spectrum is a laser line)."""
+    # Imported here: cornersim.polarization.spectrum takes its glass data from this package.
+    from cornersim.polarization.spectrum import quadrature
+
     if spectrum.kind == "laser":
         return [quadrature(spectrum, 1)]
     return [quadrature(spectrum, int(n_nodes)), quadrature(spectrum, int(n_nodes) + 1)]
