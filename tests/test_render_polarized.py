@@ -169,3 +169,21 @@ def test_bad_options_are_one_line_errors(bad, match):
     with pytest.raises(CornersimError, match=match) as info:
         RenderParams(**bad).validate()
     assert "\n" not in str(info.value)
+
+
+def test_dataset_config_keys_reach_the_render_parameters():
+    from cornersim.dataset.config import validate_config
+    from cornersim.dataset.task import render_params
+
+    config = validate_config({"polarization": {"source": "linear:10", "analyzer": "pbs:10",
+                                               "waveplate": "quarter:55"},
+                              "spectrum": {"source": "led:630:20", "nodes": 3}})
+    p = render_params(config, (10.0, 20.0, 0.0))
+    assert (p.polarization, p.analyzer, p.waveplate) == ("linear:10", "pbs:10", "quarter:55")
+    assert (p.spectrum, p.spectrum_nodes) == ("led:630:20", 3)
+    plain = validate_config({})
+    assert "polarization" not in plain and "spectrum" not in plain  # recorded as before
+    p = render_params(plain, (10.0, 20.0, 0.0))
+    assert (p.polarization, p.analyzer, p.waveplate, p.spectrum) == (None,) * 4
+    with pytest.raises(CornersimError, match=r"^config key polarization.analyzer: "):
+        validate_config({"polarization": {"analyzer": "linear"}})
