@@ -187,3 +187,22 @@ def test_dataset_config_keys_reach_the_render_parameters():
     assert (p.polarization, p.analyzer, p.waveplate, p.spectrum) == (None,) * 4
     with pytest.raises(CornersimError, match=r"^config key polarization.analyzer: "):
         validate_config({"polarization": {"analyzer": "linear"}})
+
+
+def test_front_glint_through_an_isolator_at_normal_incidence():
+    # At theta = 0 the entrance face's glint returns along +z inside the acceptance (the
+    # reference leaves it out). Behind circular -> PBS(0) -> quarter(45) the glint is a
+    # mirror: the plate's double pass turns the linear 0 into 90, which the PBS sends to the
+    # camera, so it adds R/2 exactly (R = ((n - 1)/(n + 1))^2, half of the circular source
+    # passes the PBS), the same in every sector; with the AR face it vanishes.
+    for ar in (False, True):
+        p = RenderParams(theta_deg=0.0, ar_coating=ar, polarization="circular",
+                         analyzer="pbs:0", waveplate="quarter:45", **SMALL)
+        img, _ = render(p)
+        sec, ref = _sectors(p), _reference(p)
+        n = p.index()
+        glint = 0.0 if ar else 0.5 * ((n - 1.0) / (n + 1.0)) ** 2
+        for i, trip in enumerate(TRIPS):
+            vals = img[sec == i].astype(np.float64)
+            assert vals.size > 100
+            assert np.max(np.abs(vals - ref[trip] - glint)) < 1e-4 * ref[trip]
