@@ -7,13 +7,14 @@ returned losslessly (uniform beam of unit irradiance; for a Gaussian beam, 1.0 i
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cornersim.errors import CornersimError
-from cornersim.render import coatings
+from cornersim.render import coatings, polarized
 from cornersim.render.label import make_label
 from cornersim.render.params import RenderParams
 from cornersim.render.variants import select_variant
@@ -43,6 +44,10 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
 
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
+    pol = {}
+    options = polarized.options_of(params.polarization, params.analyzer, params.waveplate)
+    if options is not None:
+        pol = {"polarization": polarized.to_property(polarized.constants(*options))}
     return {
         "type": register(), "n": params.index(), "metal": metal is not None,
         "metal_eta": 0.0 if metal is None else metal.real,
@@ -51,6 +56,7 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
         "round_trips": int(params.round_trips), "refine": int(params.refine),
         "beam_radius": float(params.beam_radius_mm),
         "beam_x": float(params.beam_center[0]), "beam_y": float(params.beam_center[1]),
+        **pol,
     }
 
 
@@ -64,8 +70,21 @@ def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:
     label : dict
         The JSON label (see :mod:`cornersim.render.label`).
     """
-    (image,), variant = _render_images(params, [{}])
-    return image, make_label(params, variant)
+    if params.spectrum is None:
+        (image,), variant = _render_images(params, [{}])
+        return image, make_label(params, variant)
+    from cornersim.render.spectral import render_spectrum
+
+    params.validate()
+
+    def one(node: RenderParams) -> tuple[NDArray[np.float32], str]:
+        (img,), var = _render_images(node, [{}])
+        return img, var
+
+    image, variant, entry = render_spectrum(params, one)
+    label = make_label(replace(params, wavelength_nm=params.spectrum_center_nm()), variant)
+    label["spectrum"] = entry
+    return image, label
 
 
 def render_paths(params: RenderParams) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
@@ -86,6 +105,8 @@ def render_paths(params: RenderParams) -> tuple[dict[str, NDArray[np.float32]], 
 
     if params.integrator != "specular":
         raise CornersimError("path classes need the specular integrator")
+    if params.spectrum is not None:
+        raise CornersimError("path classes are rendered at one wavelength: no --spectrum")
     props = [{"slots": ",".join(str(s) for s in class_slots(c, params.round_trips))}
              for c in PATH_CLASSES]
     images, variant = _render_images(params, props)
