@@ -13,8 +13,9 @@ import sys
 
 from solver.errors import SolverError
 
-#: Sub-command modules, in the order they are listed in ``--help``.
-SUBCOMMAND_MODULES = ("forward", "solve")
+#: Sub-commands, in the order they are listed in ``--help``; each is the module
+#: ``solver.cli.NAME`` with "-" read as "_".
+SUBCOMMAND_MODULES = ("forward", "solve", "edge-lines")
 
 
 class UsageError(SolverError):
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in SUBCOMMAND_MODULES:
         # A listed module that is missing is a broken install: fail loudly, never drop the
         # sub-command silently.
-        module = importlib.import_module(f"solver.cli.{name}")
+        module = importlib.import_module(f"solver.cli.{name.replace('-', '_')}")
         module.register(sub)
     return parser
 

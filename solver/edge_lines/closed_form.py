@@ -1,24 +1,23 @@
-"""Orientation from the three edge lines: closed form, continuation for refraction, Newton.
+"""Orientation from the three edge lines: the closed form of system (1), and Newton.
 
 Closed form (no refraction; docs/edge_lines.md). The world edges ``E_k = R e_k`` are the
 columns of an orthogonal matrix, so its first two rows are orthonormal. With the image of edge
 ``k`` written ``r_k (cos alpha_k, sin alpha_k)`` that reads, in ``rho_k = r_k^2``,
 
-    sum rho_k cos^2 alpha_k = 1,  sum rho_k sin^2 alpha_k = 1,  sum rho_k cos alpha_k sin alpha_k = 0,
+    sum rho_k cos^2 alpha_k = 1,
+    sum rho_k sin^2 alpha_k = 1,
+    sum rho_k cos alpha_k sin alpha_k = 0,
 
 a *linear* system: ``rho`` is unique, and ``E_k = (+-sqrt(rho_k) cos alpha_k,
 +-sqrt(rho_k) sin alpha_k, +-sqrt(1 - rho_k))``. Of the sign choices, those with orthogonal
 columns and determinant ``det [e]`` give the rotations ``R = [E] [e]^T``: eight of them,
 ``{I, Rz(180 deg)} R {I, Rot(e_k, 180 deg)}``. ``Rz(180 deg) R`` (the half-turn about the
 optical axis) always has the same slopes and stays in the domain: slopes alone never tell the
-two apart. The turns about an edge change the tilt a lot and enter the domain only at large
-tilts.
+two apart. The turns about an edge tilt the normal far and stay outside a hollow corner's
+domain.
 
-With refraction the image is the orthographic one of edges whose normal component is scaled
-by ``q(theta)`` (:mod:`solver.edge_lines.model`), which depends on the unknown tilt. Each of
-the eight roots of the refraction-free system for the same slopes is carried to index ``n``
-by continuation (``n_s = 1 + s (n - 1)``, Gauss-Newton at each step), then polished.
-All roots are kept that lie in the domain (the cube corner returns light) and are distinct.
+Gauss-Newton on ``R exp([omega]x)`` polishes every candidate (:func:`gauss_newton`); the
+refraction-corrected system is solved in :mod:`solver.edge_lines.search`.
 """
 
 from __future__ import annotations

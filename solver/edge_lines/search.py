@@ -24,10 +24,10 @@ from solver.conventions import rotation_matrix_batch
 from solver.cube_corner import EDGE_AZIMUTHS
 from solver.edge_lines.closed_form import (
     POLISH_ITERATIONS,
-    perturb,
     gauss_newton,
     jacobian,
     orthographic_roots,
+    perturb,
     rms_residual,
 )
 

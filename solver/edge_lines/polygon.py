@@ -1,0 +1,118 @@
+"""The seed's construction of the edge lines from the returned-light polygon, and its solve.
+
+The hexagon's six edges, in counter-clockwise order, fall into two groups of alternate edges
+(0, 2, 4) and (1, 3, 5), no two edges of a group touching. Extending each group's edges gives
+a triangle: vertices ``C = X(0, 2)``, ``D = X(2, 4)``, ``E = X(4, 0)`` and ``C' = X(3, 5)``,
+``D' = X(5, 1)``, ``E' = X(1, 3)`` (``X(i, j)`` the intersection of lines ``i`` and ``j``).
+The two triangles are the images of the entrance triangle and of its point reflection
+through ``B`` (docs/model.md), so ``C'`` is the reflection of ``C`` through the centroid and
+the line CC' is the image of the entrance-plane line from ``B`` to a vertex of the entrance
+face: the edge projected along the refracted beam (:mod:`solver.edge_lines.model`).
+
+Labels: if the measured edge 0 is an image of a side of the entrance face, (CC', DD', EE')
+are the lines of (e_0, e_1, e_2) up to a cyclic shift; if it is a side of the reflected
+triangle, of (e_2, e_0, e_1). Either is a cyclic shift, i.e. the 120-degree symmetry, so the
+lines go to :func:`solver.edge_lines.solve.roots_batch` in this order. Of the roots, the one
+whose polygon centroid (apex on the optical axis, ``t = 0``) is nearest the measured centroid
+is the estimate: slopes alone leave the half-turn about the axis open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.conventions import angles_from_rotation
+from solver.cube_corner import CubeCorner
+from solver.edge_lines.model import wrap_line_angle
+from solver.edge_lines.solve import roots_batch
+from solver.errors import SolverError
+from solver.forward import returned_polygon_batch
+
+#: Pairs of edges whose intersections give C, D, E and C', D', E'.
+FIRST_GROUP = ((0, 2), (2, 4), (4, 0))
+SECOND_GROUP = ((3, 5), (5, 1), (1, 3))
+
+
+def _intersect(angle: NDArray, offset: NDArray, i: int, j: int) -> NDArray[np.float64]:
+    """Intersection of lines ``i`` and ``j`` (``u(angle) . w = offset``), shape (..., 2)."""
+    ci, si, cj, sj = np.cos(angle[..., i]), np.sin(angle[..., i]), np.cos(angle[..., j]), \
+        np.sin(angle[..., j])
+    det = ci * sj - si * cj
+    x = (offset[..., i] * sj - offset[..., j] * si) / det
+    y = (ci * offset[..., j] - cj * offset[..., i]) / det
+    return np.stack([x, y], -1)
+
+
+def construction_points(line_angles: ArrayLike, line_offsets: ArrayLike
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The points C, D, E and C', D', E' of a hexagon's six lines.
+
+    Parameters
+    ----------
+    line_angles : array_like, shape (..., 6)
+        Outward normal azimuths of the edges, counter-clockwise, radians.
+    line_offsets : array_like, shape (..., 6)
+        Offsets ``normal . w`` of the edge lines, mm.
+
+    Returns
+    -------
+    first, second : ndarray, shape (..., 3, 2)
+        C, D, E and C', D', E' in image coordinates, mm.
+    """
+    a = np.asarray(line_angles, float)
+    o = np.asarray(line_offsets, float)
+    if a.shape[-1] != 6 or o.shape != a.shape:
+        raise SolverError("the seed's construction needs the six lines of a hexagon, got "
+                          f"{a.shape[-1]} (a parallelogram has four)")
+    first = np.stack([_intersect(a, o, i, j) for i, j in FIRST_GROUP], -2)
+    second = np.stack([_intersect(a, o, i, j) for i, j in SECOND_GROUP], -2)
+    return first, second
+
+
+def edge_line_angles(line_angles: ArrayLike, line_offsets: ArrayLike) -> NDArray[np.float64]:
+    """Angles (radians, [-pi/2, pi/2)) of the lines CC', DD', EE', shape (..., 3)."""
+    first, second = construction_points(line_angles, line_offsets)
+    d = second - first
+    return wrap_line_angle(np.arctan2(d[..., 1], d[..., 0]))
+
+
+def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroid: ArrayLike,
+                        cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0)
+                        ) -> tuple[float, float, float, NDArray[np.float64]]:
+    """The seed's first approach on a measured hexagon: lines CC', DD', EE', then the roots.
+
+    Parameters
+    ----------
+    line_angles, line_offsets : array_like, shape (6,)
+        The hexagon's edges, counter-clockwise (normal azimuths in radians, offsets in mm).
+    centroid : array_like, shape (2,)
+        The measured centroid, mm (picks among the roots).
+    cube : CubeCorner
+    t_xy : array_like, shape (2,)
+        World position of the apex, mm.
+
+    Returns
+    -------
+    phi, theta, gamma : float
+        Canonical angles, radians.
+    R : ndarray, shape (3, 3)
+
+    Raises
+    ------
+    SolverError
+        No hexagon, or no root in the domain.
+    """
+    alpha = edge_line_angles(line_angles, line_offsets)
+    if not np.all(np.isfinite(alpha)):
+        raise SolverError("the seed's construction failed: parallel edges in a group")
+    roots = roots_batch(alpha[None], cube.n)[0]
+    if len(roots.R) == 0:
+        raise SolverError("no orientation in the domain has these edge lines")
+    poly = returned_polygon_batch(roots.R, cube.l, cube.n, np.asarray(t_xy, float))
+    miss = np.linalg.norm(poly.centroid - np.asarray(centroid, float), axis=-1)
+    miss = np.where(np.isfinite(miss), miss, np.inf)
+    best = int(np.argmin(miss))
+    R = roots.R[best]
+    phi, theta, gamma = angles_from_rotation(R)
+    return float(phi), float(theta), float(gamma), R
