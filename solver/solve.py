@@ -41,7 +41,7 @@ from solver.measure import PolygonMeasurement, measure_polygon
 from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
-METHODS = ("lsq", "paper")
+METHODS = ("lsq", "paper", "edge-lines")
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,9 @@ class SolveOptions:
         World point at the image centre, mm.
     cube : CubeCorner
     method : str
-        ``"lsq"`` (weighted least squares over all edges, default) or ``"paper"`` (the seed's
-        double bisection on the measured hexagon).
+        ``"lsq"`` (weighted least squares over all edges, default), ``"paper"`` (the seed's
+        double bisection on the measured hexagon) or ``"edge-lines"`` (the seed's lines CC',
+        DD', EE' of the hexagon and the edge-line solver, :mod:`solver.edge_lines.polygon`).
     free_translation : bool
         Fit the apex position too (the tilt sign is then ambiguous; see :mod:`solver.invert`).
         Default: the apex is on the optical axis (t = 0).
@@ -298,6 +299,12 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
         phi, theta, gamma, R = _paper(m, cube)
         res = _line_residual_mm(m, R, cube) / options.pixel_mm
         return _ok_record(name, "paper", phi, theta, gamma, R, None, res, m.n_edges)
+    if options.method == "edge-lines":
+        from solver.edge_lines.polygon import solve_measurement_edge_lines
+
+        phi, theta, gamma, R = solve_measurement_edge_lines(m, cube)
+        res = _line_residual_mm(m, R, cube) / options.pixel_mm
+        return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, m.n_edges)
     t = None if options.free_translation else (0.0, 0.0)
     r = invert_lines(features_of([m]), cube, t, scale_mm=options.pixel_mm)
     if not bool(r.ok[0]):

@@ -28,8 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "every sample and score it against its label, beside its Cramér-Rao bound. "
                     "Exit 2 for a damaged dataset, 1 when samples fail, else 0.")
     p.add_argument("dir", metavar="DIR", help="dataset folder made by cornersim generate")
-    p.add_argument("--method", choices=("lsq", "paper"), default="lsq",
-                   help="lsq (default) or the seed paper's method")
+    p.add_argument("--method", choices=("lsq", "paper", "edge-lines"), default="lsq",
+                   help="lsq (default), the seed paper's method (paper) or its edge lines "
+                   "(edge-lines)")
     add_report_options(p, "DIR itself: DIR/report.md, DIR/errors.csv, ...")
     p.set_defaults(func=run)
 

@@ -55,9 +55,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"apex to entrance face, mm (default: the label's, else {DEFAULT_L_MM})")
     p.add_argument("--n", type=_positive, default=None, metavar="N",
                    help=f"refractive index (default: the label's, else {DEFAULT_N})")
-    p.add_argument("--method", choices=("lsq", "paper"), default="lsq",
+    p.add_argument("--method", choices=("lsq", "paper", "edge-lines"), default="lsq",
                    help="lsq: weighted least squares over all edges (default); paper: the "
-                   "seed's double bisection")
+                   "seed's double bisection; edge-lines: the seed's lines CC', DD', EE' of "
+                   "the hexagon and the edge-line solver")
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")

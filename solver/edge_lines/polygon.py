@@ -19,6 +19,8 @@ is the estimate: slopes alone leave the half-turn about the axis open.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -28,6 +30,9 @@ from solver.edge_lines.model import wrap_line_angle
 from solver.edge_lines.solve import roots_batch
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
+
+if TYPE_CHECKING:
+    from solver.measure import PolygonMeasurement
 
 #: Pairs of edges whose intersections give C, D, E and C', D', E'.
 FIRST_GROUP = ((0, 2), (2, 4), (4, 0))
@@ -116,3 +121,19 @@ def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroi
     R = roots.R[best]
     phi, theta, gamma = angles_from_rotation(R)
     return float(phi), float(theta), float(gamma), R
+
+
+def solve_measurement_edge_lines(m: PolygonMeasurement, cube: CubeCorner
+                                 ) -> tuple[float, float, float, NDArray[np.float64]]:
+    """:func:`solve_polygon_lines` on a measured polygon (``python -m solver solve --method
+    edge-lines``), the apex on the optical axis.
+
+    Raises
+    ------
+    SolverError
+        For a parallelogram (the construction needs six edges) or no root in the domain.
+    """
+    if m.n_edges != 6:
+        raise SolverError("the edge-line method needs a hexagon; this polygon is a "
+                          "parallelogram (use --method lsq)")
+    return solve_polygon_lines(m.line_angles, m.line_offsets, m.centroid, cube)

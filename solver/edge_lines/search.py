@@ -81,6 +81,13 @@ def roll_for_normal(alpha: ArrayLike, phi: ArrayLike, theta: ArrayLike,
     return np.arctan2(y, x) + phi[..., 0]
 
 
+#: Gauss-Newton iterations from every start before the far ones are dropped, and the RMS
+#: line-angle residual (radians) above which a start is dropped then. Gauss-Newton from a
+#: start in a root's basin has converged to ~1e-6 rad by then (quadratically).
+COARSE_ITERATIONS = 4
+COARSE_KEEP = 1e-2
+
+
 def _conditions(alpha: NDArray, phi: NDArray, theta: NDArray, n: float
                 ) -> tuple[NDArray, NDArray, NDArray]:
     """The two conditions of a root at normal ``(phi, theta)``, and the roll found there.
@@ -187,7 +194,10 @@ def refracted_candidates(
     starts = search_starts(alpha, n)
     counts = [len(s) for s in starts]
     rows = np.repeat(np.arange(alpha.shape[0]), counts)
-    R = gauss_newton(np.concatenate(starts), alpha[rows], n, POLISH_ITERATIONS)
+    R = gauss_newton(np.concatenate(starts), alpha[rows], n, COARSE_ITERATIONS)
+    keep = rms_residual(R, alpha[rows], n) < COARSE_KEEP
+    R, rows = R[keep], rows[keep]
+    R = gauss_newton(R, alpha[rows], n, POLISH_ITERATIONS)
     R, rows = _fold_restarts(R, rows, alpha, n)
     R = np.concatenate([R, HALF_TURN @ R])
     rows = np.concatenate([rows, rows])
