@@ -1,7 +1,8 @@
 """The three solve methods on the same images of the exact forward model, beside the bound.
 
 Run: ``.venv/bin/python benchmarks/bench_edge_lines_methods.py [--poses N] [--repeats K]``.
-Prints one JSON object (docs/solver.md, "Edge lines").
+Prints one JSON object (docs/solver.md, "Edge lines"). ``--refraction`` prints instead how
+far the printed system (1) is from the refraction-corrected one (docs/edge_lines.md).
 
 Images: the exact pixel coverage of the forward model's polygon (solver.raster), l = 12.1 mm,
 n = 1.51, 0.02 mm pixels, apex on the axis; sensor: Poisson shot noise on 1e4 e- per fully lit
@@ -50,12 +51,48 @@ def sensor(cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.clip(np.rint(e / GAIN + BLACK), 0, FULL).astype(np.uint16)
 
 
+def refraction_table(n: float = 1.51, thetas_deg=(0.5, 1, 2, 5, 10, 20, 30, 40, 50)) -> dict:
+    """How far the printed system (1) is from the refraction-corrected one, against tilt.
+
+    For each tilt, over azimuths and rolls every 10 deg: the largest difference of the line
+    angles (arcsec), and the largest orientation error (arcsec, geodesic) of the printed
+    system's closed form fed with a solid corner's lines (refraction ignored), taking the root
+    nearest the truth; "no_root" counts poses whose lines have no refraction-free root.
+    """
+    from solver.conventions import rotation_matrix_batch
+    from solver.edge_lines.closed_form import geodesic
+    from solver.edge_lines.model import model_line_angles, wrap_line_angle
+    from solver.edge_lines.solve import roots_batch
+
+    rows = []
+    for t in thetas_deg:
+        phi, gam = np.meshgrid(np.arange(0, 360, 10.0), np.arange(-60, 60, 10.0))
+        R = rotation_matrix_batch(np.deg2rad(phi.ravel()), np.full(phi.size, np.deg2rad(t)),
+                                  np.deg2rad(gam.ravel()))
+        a_solid = model_line_angles(R, n)
+        diff = np.abs(wrap_line_angle(a_solid - model_line_angles(R, None)))
+        roots = roots_batch(a_solid, refraction_free=True)
+        err = [geodesic(r.R, Rt).min() if r.exact and len(r.R) else np.nan
+               for r, Rt in zip(roots, R, strict=True)]
+        rows.append({"theta_deg": t,
+                     "max_line_angle_difference_arcsec": float(diff.max() * ARCSEC_PER_RAD),
+                     "max_orientation_error_arcsec": float(np.nanmax(err) * ARCSEC_PER_RAD)
+                     if np.any(np.isfinite(err)) else None,
+                     "no_root": int(np.sum(np.isnan(err)))})
+    return {"n": n, "rows": rows}
+
+
 def main() -> None:
     """Run and print the JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=6)
     ap.add_argument("--repeats", type=int, default=4, help="noise realisations per pose")
+    ap.add_argument("--refraction", action="store_true",
+                    help="print instead the printed-against-corrected table (docs/edge_lines.md)")
     args = ap.parse_args()
+    if args.refraction:
+        print(json.dumps(refraction_table(), indent=1))
+        return
     rng = np.random.default_rng(np.random.SeedSequence([12, 4]))
     cube = CubeCorner()
     errors = {m: [] for m in METHODS}
