@@ -7,6 +7,7 @@ the exact forward model's polygon (solver.forward) and the independent ray trace
 
 import numpy as np
 import pytest
+from _solver_images import ideal_image
 
 from solver.conventions import angles_from_rotation, rot_y, rotation_matrix, rotation_matrix_batch
 from solver.cube_corner import CubeCorner, edge_directions
@@ -277,3 +278,44 @@ def test_half_turn_has_the_same_slopes_and_the_centroid_tells():
     assert np.linalg.norm(b.centroid[0] - b.centroid[1]) > 1.0  # mm: C(20 deg) ~ 1.5 mm each
     phi, theta, gamma = angles_from_rotation(twin)
     assert abs(phi - 190 * DEG) < EXACT and abs(theta - 20 * DEG) < EXACT
+
+
+def test_normal_conditions_vanish_at_the_true_normal_and_give_its_roll():
+    from solver.edge_lines.search import normal_conditions
+
+    n = 1.51
+    rng = _rng(10)
+    phi, theta, gamma = rng.uniform(0, 2 * np.pi, 20), rng.uniform(0.05, 0.9, 20), \
+        rng.uniform(-np.pi, np.pi, 20)
+    alpha = model_line_angles(rotation_matrix_batch(phi, theta, gamma), n)
+    det, unit, g = normal_conditions(alpha, phi, theta, n)
+    assert np.max(np.abs(det)) < EXACT and np.max(np.abs(unit)) < EXACT
+    assert np.max(np.abs(np.angle(np.exp(1j * (g - gamma))))) < EXACT
+    # A wrong normal breaks them.
+    det, unit, _ = normal_conditions(alpha, phi + 0.05, theta, n)
+    assert np.min(np.abs(det) + np.abs(unit)) > 1e-6
+
+
+def test_solve_method_edge_lines_on_an_ideal_image():
+    """solve_array --method edge-lines on exact pixel coverage: the polygon's edges are measured
+    to ~1e-9 px there (docs/solver.md), so the pose comes back far below an arcsecond; 1e-3
+    arcsec still fails any wrong construction or root (those are off by degrees)."""
+    from solver.solve import SolveOptions, solve_array
+
+    cov, grid, R = ideal_image((10.0, 20.0, 0.0))
+    opts = SolveOptions(pixel_mm=grid.pixel_mm, center_x=grid.center_x, center_y=grid.center_y,
+                        method="edge-lines")
+    rec = solve_array(cov, opts, quantization_step=0.0)
+    assert rec["status"] == "ok" and rec["method"] == "edge-lines", rec["error"]
+    assert all(v is None for v in rec["sigma_arcsec"].values())
+    assert geodesic_error(R, np.array(rec["rotation"])) * 206264.8 < 1e-3
+
+
+def test_solve_method_edge_lines_refuses_a_parallelogram():
+    from solver.solve import SolveOptions, solve_array
+
+    cov, grid, _ = ideal_image((200.0, 35.0, 17.0))  # a parallelogram (checked below)
+    opts = SolveOptions(pixel_mm=grid.pixel_mm, center_x=grid.center_x, center_y=grid.center_y,
+                        method="edge-lines")
+    rec = solve_array(cov, opts, quantization_step=0.0)
+    assert rec["status"] == "error" and "parallelogram" in rec["error"]

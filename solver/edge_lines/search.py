@@ -8,11 +8,16 @@ With refraction the image of edge ``k`` is, in the project's angles (docs/edge_l
 (``a_k`` = 90, 210, 330 deg the edges' body azimuths, ``theta_n = arcsin(sin(theta) / n)``;
 ``n = 1`` gives the refraction-free lines). Once the normal ``(phi, theta)`` is fixed, each
 line's condition ``w_k x u(alpha_k) = 0`` is *linear* in ``(cos psi, sin psi)``,
-``psi = gamma - phi``: three equations, solved by least squares. The normal, two bounded
-parameters, is searched on a grid over the domain (tilts up to :data:`THETA_SEARCH_MAX`),
-each node giving a start whose roll is the closed-form one; Gauss-Newton on the rotation
-polishes every start, and the distinct roots in the domain are kept. The eight closed-form
-roots of the refraction-free system are added as starts.
+``psi = gamma - phi``. A root is a normal where these three equations are consistent (the
+determinant of their augmented 3 x 3 matrix vanishes) *and* their least-squares
+``(cos psi, sin psi)`` is a unit vector: two conditions in two bounded parameters. They are
+evaluated on a grid of the normal (tilts up to :data:`THETA_SEARCH_MAX`, azimuths [0, 180 deg]:
+the half-turn about the optical axis gives the rest); each cell where both change sign starts
+Gauss-Newton on the rotation from its centre and the closed-form roll there, together with the
+eight closed-form roots of the refraction-free system and a ring of near-normal starts; roots
+near a fold restart across it (:func:`_fold_restarts`). The distinct roots in the domain are
+kept (:func:`solver.edge_lines.closed_form.select_roots`). A search, measured complete on
+random poses (docs/edge_lines.md), not proven.
 """
 
 from __future__ import annotations
@@ -40,47 +45,6 @@ THETA_STEP = np.deg2rad(1.5)
 PHI_STEP = np.deg2rad(5.0)
 
 
-def roll_for_normal(alpha: ArrayLike, phi: ArrayLike, theta: ArrayLike,
-                    n: float) -> NDArray[np.float64]:
-    """The roll ``gamma`` that best fits the lines for a given normal (closed form).
-
-    Parameters
-    ----------
-    alpha : array_like, shape (..., 3)
-        Line angles of edges 0, 1, 2, radians.
-    phi, theta : array_like, shape (...)
-        The normal's azimuth and tilt, radians.
-    n : float
-        Refractive index (1: refraction-free).
-
-    Returns
-    -------
-    ndarray, shape (...)
-        ``gamma`` (radians) from the least-squares ``(cos psi, sin psi)`` of the three linear
-        conditions.
-    """
-    alpha = np.asarray(alpha, float)
-    phi = np.asarray(phi, float)[..., None]
-    theta = np.asarray(theta, float)[..., None]
-    C = np.cos(theta)
-    tau = np.tan(np.arcsin(np.sin(theta) / n)) / np.sqrt(2.0)
-    s, c = np.sin(alpha - phi), np.cos(alpha - phi)
-    ca, sa = np.cos(EDGE_AZIMUTHS), np.sin(EDGE_AZIMUTHS)
-    col_c = C * s * ca - c * sa
-    col_s = -C * s * sa - c * ca
-    rhs = -C * tau * s
-    # Normal equations of the 3 x 2 least squares.
-    a11 = np.sum(col_c * col_c, -1)
-    a12 = np.sum(col_c * col_s, -1)
-    a22 = np.sum(col_s * col_s, -1)
-    b1 = np.sum(col_c * rhs, -1)
-    b2 = np.sum(col_s * rhs, -1)
-    det = a11 * a22 - a12 * a12
-    x = (a22 * b1 - a12 * b2) / det
-    y = (a11 * b2 - a12 * b1) / det
-    return np.arctan2(y, x) + phi[..., 0]
-
-
 #: Gauss-Newton iterations from every start before the far ones are dropped, and the RMS
 #: line-angle residual (radians) above which a start is dropped then. Gauss-Newton from a
 #: start in a root's basin has converged to ~1e-6 rad by then (quadratically).
@@ -88,9 +52,18 @@ COARSE_ITERATIONS = 4
 COARSE_KEEP = 1e-2
 
 
-def _conditions(alpha: NDArray, phi: NDArray, theta: NDArray, n: float
+def normal_conditions(alpha: NDArray, phi: NDArray, theta: NDArray, n: float
                 ) -> tuple[NDArray, NDArray, NDArray]:
     """The two conditions of a root at normal ``(phi, theta)``, and the roll found there.
+
+    Parameters
+    ----------
+    alpha : ndarray, shape (..., 3)
+        Line angles of edges 0, 1, 2, radians.
+    phi, theta : ndarray, shape (...)
+        The normal's azimuth and tilt, radians.
+    n : float
+        Refractive index (1: refraction-free).
 
     Returns
     -------
@@ -151,21 +124,19 @@ def search_starts(alpha: NDArray[np.float64], n: float) -> list[NDArray[np.float
     phis = np.arange(0.0, np.pi + PHI_STEP, PHI_STEP)
     th, ph = np.meshgrid(thetas, phis, indexing="ij")
     a = alpha[:, None, None, :]
-    det, unit, _ = _conditions(a, ph[None], th[None], n)
+    det, unit, _ = normal_conditions(a, ph[None], th[None], n)
     flagged = _sign_change(det) & _sign_change(unit)
-    # Each flagged cell starts from its centre and its four corners: two roots close to a
-    # fold can share a cell.
-    offsets = np.array([[0.5, 0.5]])
+    # Each flagged cell starts from its centre. Two roots near a fold can share a cell; the
+    # fold restarts (:func:`_fold_restarts`) find the second.
     closed, _ = orthographic_roots(alpha)
     ring_phi = np.arange(0.0, 2.0 * np.pi, np.deg2rad(30.0))
     out = []
     for i in range(alpha.shape[0]):
         ti, pi = np.nonzero(flagged[i])
-        tt = (thetas[ti, None] + offsets[None, :, 0] * THETA_STEP).ravel()
-        pp = (phis[pi, None] + offsets[None, :, 1] * PHI_STEP).ravel()
-        p = np.concatenate([pp, ring_phi])
-        t = np.concatenate([tt, np.full(ring_phi.size, 0.5 * THETA_STEP)])
-        _, _, g = _conditions(alpha[i][None], p, t, n)
+        p = np.concatenate([phis[pi] + 0.5 * PHI_STEP, ring_phi])
+        t = np.concatenate([thetas[ti] + 0.5 * THETA_STEP,
+                            np.full(ring_phi.size, 0.5 * THETA_STEP)])
+        _, _, g = normal_conditions(alpha[i][None], p, t, n)
         starts = rotation_matrix_batch(p, t, np.nan_to_num(g))
         out.append(np.concatenate([starts, closed[i]], axis=0))
     return out
