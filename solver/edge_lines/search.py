@@ -45,6 +45,10 @@ THETA_STEP = np.deg2rad(1.5)
 PHI_STEP = np.deg2rad(5.0)
 
 
+#: A determinant sign change in a cell starts a search there if the unit condition changes
+#: sign in the cell or comes within this of zero at a corner (n = 1.8, tilts 70-80 deg: a root
+#: whose unit condition is negative at all four corners, -0.03 at the nearest).
+UNIT_NEAR = 0.25
 #: Gauss-Newton iterations from every start before the far ones are dropped, and the RMS
 #: line-angle residual (radians) above which a start is dropped then. Gauss-Newton from a
 #: start in a root's basin has converged to ~1e-6 rad by then (quadratically).
@@ -125,7 +129,11 @@ def search_starts(alpha: NDArray[np.float64], n: float) -> list[NDArray[np.float
     th, ph = np.meshgrid(thetas, phis, indexing="ij")
     a = alpha[:, None, None, :]
     det, unit, _ = normal_conditions(a, ph[None], th[None], n)
-    flagged = _sign_change(det) & _sign_change(unit)
+    # A cell is flagged where the determinant changes sign and the unit condition does too,
+    # or comes near zero: at large tilts its zero set can be a loop smaller than a cell.
+    near = np.min(np.abs(np.stack([unit[..., :-1, :-1], unit[..., 1:, :-1], unit[..., :-1, 1:],
+                                   unit[..., 1:, 1:]], -1)), -1) < UNIT_NEAR
+    flagged = _sign_change(det) & (_sign_change(unit) | near)
     # Each flagged cell starts from its centre. Two roots near a fold can share a cell; the
     # fold restarts (:func:`_fold_restarts`) find the second.
     closed, _ = orthographic_roots(alpha)
