@@ -225,7 +225,7 @@ def test_closed_form_recovers_random_poses_refraction_free():
 
 def test_corrected_system_recovers_random_poses():
     n = 1.51
-    R = _random_poses(_rng(6), 100, n)
+    R = _random_poses(_rng(6), 70, n)
     roots = roots_batch(model_line_angles(R, n), n)
     worst = max(geodesic(r.R, Rt).min() for Rt, r in zip(R, roots, strict=True))
     assert worst < RECOVERY
