@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2 as chi2_distribution
 
 from solver.conventions import THETA_ZERO as CONVENTIONS_THETA_ZERO
 from solver.conventions import (
@@ -15,11 +16,14 @@ from solver.conventions import (
 from solver.invert.line_model import aperture_open, centroid_radius
 from solver.invert.result import (
     AMBIGUOUS_TILT,
+    EXCESS_RESIDUAL,
+    GOOD_STATUSES,
     MISFIT,
     MISFIT_CHI2,
     MISFIT_MIN_MM_FRACTION,
     NO_APERTURE,
     OK,
+    RESIDUAL_ALPHA,
     THETA_ZERO,
     InversionResult,
 )
@@ -44,6 +48,7 @@ def finalise(
     line_index: NDArray[np.int_],
     iterations: NDArray[np.int_],
     free_t: bool = False,
+    apex_max_mm: float | None = None,
 ) -> InversionResult:
     """Assemble the result of fitted parameters.
 
@@ -70,7 +75,13 @@ def finalise(
     line_index, iterations
         Passed to the result.
     free_t : bool
-        The apex was fitted: report the mirror pose where it needs a smaller apex offset.
+        The apex was fitted (``cov_p`` is then 5x5, its last two the apex): report the mirror
+        pose where it needs a smaller apex offset.
+    apex_max_mm : float or None
+        With a free apex, the largest apex offset expected, mm: the tilt sign is *resolved*
+        (status OK) where the reported pose's apex offset is within it and the mirror pose's
+        is beyond it, both by three standard deviations of the fitted apex; otherwise
+        :data:`AMBIGUOUS_TILT`. None: always :data:`AMBIGUOUS_TILT`.
 
     Returns
     -------
@@ -85,7 +96,10 @@ def finalise(
                       status)
     dof = np.maximum(2 * used - p, 1)
     cov = _angle_covariance(x, y, theta, cov_p)
+    t_cov = np.array(cov_p[:, 3:5, 3:5]) if free_t else np.zeros((len(x), 2, 2))
     residual = np.sqrt(ssq_offset / np.maximum(used, 1))
+    with np.errstate(invalid="ignore"):
+        p_value = chi2_distribution.sf(cost, dof)
     if misfit_check:
         bad = (cost / dof > MISFIT_CHI2) & (residual > MISFIT_MIN_MM_FRACTION * scale_mm)
         status = np.where((status == OK) & bad, MISFIT, status)
@@ -102,17 +116,31 @@ def finalise(
         t_mirror = t + 2.0 * centroid_radius(theta, l, n)[:, None] * u
         flip = np.linalg.norm(t_mirror, axis=1) < np.linalg.norm(t, axis=1)
         R = np.where(flip[:, None, None], _D @ R @ _RZ60 @ _D, R)
-        t = np.where(flip[:, None], t_mirror, t)
-        status = np.where(status == OK, AMBIGUOUS_TILT, status)
+        t, t_mirror = (np.where(flip[:, None], t_mirror, t),
+                       np.where(flip[:, None], t, t_mirror))
+        ambiguous = np.ones(len(x), dtype=bool)
+        if apex_max_mm is not None:
+            margin = 3.0 * np.sqrt(np.maximum(np.trace(t_cov, axis1=1, axis2=2), 0.0))
+            ambiguous = ~((np.linalg.norm(t, axis=1) <= apex_max_mm + margin)
+                          & (np.linalg.norm(t_mirror, axis=1) > apex_max_mm + margin))
+        status = np.where(((status == OK) | (status == THETA_ZERO)) & ambiguous,
+                          AMBIGUOUS_TILT, status)
         redo |= flip
+    if misfit_check:
+        # Residuals beyond the lines' noise (chi-square test): valid but flagged, sigma scaled.
+        excess = np.isin(status, GOOD_STATUSES) & (p_value < RESIDUAL_ALPHA)
+        status = np.where(excess, EXCESS_RESIDUAL, status)
+        scale = np.where(excess, cost / dof, 1.0)
+        cov = cov * scale[:, None, None]
+        t_cov = t_cov * scale[:, None, None]
     if np.any(redo):
         pc[redo], theta[redo], gc[redo] = angles_from_rotation(R[redo])
-    good = (status == OK) | (status == THETA_ZERO) | (status == AMBIGUOUS_TILT)
+    good = np.isin(status, GOOD_STATUSES)
     nan = np.where(good, 0.0, np.nan)
     return InversionResult(
         phi=pc + nan, theta=theta + nan, gamma=gc + nan, R=R + nan[:, None, None],
-        normal=R[:, :, 2] + nan[:, None], cov=cov, t_xy=np.array(t), residual_mm=residual,
-        chi2=cost, dof=dof, edges_used=used, line_index=line_index,
+        normal=R[:, :, 2] + nan[:, None], cov=cov, t_xy=np.array(t), t_cov=t_cov,
+        residual_mm=residual, chi2=cost, dof=dof, p_value=p_value, edges_used=used, line_index=line_index,
         iterations=iterations, status=status.astype(int),
     )
 

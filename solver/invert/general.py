@@ -1,4 +1,5 @@
-"""The general path: any 4 or 6 lines, apex position known or free, matching re-checked."""
+"""The general path: any 4 or 6 lines (or, for a clipped polygon, any 3 or more), apex position
+known or free, matching re-checked."""
 
 from __future__ import annotations
 
@@ -8,31 +9,58 @@ from solver.cube_corner import CubeCorner
 from solver.invert.features import LineFeatures, line_weights
 from solver.invert.finalise import finalise
 from solver.invert.least_squares import fit, normal_equations, safe_inverse
-from solver.invert.matching import init_free_t, init_known_t, slots_from_pose, to_slots
+from solver.invert.matching import (
+    init_free_t,
+    init_known_t,
+    init_partial,
+    slots_from_pose,
+    to_slots,
+)
 from solver.invert.result import BAD_INPUT, NO_CONVERGENCE, OK, InversionResult
 
 #: Re-matching rounds: refit the rows whose matching changed at the solution at most this often.
 MATCH_ROUNDS = 3
 
 
+def usable_features(features: LineFeatures):
+    """The lines' weights (3, N, m), usable-line mask, and the features with zeros where unused."""
+    W, valid = line_weights(features.cov, features.valid)
+    feats = LineFeatures(np.where(valid, features.angle, 0.0),
+                         np.where(valid, features.offset, 0.0), features.cov, valid)
+    return W, valid, feats
+
+
 def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int, tol: float,
-                   misfit_check: bool, scale_mm: float) -> InversionResult:
+                   misfit_check: bool, scale_mm: float, partial: bool = False,
+                   apex_max_mm: float | None = None, start=None) -> InversionResult:
     """:func:`solver.invert.invert_lines` on one block of rows by the general path.
 
-    ``t_xy`` is the known apex, shape (2,) or (N, 2), or None to fit it.
+    ``t_xy`` is the known apex, shape (2,) or (N, 2), or None to fit it. ``partial``: rows
+    whose lines are not 4 or 6 in opposite pairs (a polygon cut by the frame) but 3 or more
+    are initialised by :func:`solver.invert.matching.init_partial` instead of being refused.
+    ``start``: an initial ``(P (N, p), usable rows (N,))`` to use instead of the
+    initialisation where usable (the free-apex path starts from the known-apex solution).
     """
     l, n = cube.l, cube.n  # noqa: E741
     N, m = features.angle.shape
     free_t = t_xy is None
-    W, valid = line_weights(features.cov, features.valid)
-    feats = LineFeatures(np.where(valid, features.angle, 0.0),
-                         np.where(valid, features.offset, 0.0), features.cov, valid)
-    if free_t:
-        t = None
-        P, j, ok = init_free_t(feats, l, n)
+    W, valid, feats = usable_features(features)
+    t = None if free_t else np.broadcast_to(np.asarray(t_xy, float), (N, 2)).copy()
+    if start is not None:
+        P, ok = np.array(start[0], float), np.array(start[1], bool)
+        ok &= np.all(np.isfinite(P), axis=1)
+        P[~ok] = 0.0
+        th = np.hypot(P[:, 0], P[:, 1])
+        ph = np.arctan2(P[:, 1], P[:, 0])
+        j, conflict = slots_from_pose(feats.angle, valid, ph, th, P[:, 2] - ph)
+        ok &= ~conflict
+        rest = np.flatnonzero(~ok)
+        if rest.size:
+            Pr, jr, okr = _initial(feats.rows(rest), None if t is None else t[rest], l, n,
+                                   partial)
+            P[rest], j[rest], ok[rest] = Pr, jr, okr
     else:
-        t = np.broadcast_to(np.asarray(t_xy, float), (N, 2)).copy()
-        P, j, ok = init_known_t(feats, t, l, n)
+        P, j, ok = _initial(feats, t, l, n, partial)
     j = np.where(ok[:, None], j, -1)
     p = P.shape[1]
     Pfit = P.copy()
@@ -67,4 +95,20 @@ def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int
     return finalise(
         Pfit, Pfit[:, 3:5] if free_t else t, safe_inverse(H), cost, np.sum(e[1] ** 2, 1),
         sl.use.sum(1), status, l, n, misfit_check, scale_mm,
-        line_index=np.where(ok[:, None] & valid, j, -1), iterations=iters, free_t=free_t)
+        line_index=np.where(ok[:, None] & valid, j, -1), iterations=iters, free_t=free_t,
+        apex_max_mm=apex_max_mm)
+
+
+def _initial(feats: LineFeatures, t, l: float, n: float, partial: bool):  # noqa: E741
+    """Initial parameters, matches and usable rows (paired lines; then, where ``partial``,
+    the rows with 3 or more lines that are not in opposite pairs)."""
+    if t is None:
+        P, j, ok = init_free_t(feats, l, n)
+    else:
+        P, j, ok = init_known_t(feats, t, l, n)
+    if partial:
+        rest = np.flatnonzero(~ok & (feats.valid.sum(1) >= 3))
+        if rest.size:
+            Pr, jr, okr = init_partial(feats.rows(rest), None if t is None else t[rest], l, n)
+            P[rest], j[rest], ok[rest] = Pr, jr, okr
+    return P, j, ok

@@ -198,3 +198,66 @@ def init_free_t(feats: LineFeatures, l: float, n: float):  # noqa: E741
     P = np.stack([theta * np.cos(phi), theta * np.sin(phi), psi + phi, t[:, 0], t[:, 1]], -1)
     j, conflict = slots_from_pose(feats.angle, feats.valid, phi, theta, psi)
     return P, j, ok & ~conflict & np.isfinite(best_err)
+
+
+def init_partial(feats: LineFeatures, t: NDArray | None, l: float, n: float):  # noqa: E741
+    """Initial pose of rows whose lines need not come in opposite pairs (a polygon cut by the
+    frame: 3 or more of its lines), by a coarse grid over the tilt; the slow path (a loop over
+    rows).
+
+    Each grid tilt gives ``psi`` modulo 60 degrees from the edge directions (two candidates),
+    the model lines in closed form, each measured line's model line, and the misfit of angles
+    (times ``l``) and offsets; with a free apex (``t`` None) the apex offset enters the offsets
+    linearly (``o = o_0 + u . t``) and is solved by least squares per grid point.
+
+    Returns
+    -------
+    P : ndarray, shape (N, 3) or (N, 5)
+        ``(x, y, gamma[, tx, ty])``.
+    j : ndarray of int, shape (N, m)
+        Model line of each measured line (-1 unused).
+    ok : ndarray of bool, shape (N,)
+        Rows with 3 or more lines matched to distinct model lines.
+    """
+    N, m = feats.angle.shape
+    free_t = t is None
+    th_grid = np.deg2rad(np.concatenate([[0.25], np.arange(1.0, 62.0, 2.0)]))
+    ph_grid = np.deg2rad(np.arange(0.0, 360.0, 6.0))
+    TH, PH = (g.ravel() for g in np.meshgrid(th_grid, ph_grid))
+    best = np.zeros((N, 5))
+    best_err = np.full(N, np.inf)
+    for i in range(N):
+        v = feats.valid[i]
+        if v.sum() < 3:
+            continue
+        ang, off = feats.angle[i, v], feats.offset[i, v]
+        ux, uy = np.cos(ang)[None], np.sin(ang)[None]
+        a = body_azimuth(ang[None, :], PH[:, None], np.cos(TH)[:, None])
+        psi0 = _psi_mod_60(a)
+        for k in range(2):
+            psi = psi0 + k * np.pi / 3.0
+            lm = line_model(PH, TH, psi, l, n, None, derivatives=False)
+            j = model_line_of(a - psi[:, None])
+            d = off[None] - np.take_along_axis(lm.offset, j, 1)
+            if free_t:
+                sxx, sxy, syy = (ux * ux).sum(1), (ux * uy).sum(1), (uy * uy).sum(1)
+                bx, by = (ux * d).sum(1), (uy * d).sum(1)
+                det = sxx * syy - sxy * sxy
+                det = np.where(np.abs(det) > 1e-12, det, np.inf)
+                tx, ty = (syy * bx - sxy * by) / det, (sxx * by - sxy * bx) / det
+            else:
+                tx = np.full(TH.shape, t[i, 0])
+                ty = np.full(TH.shape, t[i, 1])
+            eo = d - ux * tx[:, None] - uy * ty[:, None]
+            ea = l * wrap(ang[None] - np.take_along_axis(lm.alpha, j, 1))
+            err = (eo**2 + ea**2).sum(1)
+            err = np.where(has_duplicates(j) | ~np.isfinite(err), np.inf, err)
+            g = int(np.argmin(err))
+            if err[g] < best_err[i]:
+                best_err[i] = err[g]
+                best[i] = (PH[g], TH[g], psi[g], tx[g], ty[g])
+    phi, theta, psi, tx, ty = best.T
+    cols = [theta * np.cos(phi), theta * np.sin(phi), psi + phi]
+    P = np.stack(cols + ([tx, ty] if free_t else []), -1)
+    j, conflict = slots_from_pose(feats.angle, feats.valid, phi, theta, psi)
+    return P, j, np.isfinite(best_err) & ~conflict

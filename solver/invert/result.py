@@ -15,27 +15,35 @@ BAD_INPUT = 3
 NO_APERTURE = 4
 MISFIT = 5
 NO_CONVERGENCE = 6
+EXCESS_RESIDUAL = 7  # a valid result whose line residuals exceed their noise (sigma scaled)
 
 STATUS_TEXT = {
     OK: "ok",
     THETA_ZERO: "tilt consistent with zero: phi is undefined (reported as fitted)",
     AMBIGUOUS_TILT: "apex position free: the mirror pose (phi + 180, theta, gamma + 60 deg) "
-    "fits equally; the one with the smaller apex offset is reported",
+    "fits equally and its apex offset is not excluded; the one with the smaller apex offset "
+    "is reported",
     BAD_INPUT: "need 4 or 6 finite edge lines in opposite pairs",
     NO_APERTURE: "no orientation of this cube corner returns light with these edges",
     MISFIT: "the edges do not fit the cube-corner model (residual too large: wrong pixel "
     "size, l, n or image centre, or not a cube-corner image)",
     NO_CONVERGENCE: "the least-squares fit did not converge",
+    EXCESS_RESIDUAL: "the edge lines do not fit within their noise (chi-square test, p < 1e-6): "
+    "the corner departs from the ideal model (dihedral-angle errors, blur or optics not "
+    "modelled, l or n slightly off); sigma is scaled by sqrt(chi2/dof)",
 }
 
 #: Statuses whose orientation is valid.
-GOOD_STATUSES = (OK, THETA_ZERO, AMBIGUOUS_TILT)
+GOOD_STATUSES = (OK, THETA_ZERO, AMBIGUOUS_TILT, EXCESS_RESIDUAL)
 
 #: Misfit test: chi^2 per degree of freedom above this AND rms residual above 1/20 of the
 #: pixel size (``scale_mm``).
 MISFIT_CHI2 = 50.0
 #: Fraction of ``scale_mm`` the RMS offset residual must exceed for a misfit.
 MISFIT_MIN_MM_FRACTION = 0.05
+#: False-alarm probability of the chi-square test of the line residuals against their
+#: covariances (:data:`EXCESS_RESIDUAL`): chi^2 above its (1 - this) quantile at ``dof``.
+RESIDUAL_ALPHA = 1e-6
 
 
 @dataclass
@@ -53,10 +61,16 @@ class InversionResult:
         Covariance of ``(phi, theta, gamma)`` propagated from the lines' covariances.
     t_xy : ndarray, shape (N, 2)
         Apex position (given or fitted), mm.
+    t_cov : ndarray, shape (N, 2, 2)
+        Covariance of the fitted apex position, mm^2 (zero where it was given).
     residual_mm : ndarray, shape (N,)
         RMS over the used lines of the offset residual (mm, perpendicular to the line).
     chi2 : ndarray, shape (N,)
-        Weighted sum of squared residuals; ``dof`` its degrees of freedom.
+        Weighted sum of squared residuals; ``dof`` its degrees of freedom (2 per used line
+        minus the fitted parameters).
+    p_value : ndarray, shape (N,)
+        Probability of a chi^2 at least this large from the lines' noise alone (the test of
+        :data:`EXCESS_RESIDUAL`).
     edges_used : ndarray of int, shape (N,)
     line_index : ndarray of int, shape (N, m)
         Model line ``j`` matched to each measured line (-1 where unused).
@@ -72,9 +86,11 @@ class InversionResult:
     normal: NDArray[np.float64]
     cov: NDArray[np.float64]
     t_xy: NDArray[np.float64]
+    t_cov: NDArray[np.float64]
     residual_mm: NDArray[np.float64]
     chi2: NDArray[np.float64]
     dof: NDArray[np.int_]
+    p_value: NDArray[np.float64]
     edges_used: NDArray[np.int_]
     line_index: NDArray[np.int_]
     iterations: NDArray[np.int_]
@@ -101,7 +117,8 @@ class InversionResult:
         return cls(
             phi=np.empty(n), theta=np.empty(n), gamma=np.empty(n), R=np.empty((n, 3, 3)),
             normal=np.empty((n, 3)), cov=np.empty((n, 3, 3)), t_xy=np.empty((n, 2)),
-            residual_mm=np.empty(n), chi2=np.empty(n), dof=np.empty(n, int),
+            t_cov=np.empty((n, 2, 2)),
+            residual_mm=np.empty(n), chi2=np.empty(n), dof=np.empty(n, int), p_value=np.empty(n),
             edges_used=np.empty(n, int), line_index=np.empty((n, m), int),
             iterations=np.empty(n, int), status=np.empty(n, int))
 
