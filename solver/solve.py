@@ -4,14 +4,16 @@ Each image gives one record (a dict, the JSON object of ``python -m solver solve
 
     {"image", "status": "ok" | "error", "error", "method", "phi_deg", "theta_deg",
      "gamma_deg", "rotation", "normal", "sigma_arcsec": {"phi", "theta", "gamma"},
-     "residual_px", "edges_used", "note"}
+     "residual_px", "edges_used", "note", "apex_mm", "apex_sigma_mm"}
 
 Angles in degrees (``gamma`` canonical in [-60, 60)), ``sigma_arcsec`` the propagated
 standard deviations (``null`` for the seed's method), ``residual_px`` the RMS distance in
 pixels between the measured lines and the fitted model's. ``note`` is ``null`` or the
-message of a non-fatal status of a good solve: tilt consistent with zero (phi undefined), or,
-with a free apex position, the mirror-pose ambiguity. Nothing raises for a bad image: it gets
-``status: "error"`` and a one-line message.
+message of a non-fatal status of a good solve: tilt consistent with zero (phi undefined), the
+mirror-pose ambiguity of a free apex, line residuals beyond their noise, a polygon cut by the
+image border. ``apex_mm`` is the apex's world (x, y) (fitted, the default; ``[0, 0]`` given
+with ``apex_on_axis``), ``apex_sigma_mm`` its standard deviations (``null`` where given).
+Nothing raises for a bad image: it gets ``status: "error"`` and a one-line message.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
 from solver.invert import (
     AMBIGUOUS_TILT,
+    EXCESS_RESIDUAL,
     MISFIT,
     STATUS_TEXT,
     THETA_ZERO,
@@ -59,8 +62,13 @@ class SolveOptions:
         ``"lsq"`` (weighted least squares over all edges, default) or ``"paper"`` (the seed's
         double bisection on the measured hexagon).
     free_translation : bool
-        Fit the apex position too (the tilt sign is then ambiguous; see :mod:`solver.invert`).
-        Default: the apex is on the optical axis (t = 0).
+        Fit the apex position too (default: real corners are never exactly on the axis);
+        False: the apex is on the optical axis (t = 0, ``--apex-on-axis``). With a free apex
+        the tilt sign is told by ``apex_max_mm`` (:mod:`solver.invert`).
+    apex_max_mm : float
+        With a free apex, the largest apex offset expected, mm: the mirror pose is excluded
+        where its apex would lie beyond it (status ok, no note), else the note says the tilt
+        sign is ambiguous.
     optics : solver.optics.OpticalSystem or None
         The imaging optics of the camera: the polygon is then measured by the whole-polygon
         fit through the system's transfer function (:mod:`solver.imagefit`), in focus (the
@@ -77,10 +85,11 @@ class SolveOptions:
     center_y: float = 0.0
     cube: CubeCorner = CubeCorner()
     method: str = "lsq"
-    free_translation: bool = False
+    free_translation: bool = True
     blur_sigma_px: float = 0.0
     dark_frame: str | None = None
     optics: OpticalSystem | None = None
+    apex_max_mm: float = 0.1
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -91,6 +100,9 @@ class SolveOptions:
             raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+        if not (np.isfinite(self.apex_max_mm) and self.apex_max_mm >= 0):
+            raise SolverError(f"apex offset bound must be a length >= 0 mm, got "
+                              f"{self.apex_max_mm}")
 
 
 def error_record(name: str, method: str, message: str) -> dict:
@@ -99,18 +111,39 @@ def error_record(name: str, method: str, message: str) -> dict:
         "image": name, "status": "error", "error": message, "method": method,
         "phi_deg": None, "theta_deg": None, "gamma_deg": None, "rotation": None,
         "normal": None, "sigma_arcsec": {"phi": None, "theta": None, "gamma": None},
-        "residual_px": None, "edges_used": None, "note": None,
+        "residual_px": None, "edges_used": None, "note": None, "apex_mm": None,
+        "apex_sigma_mm": None,
     }
 
 
 #: Statuses of a good solve whose message goes into the record's ``note``.
-NOTE_STATUSES = (THETA_ZERO, AMBIGUOUS_TILT)
+NOTE_STATUSES = (THETA_ZERO, AMBIGUOUS_TILT, EXCESS_RESIDUAL)
 
 
-def status_note(status: int) -> str | None:
-    """The ``note`` of a good solve with this inversion status (None for plain OK)."""
+def status_note(status: int, chi2: float | None = None, dof: int | None = None) -> str | None:
+    """The ``note`` of a good solve with this inversion status (None for plain OK); an
+    :data:`EXCESS_RESIDUAL` note carries ``chi2`` and ``dof`` when given."""
     status = int(status)
-    return STATUS_TEXT[status] if status in NOTE_STATUSES else None
+    if status not in NOTE_STATUSES:
+        return None
+    text = STATUS_TEXT[status]
+    if status == EXCESS_RESIDUAL and chi2 is not None and dof is not None:
+        text += f" (chi2 {float(chi2):.4g} for {int(dof)} dof)"
+    return text
+
+
+def clipped_note(m: PolygonMeasurement) -> str | None:
+    """The ``note`` of a polygon cut by the image border (None if it is not)."""
+    if not m.frame_edges:
+        return None
+    return (f"polygon cut by the image border ({m.frame_edges} border edge(s) dropped): "
+            f"solved from the {m.n_edges} edges that remain")
+
+
+def join_notes(*notes: str | None) -> str | None:
+    """The notes that are not None, joined by '; ' (None if there are none)."""
+    kept = [n for n in notes if n]
+    return "; ".join(kept) if kept else None
 
 
 def _num(x: float) -> float | None:
@@ -119,7 +152,7 @@ def _num(x: float) -> float | None:
 
 
 def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges,
-               note: str | None = None) -> dict:
+               note: str | None = None, apex=None, apex_sigma=None) -> dict:
     return {
         "image": name, "status": "ok", "error": None, "method": method,
         "phi_deg": float(np.rad2deg(phi)), "theta_deg": float(np.rad2deg(theta)),
@@ -130,7 +163,30 @@ def _ok_record(name, method, phi, theta, gamma, R, sigma, residual_px, edges,
             for i, k in enumerate(("phi", "theta", "gamma"))
         },
         "residual_px": _num(residual_px), "edges_used": int(edges), "note": note,
+        "apex_mm": None if apex is None else [float(v) for v in apex],
+        "apex_sigma_mm": None if apex_sigma is None else [_num(v) for v in apex_sigma],
     }
+
+
+def inversion_record(name: str, r: InversionResult, k: int, m: PolygonMeasurement,
+                     options: SolveOptions) -> dict:
+    """The record of row ``k`` of an lsq inversion of measurement ``m``."""
+    if not bool(r.ok[k]):
+        return error_record(name, "lsq", failure_text(int(r.status[k]), m, options))
+    sig_t = np.sqrt(np.maximum(np.diagonal(r.t_cov[k]), 0.0))
+    note = join_notes(clipped_note(m), status_note(r.status[k], r.chi2[k], r.dof[k]))
+    return _ok_record(name, "lsq", r.phi[k], r.theta[k], r.gamma[k], r.R[k], r.sigma[k],
+                      r.residual_mm[k] / options.pixel_mm, r.edges_used[k], note,
+                      r.t_xy[k], sig_t if options.free_translation else None)
+
+
+def invert_measurements(measurements: list[PolygonMeasurement],
+                        options: SolveOptions) -> InversionResult:
+    """The lsq inversion of measured polygons under ``options`` (one vectorised call)."""
+    t = None if options.free_translation else (0.0, 0.0)
+    partial = any(m.frame_edges for m in measurements)
+    return invert_lines(features_of(measurements), options.cube, t, scale_mm=options.pixel_mm,
+                        partial=partial, apex_max_mm=options.apex_max_mm)
 
 
 def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
@@ -173,6 +229,9 @@ def solve_features(
 def _paper(m: PolygonMeasurement, cube: CubeCorner):
     from solver.seed_method import solve_paper
 
+    if m.frame_edges:
+        raise SolverError("the seed's method needs the whole hexagon; this polygon is cut by "
+                          "the image border (use --method lsq)")
     if m.n_edges != 6:
         raise SolverError("the seed's method needs a hexagon; this polygon is a parallelogram "
                           "(use --method lsq)")
@@ -298,13 +357,10 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
         phi, theta, gamma, R = _paper(m, cube)
         res = _line_residual_mm(m, R, cube) / options.pixel_mm
         return _ok_record(name, "paper", phi, theta, gamma, R, None, res, m.n_edges)
-    t = None if options.free_translation else (0.0, 0.0)
-    r = invert_lines(features_of([m]), cube, t, scale_mm=options.pixel_mm)
+    r = invert_measurements([m], options)
     if not bool(r.ok[0]):
         raise SolverError(failure_text(int(r.status[0]), m, options))
-    return _ok_record(name, "lsq", r.phi[0], r.theta[0], r.gamma[0], r.R[0], r.sigma[0],
-                      r.residual_mm[0] / options.pixel_mm, r.edges_used[0],
-                      status_note(r.status[0]))
+    return inversion_record(name, r, 0, m, options)
 
 
 def _read_file(name: str, options: SolveOptions):
@@ -359,16 +415,7 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
         else:
             records[i] = rec
     if meas:
-        t = None if options.free_translation else (0.0, 0.0)
-        r = invert_lines(features_of([m for _, m in meas]), options.cube, t,
-                         scale_mm=options.pixel_mm)
-        for k, (i, _m) in enumerate(meas):
-            name = os.fspath(paths[i])
-            if bool(r.ok[k]):
-                records[i] = _ok_record(name, "lsq", r.phi[k], r.theta[k], r.gamma[k], r.R[k],
-                                        r.sigma[k], r.residual_mm[k] / options.pixel_mm,
-                                        r.edges_used[k], status_note(r.status[k]))
-            else:
-                records[i] = error_record(name, "lsq",
-                                          failure_text(int(r.status[k]), _m, options))
+        r = invert_measurements([m for _, m in meas], options)
+        for k, (i, m) in enumerate(meas):
+            records[i] = inversion_record(os.fspath(paths[i]), r, k, m, options)
     return [rec for rec in records if rec is not None]

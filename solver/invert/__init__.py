@@ -48,10 +48,12 @@ from solver.invert.line_model import (
 from solver.invert.result import (
     AMBIGUOUS_TILT,
     BAD_INPUT,
+    EXCESS_RESIDUAL,
     GOOD_STATUSES,
     MISFIT,
     MISFIT_CHI2,
     NO_APERTURE,
+    RESIDUAL_ALPHA,
     NO_CONVERGENCE,
     OK,
     STATUS_TEXT,
@@ -60,8 +62,8 @@ from solver.invert.result import (
 )
 
 __all__ = [
-    "AMBIGUOUS_TILT", "BAD_INPUT", "CHUNK", "FAST_CHUNK", "GOOD_STATUSES", "MISFIT",
-    "MISFIT_CHI2", "NO_APERTURE", "NO_CONVERGENCE", "OK", "STATUS_TEXT", "THETA_ZERO",
+    "AMBIGUOUS_TILT", "BAD_INPUT", "EXCESS_RESIDUAL", "CHUNK", "FAST_CHUNK", "GOOD_STATUSES", "MISFIT",
+    "MISFIT_CHI2", "NO_APERTURE", "NO_CONVERGENCE", "OK", "RESIDUAL_ALPHA", "STATUS_TEXT", "THETA_ZERO",
     "InversionResult", "LineFeatures", "LineModel", "centroid_radius", "invert_lines",
     "line_model", "theta_from_centroid_radius",
 ]

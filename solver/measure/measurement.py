@@ -74,6 +74,10 @@ class PolygonMeasurement:
         Fitted levels, image units.
     noise_bright, noise_dark : float
         Standard deviations in the bright and dark areas, image units.
+    frame_edges : int
+        Edges of the bright region that are the image border's (a polygon cut by the
+        frame), dropped; 0 for a whole polygon. A cut polygon keeps every measurable edge of
+        its own (3 or more, not necessarily in opposite pairs) and its ``centroid`` is NaN.
     """
 
     edges: list[EdgeFit]
@@ -83,10 +87,11 @@ class PolygonMeasurement:
     dark: float
     noise_bright: float
     noise_dark: float
+    frame_edges: int = 0
 
     @property
     def n_edges(self) -> int:
-        """Number of measured edges (4 or 6)."""
+        """Number of measured edges (4 or 6; 3 to 6 for a polygon cut by the frame)."""
         return len(self.edges)
 
     @property
@@ -228,9 +233,13 @@ def measure_polygon(
         raise SolverError("the polygon is saturated (many bright pixels at the maximum value): "
                           "reduce the exposure")
 
-    poly = find_polygon(img32, mask)
+    poly, on_frame = find_polygon(img32, mask)
     k = len(poly)
-    if k < 4:
+    n_frame = int(on_frame.sum())
+    if k - n_frame < (3 if n_frame else 4):
+        if n_frame:
+            raise SolverError(f"the polygon is cut by the image border and only {k - n_frame} "
+                              "of its edges remain (3 needed): enlarge the image or re-centre it")
         raise SolverError(f"the bright region has {k} long edges: not a cube-corner polygon")
     centre = poly.mean(axis=0)
     lines = [line_uv(poly[i - 1], poly[i], centre) for i in range(k)]
@@ -239,6 +248,8 @@ def measure_polygon(
     clearance = CORNER_CLEARANCE_PX + 3.0 * blur_sigma_px
     fits: list = [None] * k
     for i in range(k):
+        if on_frame[i]:
+            continue  # the border's edge: only bounds the other edges' bands
         others = [lines[j] for j in range(k) if j != i]
         uu, vv, horizontal = band_pixels(poly[i - 1], poly[i], others, H, W, half_w, clearance)
         if uu.shape[0] < MIN_EDGE_PX:
@@ -254,9 +265,12 @@ def measure_polygon(
             continue
         d = np.abs(np.angle(np.exp(1j * (ang_uv - ang_uv[i] - np.pi))))
         j = int(np.argmin(d))
-        if d[j] < np.deg2rad(10.0) and fits[j] is not None:
+        if n_frame or (d[j] < np.deg2rad(10.0) and fits[j] is not None):
             keep.append(i)
-    if len(keep) not in (4, 6):
+    if n_frame and len(keep) < 3:
+        raise SolverError(f"the polygon is cut by the image border and only {len(keep)} of its "
+                          "edges can be measured (3 needed): enlarge the image or re-centre it")
+    if not n_frame and len(keep) not in (4, 6):
         raise SolverError(
             f"found {len(keep)} measurable edges in opposite pairs ({k} edges in all), not 4 "
             "or 6: not a cube-corner polygon"
@@ -287,6 +301,9 @@ def measure_polygon(
     edges = [edges[i] for i in order]
     ang = np.array([e.angle for e in edges])
     off = np.array([e.offset for e in edges])
+    if n_frame:
+        return PolygonMeasurement(edges, _vertices(ang, off), np.full(2, np.nan), a, b, s_a,
+                                  s_b, n_frame)
     half = k // 2
     # Opposite pairs must be (nearly) antiparallel.
     if np.any(np.abs(np.angle(np.exp(1j * (ang[half:] - ang[:half] - np.pi)))) > np.deg2rad(20)):
@@ -307,5 +324,8 @@ def _vertices(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
     for i in range(k):
         j = (i + 1) % k
         M = np.array([[np.cos(ang[i]), np.sin(ang[i])], [np.cos(ang[j]), np.sin(ang[j])]])
+        if abs(np.linalg.det(M)) < 1e-12:  # parallel neighbours (a cut polygon's)
+            out[i] = np.nan
+            continue
         out[i] = np.linalg.solve(M, [off[i], off[j]])
     return out

@@ -71,8 +71,27 @@ def _simplify(hull: NDArray[np.float64], min_len: float) -> NDArray[np.float64]:
     return pts
 
 
-def find_polygon(img: NDArray[np.float32], mask: NDArray[np.uint8]) -> NDArray[np.float64]:
-    """Rough polygon (continuous pixel coordinates (u, v), counter-clockwise in the world)."""
+#: A hull edge whose two ends lie within this of one image border (pixels, from the border
+#: pixels' centres) is the border's, not the polygon's.
+FRAME_EDGE_PX = 1.5
+
+
+def frame_edges(poly: NDArray[np.float64], H: int, W: int) -> NDArray[np.bool_]:
+    """Which edges ``poly[i - 1] -> poly[i]`` (pixel coordinates) run along the image border."""
+    a, b = np.roll(poly, 1, axis=0), poly
+    out = np.zeros(len(poly), dtype=bool)
+    for k, lo, hi in ((0, 0.5, W - 0.5), (1, 0.5, H - 0.5)):
+        for edge in (lo, hi):
+            out |= (np.abs(a[:, k] - edge) <= FRAME_EDGE_PX) & (np.abs(b[:, k] - edge)
+                                                                 <= FRAME_EDGE_PX)
+    return out
+
+
+def find_polygon(img: NDArray[np.float32], mask: NDArray[np.uint8]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Rough polygon (continuous pixel coordinates (u, v), counter-clockwise in the world) and
+    which of its edges ``poly[i - 1] -> poly[i]`` are the image border's (a polygon cut by the
+    frame; :func:`frame_edges`)."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         raise SolverError("no returned-light polygon: no bright region")
@@ -87,9 +106,7 @@ def find_polygon(img: NDArray[np.float32], mask: NDArray[np.uint8]) -> NDArray[n
         )
     x, y, w, h = cv2.boundingRect(big)
     H, W = mask.shape
-    if x <= 0 or y <= 0 or x + w >= W or y + h >= H:
-        raise SolverError("the polygon is cut by the image border (clipped): enlarge the image "
-                          "or re-centre it")
+    clipped = x <= 0 or y <= 0 or x + w >= W or y + h >= H
     hull = cv2.convexHull(big)[:, 0, :].astype(float) + 0.5  # pixel centres
     hull_area = cv2.contourArea(hull.astype(np.float32))
     if hull_area <= 0 or areas[order[0]] < 0.9 * hull_area:
@@ -102,4 +119,6 @@ def find_polygon(img: NDArray[np.float32], mask: NDArray[np.uint8]) -> NDArray[n
     area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
     if area < 0:
         approx = approx[::-1]
-    return _simplify(approx, 8.0)
+    poly = _simplify(approx, 8.0)
+    on_frame = frame_edges(poly, H, W) if clipped and len(poly) else np.zeros(len(poly), bool)
+    return poly, on_frame
