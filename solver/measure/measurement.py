@@ -23,8 +23,15 @@ from solver.pixel_grid import PixelGrid
 
 #: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
 LEVEL_BLUR_SIGMAS = 4.0
-#: Contrast needed: (bright - dark) over the noise in the dark/bright areas.
+#: Contrast over noise at which the polygon is located on the raw image; below it the image is
+#: box-smoothed for the location (the edge fits always use the raw pixels).
 MIN_CONTRAST_SNR = 8.0
+#: Largest box (pixels) of that smoothing: a contrast under MIN_CONTRAST_SNR / this times the
+#: noise is refused.
+MAX_DETECTION_BOX_PX = 15
+#: An edge whose fitted offset has a larger standard deviation (pixels) is not located: the
+#: linearised bound is no longer its error, and the image is refused, naming it.
+EDGE_SIGMA_MAX_PX = 0.5
 
 
 @dataclass(frozen=True)
@@ -197,35 +204,8 @@ def measure_polygon(
     if peak > 1e30:  # keep float32 work arrays finite; the measurement is scale-free
         img = img / peak
     img32 = img.astype(np.float32, copy=False)
-    thr, spread, mask = levels(img32)
-
-    # Levels and noise from the areas well inside / outside the bright region.
-    # The masks reach past the edge bands and the blur's tails (LEVEL_BLUR_SIGMAS sigmas):
-    # otherwise blurred edge light biases the dark level (and a noise-free blurred image
-    # looks noisy and saturated).
-    # A polygon too narrow for that falls back step by step to the unblurred reach.
-    reach = BAND_HALF_WIDTH_PX + int(np.ceil(LEVEL_BLUR_SIGMAS * blur_sigma_px))
-    while True:
-        kernel = np.ones((2 * reach + 3,) * 2, np.uint8)
-        inner = cv2.erode(mask, kernel)
-        outer = 1 - cv2.dilate(mask, kernel)
-        enough = cv2.countNonZero(inner) >= 16 and cv2.countNonZero(outer) >= 16
-        if enough or reach <= BAND_HALF_WIDTH_PX:
-            break
-        reach -= 1
-    if not enough:
-        raise SolverError("no returned-light polygon: no clear bright and dark areas")
-    mb, sb = cv2.meanStdDev(img32, mask=outer)
-    ma, sa = cv2.meanStdDev(img32, mask=inner)
-    b, a = float(mb[0, 0]), float(ma[0, 0])
-    s_b, s_a = float(sb[0, 0]), float(sa[0, 0])
+    mask, inner, outer, a, b, s_a, s_b = _locate(img32, blur_sigma_px)
     contrast = a - b
-    noise = max(s_a, s_b, 1e-12 * abs(contrast))
-    if not contrast > MIN_CONTRAST_SNR * noise:
-        raise SolverError(
-            f"no returned-light polygon: contrast {contrast:.3g} is only "
-            f"{contrast / noise:.1f} times the noise"
-        )
     hi_val = float(img32.max())
     # Saturation: a noisy image (dark-area noise) whose bright area piles up at the maximum.
     at_max = np.count_nonzero(img32[inner > 0] >= hi_val)
@@ -277,6 +257,12 @@ def measure_polygon(
         )
     fits = [fits[i] for i in keep]
     k = len(fits)
+    # The offset's sigma where it is smallest along the line (the band's centre), pixels.
+    sig_px = max(float(np.sqrt(max(c[1, 1] - c[0, 1] ** 2 / c[0, 0], 0.0))) for _, _, c, *_ in fits)
+    if not sig_px <= EDGE_SIGMA_MAX_PX:
+        raise SolverError(
+            f"the edges cannot be located: an edge's offset sigma is {sig_px:.3g} pixels (over "
+            f"{EDGE_SIGMA_MAX_PX:g}); contrast {contrast:.3g}, noise {max(s_a, s_b):.3g}")
 
     # World frame: X = u - W/2, Y = H/2 - v (pixels); world = centre + p (X, Y).
     p = grid.pixel_mm
@@ -315,6 +301,64 @@ def measure_polygon(
     centroid = np.array([cx, cy])
     vertices = _vertices(ang, off)
     return PolygonMeasurement(edges, vertices, centroid, a, b, s_a, s_b)
+
+
+def _locate(img32: NDArray, blur_sigma_px: float):
+    """The bright region's mask and the level areas (:func:`_level_areas`) of an image.
+
+    The region is thresholded on the raw image when its contrast is at least
+    :data:`MIN_CONTRAST_SNR` times the noise; otherwise on a box-smoothed copy (boxes of 3 to
+    :data:`MAX_DETECTION_BOX_PX` pixels, the noise down by the side), the first whose contrast
+    reaches it. The levels are always those of the raw pixels.
+
+    Raises
+    ------
+    SolverError
+        The last reason when no box locates a region with enough contrast.
+    """
+    last = SolverError("no returned-light polygon")
+    for box in (1, 3, 5, 9, MAX_DETECTION_BOX_PX):
+        src = img32 if box == 1 else cv2.blur(img32, (box, box),
+                                               borderType=cv2.BORDER_REPLICATE)
+        try:
+            _, _, mask = levels(src)
+            inner, outer, a, b, s_a, s_b = _level_areas(img32, mask, blur_sigma_px)
+        except SolverError as exc:
+            last = exc
+            continue
+        contrast = a - b
+        noise = max(s_a, s_b, 1e-12 * abs(contrast))
+        if contrast > 0 and contrast * box >= MIN_CONTRAST_SNR * noise:
+            return mask, inner, outer, a, b, s_a, s_b
+        last = SolverError(f"no returned-light polygon: contrast {contrast:.3g} is only "
+                           f"{contrast / noise:.2f} times the noise")
+    raise last
+
+
+def _level_areas(img32: NDArray, mask: NDArray, blur_sigma_px: float):
+    """Areas well inside / outside the bright region and their levels and noise:
+    ``inner, outer, a, b, s_a, s_b``.
+
+    The masks reach past the edge bands and the blur's tails (:data:`LEVEL_BLUR_SIGMAS`
+    sigmas): otherwise blurred edge light biases the dark level (and a noise-free blurred
+    image looks noisy and saturated). A polygon too narrow for that falls back step by step to
+    the unblurred reach.
+    """
+    reach = BAND_HALF_WIDTH_PX + int(np.ceil(LEVEL_BLUR_SIGMAS * blur_sigma_px))
+    while True:
+        kernel = np.ones((2 * reach + 3,) * 2, np.uint8)
+        inner = cv2.erode(mask, kernel)
+        outer = 1 - cv2.dilate(mask, kernel)
+        enough = cv2.countNonZero(inner) >= 16 and cv2.countNonZero(outer) >= 16
+        if enough or reach <= BAND_HALF_WIDTH_PX:
+            break
+        reach -= 1
+    if not enough:
+        raise SolverError("no returned-light polygon: no clear bright and dark areas")
+    mb, sb = cv2.meanStdDev(img32, mask=outer)
+    ma, sa = cv2.meanStdDev(img32, mask=inner)
+    return (inner, outer, float(ma[0, 0]), float(mb[0, 0]), float(sa[0, 0]),
+            float(sb[0, 0]))
 
 
 def _vertices(ang: NDArray, off: NDArray) -> NDArray[np.float64]:

@@ -9,13 +9,32 @@ from numpy.typing import NDArray
 from solver.errors import SolverError
 
 
+#: The bright level of a small polygon: the value this many pixels from the top of the whole
+#: image (fewer than the smallest region accepted, 64 pixels; a few hot pixels do not reach it).
+TOP_RANK = 32
+
+
 def levels(img: NDArray[np.float32]) -> tuple[float, float, NDArray[np.uint8]]:
-    """Threshold (image units) and the binary mask of the bright area."""
+    """Threshold (image units), bright-minus-dark spread and the binary mask of the bright area.
+
+    The dark level is the 1st percentile of a subsample (~256 x 256) of the image, the bright
+    level its 99.5th percentile. A polygon under ~0.5 % of the frame is missed by that
+    percentile (it is then the dark level's noise): where the image's maximum lies more than
+    twice as far above the dark level, the bright level is the :data:`TOP_RANK`-th largest
+    value of the whole image instead (if that too lies over twice as far). The threshold is
+    halfway.
+    """
     sub = img[:: max(1, img.shape[0] // 256), :: max(1, img.shape[1] // 256)]
-    lo, hi = np.percentile(sub, [1.0, 99.5])
+    lo, hi = (float(v) for v in np.percentile(sub, [1.0, 99.5]))
+    if float(img.max()) - lo > 2.0 * (hi - lo):
+        flat = img.ravel()
+        k = min(TOP_RANK, flat.size)
+        top = float(np.partition(flat, flat.size - k)[flat.size - k])
+        if top - lo > 2.0 * (hi - lo):
+            hi = top
+    thr = 0.5 * (lo + hi)
     if not hi > lo:
         raise SolverError("no returned-light polygon: the image is uniform (blank or saturated)")
-    thr = 0.5 * (lo + hi)
     mask = (img > thr).astype(np.uint8)
     return float(thr), float(hi - lo), mask
 
