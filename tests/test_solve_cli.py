@@ -18,7 +18,8 @@ from solver.metrics import geodesic_error
 from solver.solve import SolveOptions, solve_array, solve_features
 
 KEYS = {"image", "status", "error", "method", "phi_deg", "theta_deg", "gamma_deg", "rotation",
-        "normal", "sigma_arcsec", "residual_px", "edges_used", "note"}
+        "normal", "sigma_arcsec", "residual_px", "edges_used", "note", "apex_mm",
+        "apex_sigma_mm"}
 SMALL = CubeCorner(l=3.0)
 
 
@@ -127,20 +128,30 @@ def test_note_carries_non_fatal_statuses(images, capsys, tmp_path):
     rc, recs, _ = _run(capsys, _args(images, images["exr"], images["bad"]))
     assert rc == 1 and [r["note"] for r in recs] == [None, None]
     assert recs[0]["status"] == "ok" and recs[1]["error"]
-    # Free apex position: the mirror-pose ambiguity, the solve still ok.
-    rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--free-translation",)))
+    # Free apex position (the default): the mirror pose needs an apex offset of 2 C(theta)
+    # (~0.6 mm here), beyond --apex-max 0.1 mm: excluded, no note. With a bound that does not
+    # exclude it, the mirror-pose ambiguity, the solve still ok.
+    assert recs[0]["apex_sigma_mm"] is not None and max(map(abs, recs[0]["apex_mm"])) < 1e-6
+    rc, recs, _ = _run(capsys, _args(images, images["exr"],
+                                     extra=("--free-translation", "--apex-max", "5")))
     assert rc == 0 and recs[0]["status"] == "ok" and recs[0]["error"] is None
     assert recs[0]["note"] == STATUS_TEXT[AMBIGUOUS_TILT]
+    rc, recs, _ = _run(capsys, _args(images, images["exr"], extra=("--apex-on-axis",)))
+    assert rc == 0 and recs[0]["note"] is None
+    assert recs[0]["apex_mm"] == [0.0, 0.0] and recs[0]["apex_sigma_mm"] is None
     # Tilt consistent with zero (noisy image of theta = 0): phi undefined, still ok.
     cov, grid, _R = ideal_image((0.0, 0.0, 10.0), SMALL)
     png = tmp_path / "flat.png"
     cv2.imwrite(str(png), sensor_image(cov, np.random.default_rng(np.random.SeedSequence(7))))
     argv = [str(png), "--pixel-size", str(grid.pixel_mm), "--center-x", repr(grid.center_x),
             "--center-y", repr(grid.center_y), "--l", "3.0"]
-    rc, recs, _ = _run(capsys, argv)
+    rc, recs, _ = _run(capsys, [*argv, "--apex-on-axis"])
     assert rc == 0 and set(recs[0]) == KEYS and recs[0]["status"] == "ok"
     assert recs[0]["note"] == STATUS_TEXT[THETA_ZERO] and "phi is undefined" in recs[0]["note"]
     assert recs[0]["theta_deg"] < 1.0 / 3600.0
+    # With the apex free, a flat corner's mirror pose (C(theta) ~ 0) is never excluded.
+    rc, recs, _ = _run(capsys, argv)
+    assert rc == 0 and recs[0]["note"] == STATUS_TEXT[AMBIGUOUS_TILT]
 
 
 def test_note_in_batch_records(images):
@@ -149,9 +160,10 @@ def test_note_in_batch_records(images):
 
     g = images["grid"]
     paths = [images["exr"]] * 8 + [images["bad"]]  # >= 8 images: one vectorised inversion
-    for free, note in ((False, None), (True, STATUS_TEXT[AMBIGUOUS_TILT])):
+    for free, apex_max, note in ((False, 0.1, None), (True, 0.1, None),
+                                 (True, 5.0, STATUS_TEXT[AMBIGUOUS_TILT])):
         recs = solve_files(paths, SolveOptions(g.pixel_mm, g.center_x, g.center_y, SMALL,
-                                               free_translation=free))
+                                               free_translation=free, apex_max_mm=apex_max))
         assert all(set(r) == KEYS for r in recs)
         assert [r["note"] for r in recs] == [note] * 8 + [None]
 

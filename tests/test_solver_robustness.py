@@ -42,7 +42,7 @@ def _self_consistent(rec, img, opt):
     img = np.asarray(img, float)
     H, W = img.shape
     R = np.array(rec["rotation"])
-    poly = returned_polygon(R, opt.cube)
+    poly = returned_polygon(R, opt.cube, rec["apex_mm"])
     model = coverage(poly.vertices, W, H, opt.pixel_mm, np.array([opt.center_x, opt.center_y]))
     lo, hi = np.percentile(img, [1.0, 99.5])
     bright = img > 0.5 * (lo + hi)
@@ -94,10 +94,19 @@ def test_saturated_polygon():
 
 
 def test_clipped_polygon():
-    cov, grid, _ = ideal_image((10.0, 20.0, 0.0), SMALL)
+    # Half the polygon cut off by the border: solved from the edges that remain, with a note;
+    # too little left (a sliver): an error naming the border.
+    cov, grid, R = ideal_image((10.0, 20.0, 0.0), SMALL)
     h, w = cov.shape
-    opt = SolveOptions(grid.pixel_mm, grid.center_x, grid.center_y, SMALL)
-    _err(solve_array(cov[:, : w // 2], opt), "border")
+    p = grid.pixel_mm
+    for apex_on_axis in (False, True):
+        opt = SolveOptions(p, grid.center_x - w / 4 * p, grid.center_y, SMALL,
+                           free_translation=not apex_on_axis)
+        rec = solve_array(cov[:, : w // 2], opt)
+        assert rec["status"] == "ok" and "cut by the image border" in rec["note"], rec
+        assert geodesic_error(R, np.array(rec["rotation"])) < IDEAL_TOL
+    opt = SolveOptions(p, grid.center_x - (w / 2 - 20) * p, grid.center_y, SMALL)
+    _err(solve_array(cov[:, :40], opt), "border")
 
 
 def test_wrong_pixel_size_and_wrong_centre():

@@ -34,6 +34,13 @@ def _finite(text: str) -> float:
     return v
 
 
+def _nonnegative(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return v
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``solve`` sub-command."""
     p = subparsers.add_parser(
@@ -42,7 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Measure the returned-light polygon in each image and invert it to the "
         "orientation (phi, theta, gamma). One JSON object per image on stdout; its "
         "\"note\" carries non-fatal messages (tilt ~0: phi undefined; mirror-pose ambiguity "
-        "with --free-translation).",
+        "of the free apex; residuals beyond the noise; polygon cut by the border). The apex "
+        "position is fitted (\"apex_mm\", \"apex_sigma_mm\") unless --apex-on-axis.",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="PNG, TIFF or EXR files")
     p.add_argument("--pixel-size", type=_positive, default=None, metavar="MM",
@@ -61,9 +69,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
-    p.add_argument("--free-translation", action="store_true",
-                   help="fit the apex position too (then the tilt sign is ambiguous: the "
-                   "solution with the smaller apex offset is reported)")
+    apex = p.add_mutually_exclusive_group()
+    apex.add_argument("--free-translation", action="store_true",
+                      help="fit the apex position too (the default; kept for compatibility)")
+    apex.add_argument("--apex-on-axis", action="store_true",
+                      help="the apex is on the optical axis (t = 0, the behaviour before the "
+                      "free apex became the default)")
+    p.add_argument("--apex-max", type=_nonnegative, default=0.1, metavar="MM",
+                   help="largest apex offset expected, mm (default 0.1): the mirror pose "
+                   "(phi + 180, theta, gamma + 60) is excluded where its apex would lie beyond "
+                   "it, else the note says the tilt sign is ambiguous")
     optics = p.add_argument_group(
         "optics", "the camera's diffraction-limited optics (a label's 'optics' block gives them "
         "too): the polygon is then fitted whole through the system's transfer function")
@@ -128,7 +143,8 @@ def options_for(args: argparse.Namespace, image: str):
         optics = OpticalSystem(**optics)
     cube = CubeCorner(l=values["l"], n=values["n"])
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
-                        args.method, args.free_translation, args.blur, args.dark, optics)
+                        args.method, not args.apex_on_axis, args.blur, args.dark, optics,
+                        args.apex_max)
 
 
 def run(args: argparse.Namespace) -> int:

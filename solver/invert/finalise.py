@@ -24,6 +24,7 @@ from solver.invert.result import (
     NO_APERTURE,
     OK,
     RESIDUAL_ALPHA,
+    RESIDUAL_FLOOR_FRACTION,
     THETA_ZERO,
     InversionResult,
 )
@@ -128,7 +129,8 @@ def finalise(
         redo |= flip
     if misfit_check:
         # Residuals beyond the lines' noise (chi-square test): valid but flagged, sigma scaled.
-        excess = np.isin(status, GOOD_STATUSES) & (p_value < RESIDUAL_ALPHA)
+        excess = (np.isin(status, GOOD_STATUSES) & (p_value < RESIDUAL_ALPHA)
+                  & (residual > RESIDUAL_FLOOR_FRACTION * scale_mm))
         status = np.where(excess, EXCESS_RESIDUAL, status)
         scale = np.where(excess, cost / dof, 1.0)
         cov = cov * scale[:, None, None]

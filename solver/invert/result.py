@@ -44,6 +44,10 @@ MISFIT_MIN_MM_FRACTION = 0.05
 #: False-alarm probability of the chi-square test of the line residuals against their
 #: covariances (:data:`EXCESS_RESIDUAL`): chi^2 above its (1 - this) quantile at ``dof``.
 RESIDUAL_ALPHA = 1e-6
+#: ... and RMS offset residual above this fraction of ``scale_mm`` (the pixel): a noise-free
+#: image's line covariances are only the measurement's numerical floor (1e-6 of the
+#: contrast), which no model error of 1e-3 pixel would pass.
+RESIDUAL_FLOOR_FRACTION = 1e-3
 
 
 @dataclass

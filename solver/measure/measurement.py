@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -94,7 +94,7 @@ class PolygonMeasurement:
     dark: float
     noise_bright: float
     noise_dark: float
-    frame_edges: int = 0
+    frame_edges: int = field(default=0, kw_only=True)
 
     @property
     def n_edges(self) -> int:
@@ -289,7 +289,7 @@ def measure_polygon(
     off = np.array([e.offset for e in edges])
     if n_frame:
         return PolygonMeasurement(edges, _vertices(ang, off), np.full(2, np.nan), a, b, s_a,
-                                  s_b, n_frame)
+                                  s_b, frame_edges=n_frame)
     half = k // 2
     # Opposite pairs must be (nearly) antiparallel.
     if np.any(np.abs(np.angle(np.exp(1j * (ang[half:] - ang[:half] - np.pi)))) > np.deg2rad(20)):
