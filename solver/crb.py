@@ -319,7 +319,8 @@ def fisher_bound(
         linear operator); applied to the coverage and its derivatives.
     free_translation : bool
         Treat the apex position ``t`` as an unknown nuisance (needs the Jacobian's translation
-        derivatives); the default treats it as known, as the solver does.
+        derivatives), as the solver does by default; False treats it as known, as the solver
+        does with ``--apex-on-axis``.
 
     Returns
     -------
@@ -375,7 +376,8 @@ def crb_image(
     t_xy : array_like, shape (2,), optional
         Apex position, mm (default 0).
     free_translation : bool
-        Treat ``t`` as unknown (nuisance); the default treats it as known, as the solver does.
+        Treat ``t`` as unknown (nuisance), as the solver does by default; False treats it as
+        known, as the solver does with ``--apex-on-axis``.
     step : float
         Central-difference step, radians (and ``step * l`` mm for ``t``).
 

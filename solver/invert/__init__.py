@@ -53,17 +53,18 @@ from solver.invert.result import (
     MISFIT,
     MISFIT_CHI2,
     NO_APERTURE,
-    RESIDUAL_ALPHA,
     NO_CONVERGENCE,
     OK,
+    RESIDUAL_ALPHA,
     STATUS_TEXT,
     THETA_ZERO,
     InversionResult,
 )
 
 __all__ = [
-    "AMBIGUOUS_TILT", "BAD_INPUT", "EXCESS_RESIDUAL", "CHUNK", "FAST_CHUNK", "GOOD_STATUSES", "MISFIT",
-    "MISFIT_CHI2", "NO_APERTURE", "NO_CONVERGENCE", "OK", "RESIDUAL_ALPHA", "STATUS_TEXT", "THETA_ZERO",
+    "AMBIGUOUS_TILT", "BAD_INPUT", "CHUNK", "EXCESS_RESIDUAL", "FAST_CHUNK", "GOOD_STATUSES",
+    "MISFIT", "MISFIT_CHI2", "NO_APERTURE", "NO_CONVERGENCE", "OK", "RESIDUAL_ALPHA",
+    "STATUS_TEXT", "THETA_ZERO",
     "InversionResult", "LineFeatures", "LineModel", "centroid_radius", "invert_lines",
     "line_model", "theta_from_centroid_radius",
 ]

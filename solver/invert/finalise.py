@@ -142,8 +142,8 @@ def finalise(
     return InversionResult(
         phi=pc + nan, theta=theta + nan, gamma=gc + nan, R=R + nan[:, None, None],
         normal=R[:, :, 2] + nan[:, None], cov=cov, t_xy=np.array(t), t_cov=t_cov,
-        residual_mm=residual, chi2=cost, dof=dof, p_value=p_value, edges_used=used, line_index=line_index,
-        iterations=iterations, status=status.astype(int),
+        residual_mm=residual, chi2=cost, dof=dof, p_value=p_value, edges_used=used,
+        line_index=line_index, iterations=iterations, status=status.astype(int),
     )
 
 

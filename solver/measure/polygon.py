@@ -8,7 +8,6 @@ from numpy.typing import NDArray
 
 from solver.errors import SolverError
 
-
 #: The bright level of a small polygon: the value this many pixels from the top of the whole
 #: image (fewer than the smallest region accepted, 64 pixels; a few hot pixels do not reach it).
 TOP_RANK = 32
