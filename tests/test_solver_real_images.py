@@ -240,3 +240,38 @@ def test_low_contrast_is_solved_with_its_sigma_and_noise_alone_refused():
         assert geodesic_error(R, np.array(rec["rotation"])) / RAD_PER_ARCSEC < 5 * sig
     rec = solve_array(100 + rng.normal(0, 50, cov.shape), opts)
     assert rec["status"] == "error"
+
+
+@pytest.mark.slow
+def test_rendered_offaxis_image_solves_with_its_apex(tmp_path):
+    # The renderer's own image of an apex 0.06 / -0.04 mm off the axis (cornersim render
+    # --tx/--ty through the default sensor), solved by the CLI from the sidecar label: pose
+    # and apex within 5 of their reported sigmas (5 sigma: a test that can still fail on a
+    # real bias; the z-scores on 16 such renderer images have RMS 0.8-1.4, docs/solver.md).
+    import json
+    import subprocess
+    import sys
+
+    tx, ty = 0.06, -0.04
+    png = tmp_path / "off.png"
+    subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "50", "--theta", "15",
+                    "--gamma", "10", "--l", "3", "--pixel-size", "0.04", "--width", "192",
+                    "--height", "192", "--tx", str(tx), "--ty", str(ty), "--center-x", "0.9",
+                    "--center-y", "0.7", "--sensor", "default", "--out",
+                    str(tmp_path / "off.exr")], check=True, capture_output=True, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "solver", "solve", str(png)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    rec = json.loads(out.stdout.strip().splitlines()[-1])
+    R = rotation_matrix(*np.deg2rad([50.0, 15.0, 10.0]))
+    s = rec["sigma_arcsec"]
+    sig = np.hypot(s["theta"], np.hypot(s["gamma"], s["phi"] * np.sin(np.deg2rad(15.0))))
+    assert geodesic_error(R, np.array(rec["rotation"])) / RAD_PER_ARCSEC < 5 * sig, rec
+    z = (np.array(rec["apex_mm"]) - (tx, ty)) / np.array(rec["apex_sigma_mm"])
+    assert np.all(np.abs(z) < 5), z
+    # The same image with the apex assumed on the axis: refused or far off.
+    out = subprocess.run([sys.executable, "-m", "solver", "solve", str(png), "--apex-on-axis"],
+                         capture_output=True, text=True, timeout=300)
+    rec0 = json.loads(out.stdout.strip().splitlines()[-1])
+    assert rec0["status"] == "error" or (
+        geodesic_error(R, np.array(rec0["rotation"])) / RAD_PER_ARCSEC > 10 * sig)
