@@ -174,7 +174,10 @@ def inversion_record(name: str, r: InversionResult, k: int, m: PolygonMeasuremen
     if not bool(r.ok[k]):
         return error_record(name, "lsq", failure_text(int(r.status[k]), m, options))
     sig_t = np.sqrt(np.maximum(np.diagonal(r.t_cov[k]), 0.0))
-    note = join_notes(clipped_note(m), status_note(r.status[k], r.chi2[k], r.dof[k]))
+    note = status_note(r.status[k], r.chi2[k], r.dof[k])
+    if int(r.status[k]) == EXCESS_RESIDUAL:
+        note += blur_hint(m, options)
+    note = join_notes(clipped_note(m), note)
     return _ok_record(name, "lsq", r.phi[k], r.theta[k], r.gamma[k], r.R[k], r.sigma[k],
                       r.residual_mm[k] / options.pixel_mm, r.edges_used[k], note,
                       r.t_xy[k], sig_t if options.free_translation else None)
@@ -259,17 +262,25 @@ def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> fl
 BLURRED_EDGE_CHI2 = 4.0
 
 
+def blur_hint(m: PolygonMeasurement, options: SolveOptions) -> str:
+    """The ``--blur`` suggestion for edges wider than box-pixel edges with no blur in the edge
+    model ('' otherwise)."""
+    if options.blur_sigma_px > 0 or not m.edges:
+        return ""
+    red = float(np.median([e.chi2 / max(e.n_pixels - 2, 1) for e in m.edges]))
+    if red > BLURRED_EDGE_CHI2:
+        return (f"; the edges are wider than box-pixel edges (edge-fit chi2/dof {red:.3g}): "
+                "if the optics blur the image, give the blur with --blur SIGMA_PX")
+    return ""
+
+
 def failure_text(status: int, m: PolygonMeasurement, options: SolveOptions) -> str:
     """The message of a failed inversion; a misfit of edges wider than box pixels, with no
     blur in the edge model, suggests ``--blur``."""
     text = STATUS_TEXT[status]
-    if status != MISFIT or options.blur_sigma_px > 0 or not m.edges:
+    if status != MISFIT:
         return text
-    red = float(np.median([e.chi2 / max(e.n_pixels - 2, 1) for e in m.edges]))
-    if red > BLURRED_EDGE_CHI2:
-        text += (f"; the edges are wider than box-pixel edges (edge-fit chi2/dof {red:.3g}): "
-                 "if the optics blur the image, give the blur with --blur SIGMA_PX")
-    return text
+    return text + blur_hint(m, options)
 
 
 def negative_hint(exc: SolverError, pixels: NDArray) -> SolverError:

@@ -95,13 +95,20 @@ def test_a_blurred_image_suggests_the_blur_option():
     rng = np.random.default_rng(np.random.SeedSequence(5))
     noise = (0.01 * rng.standard_normal(cov.shape)).astype(np.float32)
     blurred = cv2.GaussianBlur(cov.astype(np.float32), (0, 0), 1.5) + noise
-    rec = solve_array(blurred, opt)
+    # With the apex on the axis: a misfit, with the hint. With the apex free (the default) the
+    # fit absorbs part of the blur's bias (RMS residual 0.047 px, under the misfit floor of
+    # 0.05 px): solved, but the chi-square test flags it, names the causes, scales sigma, and
+    # gives the same hint.
+    rec = solve_array(blurred, dataclasses.replace(opt, free_translation=False))
     assert rec["status"] == "error" and "do not fit" in rec["error"]
     assert "--blur" in rec["error"]
+    rec = solve_array(blurred, opt)
+    assert rec["status"] == "ok" and "chi-square" in rec["note"] and "--blur" in rec["note"]
     # With the blur in the edge model it solves; an unblurred misfit (wrong pixel size) gets
     # no blur hint, since its edges fit box pixels.
     assert solve_array(blurred, dataclasses.replace(opt, blur_sigma_px=1.5))["status"] == "ok"
-    wrong = solve_array(cov + noise, dataclasses.replace(opt, pixel_mm=opt.pixel_mm * 1.1))
+    wrong = solve_array(cov + noise, dataclasses.replace(opt, pixel_mm=opt.pixel_mm * 1.1,
+                                                         free_translation=False))
     assert wrong["status"] == "error" and "--blur" not in wrong["error"]
 
 

@@ -113,7 +113,8 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             else:
                 bias_fail.append({"index": i, "error": clean_frame.record["error"]})
             grid = PixelGrid(W, W, p, centre[0], centre[1])
-            jac = image_jacobian(R, grid, cube)
+            # The bound of what the solver fits: the apex a nuisance when it is free (its default).
+            jac = image_jacobian(R, grid, cube, translation=opts.free_translation)
             for rule, frame in zip(RULES, rule_frames, strict=True):
                 sensor = sensors[rule]
                 if frame.errors is not None:
@@ -122,8 +123,9 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                     fails[rule].append({"index": i, "error": frame.record["error"]})
                 a_e = level * sensor.electrons_at_unit_irradiance
                 bright[rule].append(a_e)
-                bounds[rule].append(fisher_bound(jac, a_e, **noise_terms(sensor),
-                                                 blur=float(cfg.psf_sigma_px)).sigmas())
+                bounds[rule].append(fisher_bound(
+                    jac, a_e, **noise_terms(sensor), blur=float(cfg.psf_sigma_px),
+                    free_translation=opts.free_translation).sigmas())
             del sample, img, jac
             done += 1
             el = time.perf_counter() - t0
