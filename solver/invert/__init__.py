@@ -26,9 +26,12 @@ The polygon's shape (its lines relative to its centroid) is the same for ``R`` a
 mirror pose ``D R Rz(60 deg) D`` with ``D = diag(1, 1, -1)``, i.e. ``(phi + 180 deg, theta,
 gamma + 60 deg)`` up to the 120-degree symmetry; only the centroid tells them apart, and only
 when the apex position ``t`` is known (the centroid then lies on the tilt side at distance
-``C(theta)``, the mirror's on the opposite side). The default is therefore ``t = (0, 0)`` known
-(docs/conventions.md); with ``t`` free both poses fit exactly, and the one needing the smaller
-``|t|`` is reported with status :data:`AMBIGUOUS_TILT`'s message.
+``C(theta)``, the mirror's on the opposite side). ``invert_lines``'s default is ``t = (0, 0)``
+known (docs/conventions.md); with ``t`` free (``t_xy=None``, the default of
+:mod:`solver.solve`) both poses fit exactly, the one needing the smaller ``|t|`` is reported,
+and it counts as resolved only where the mirror's apex ``t + 2 C(theta) u(phi)`` lies beyond
+``apex_max_mm`` (and the reported one within it), by three standard deviations of the fitted
+apex; elsewhere the status is :data:`AMBIGUOUS_TILT`.
 
 Line matching: the initial pose comes from the centroid (``phi``, ``theta`` through
 ``C(theta)``) and from the edge directions (``psi`` modulo 60 degrees, two candidates); each
