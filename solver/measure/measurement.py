@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -23,8 +23,15 @@ from solver.pixel_grid import PixelGrid
 
 #: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
 LEVEL_BLUR_SIGMAS = 4.0
-#: Contrast needed: (bright - dark) over the noise in the dark/bright areas.
+#: Contrast over noise at which the polygon is located on the raw image; below it the image is
+#: box-smoothed for the location (the edge fits always use the raw pixels).
 MIN_CONTRAST_SNR = 8.0
+#: Largest box (pixels) of that smoothing: a contrast under MIN_CONTRAST_SNR / this times the
+#: noise is refused.
+MAX_DETECTION_BOX_PX = 15
+#: An edge whose fitted offset has a larger standard deviation (pixels) is not located: the
+#: linearised bound is no longer its error, and the image is refused, naming it.
+EDGE_SIGMA_MAX_PX = 0.5
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,10 @@ class PolygonMeasurement:
         Fitted levels, image units.
     noise_bright, noise_dark : float
         Standard deviations in the bright and dark areas, image units.
+    frame_edges : int
+        Edges of the bright region that are the image border's (a polygon cut by the
+        frame), dropped; 0 for a whole polygon. A cut polygon keeps every measurable edge of
+        its own (3 or more, not necessarily in opposite pairs) and its ``centroid`` is NaN.
     """
 
     edges: list[EdgeFit]
@@ -83,10 +94,11 @@ class PolygonMeasurement:
     dark: float
     noise_bright: float
     noise_dark: float
+    frame_edges: int = field(default=0, kw_only=True)
 
     @property
     def n_edges(self) -> int:
-        """Number of measured edges (4 or 6)."""
+        """Number of measured edges (4 or 6; 3 to 6 for a polygon cut by the frame)."""
         return len(self.edges)
 
     @property
@@ -192,35 +204,8 @@ def measure_polygon(
     if peak > 1e30:  # keep float32 work arrays finite; the measurement is scale-free
         img = img / peak
     img32 = img.astype(np.float32, copy=False)
-    thr, spread, mask = levels(img32)
-
-    # Levels and noise from the areas well inside / outside the bright region.
-    # The masks reach past the edge bands and the blur's tails (LEVEL_BLUR_SIGMAS sigmas):
-    # otherwise blurred edge light biases the dark level (and a noise-free blurred image
-    # looks noisy and saturated).
-    # A polygon too narrow for that falls back step by step to the unblurred reach.
-    reach = BAND_HALF_WIDTH_PX + int(np.ceil(LEVEL_BLUR_SIGMAS * blur_sigma_px))
-    while True:
-        kernel = np.ones((2 * reach + 3,) * 2, np.uint8)
-        inner = cv2.erode(mask, kernel)
-        outer = 1 - cv2.dilate(mask, kernel)
-        enough = cv2.countNonZero(inner) >= 16 and cv2.countNonZero(outer) >= 16
-        if enough or reach <= BAND_HALF_WIDTH_PX:
-            break
-        reach -= 1
-    if not enough:
-        raise SolverError("no returned-light polygon: no clear bright and dark areas")
-    mb, sb = cv2.meanStdDev(img32, mask=outer)
-    ma, sa = cv2.meanStdDev(img32, mask=inner)
-    b, a = float(mb[0, 0]), float(ma[0, 0])
-    s_b, s_a = float(sb[0, 0]), float(sa[0, 0])
+    mask, inner, outer, a, b, s_a, s_b = _locate(img32, blur_sigma_px)
     contrast = a - b
-    noise = max(s_a, s_b, 1e-12 * abs(contrast))
-    if not contrast > MIN_CONTRAST_SNR * noise:
-        raise SolverError(
-            f"no returned-light polygon: contrast {contrast:.3g} is only "
-            f"{contrast / noise:.1f} times the noise"
-        )
     hi_val = float(img32.max())
     # Saturation: a noisy image (dark-area noise) whose bright area piles up at the maximum.
     at_max = np.count_nonzero(img32[inner > 0] >= hi_val)
@@ -228,9 +213,13 @@ def measure_polygon(
         raise SolverError("the polygon is saturated (many bright pixels at the maximum value): "
                           "reduce the exposure")
 
-    poly = find_polygon(img32, mask)
+    poly, on_frame = find_polygon(img32, mask)
     k = len(poly)
-    if k < 4:
+    n_frame = int(on_frame.sum())
+    if k - n_frame < (3 if n_frame else 4):
+        if n_frame:
+            raise SolverError(f"the polygon is cut by the image border and only {k - n_frame} "
+                              "of its edges remain (3 needed): enlarge the image or re-centre it")
         raise SolverError(f"the bright region has {k} long edges: not a cube-corner polygon")
     centre = poly.mean(axis=0)
     lines = [line_uv(poly[i - 1], poly[i], centre) for i in range(k)]
@@ -239,6 +228,8 @@ def measure_polygon(
     clearance = CORNER_CLEARANCE_PX + 3.0 * blur_sigma_px
     fits: list = [None] * k
     for i in range(k):
+        if on_frame[i]:
+            continue  # the border's edge: only bounds the other edges' bands
         others = [lines[j] for j in range(k) if j != i]
         uu, vv, horizontal = band_pixels(poly[i - 1], poly[i], others, H, W, half_w, clearance)
         if uu.shape[0] < MIN_EDGE_PX:
@@ -254,15 +245,24 @@ def measure_polygon(
             continue
         d = np.abs(np.angle(np.exp(1j * (ang_uv - ang_uv[i] - np.pi))))
         j = int(np.argmin(d))
-        if d[j] < np.deg2rad(10.0) and fits[j] is not None:
+        if n_frame or (d[j] < np.deg2rad(10.0) and fits[j] is not None):
             keep.append(i)
-    if len(keep) not in (4, 6):
+    if n_frame and len(keep) < 3:
+        raise SolverError(f"the polygon is cut by the image border and only {len(keep)} of its "
+                          "edges can be measured (3 needed): enlarge the image or re-centre it")
+    if not n_frame and len(keep) not in (4, 6):
         raise SolverError(
             f"found {len(keep)} measurable edges in opposite pairs ({k} edges in all), not 4 "
             "or 6: not a cube-corner polygon"
         )
     fits = [fits[i] for i in keep]
     k = len(fits)
+    # The offset's sigma where it is smallest along the line (the band's centre), pixels.
+    sig_px = max(float(np.sqrt(max(c[1, 1] - c[0, 1] ** 2 / c[0, 0], 0.0))) for _, _, c, *_ in fits)
+    if not sig_px <= EDGE_SIGMA_MAX_PX:
+        raise SolverError(
+            f"the edges cannot be located: an edge's offset sigma is {sig_px:.3g} pixels (over "
+            f"{EDGE_SIGMA_MAX_PX:g}); contrast {contrast:.3g}, noise {max(s_a, s_b):.3g}")
 
     # World frame: X = u - W/2, Y = H/2 - v (pixels); world = centre + p (X, Y).
     p = grid.pixel_mm
@@ -287,6 +287,9 @@ def measure_polygon(
     edges = [edges[i] for i in order]
     ang = np.array([e.angle for e in edges])
     off = np.array([e.offset for e in edges])
+    if n_frame:
+        return PolygonMeasurement(edges, _vertices(ang, off), np.full(2, np.nan), a, b, s_a,
+                                  s_b, frame_edges=n_frame)
     half = k // 2
     # Opposite pairs must be (nearly) antiparallel.
     if np.any(np.abs(np.angle(np.exp(1j * (ang[half:] - ang[:half] - np.pi)))) > np.deg2rad(20)):
@@ -300,6 +303,64 @@ def measure_polygon(
     return PolygonMeasurement(edges, vertices, centroid, a, b, s_a, s_b)
 
 
+def _locate(img32: NDArray, blur_sigma_px: float):
+    """The bright region's mask and the level areas (:func:`_level_areas`) of an image.
+
+    The region is thresholded on the raw image when its contrast is at least
+    :data:`MIN_CONTRAST_SNR` times the noise; otherwise on a box-smoothed copy (boxes of 3 to
+    :data:`MAX_DETECTION_BOX_PX` pixels, the noise down by the side), the first whose contrast
+    reaches it. The levels are always those of the raw pixels.
+
+    Raises
+    ------
+    SolverError
+        The last reason when no box locates a region with enough contrast.
+    """
+    last = SolverError("no returned-light polygon")
+    for box in (1, 3, 5, 9, MAX_DETECTION_BOX_PX):
+        src = img32 if box == 1 else cv2.blur(img32, (box, box),
+                                               borderType=cv2.BORDER_REPLICATE)
+        try:
+            _, _, mask = levels(src)
+            inner, outer, a, b, s_a, s_b = _level_areas(img32, mask, blur_sigma_px)
+        except SolverError as exc:
+            last = exc
+            continue
+        contrast = a - b
+        noise = max(s_a, s_b, 1e-12 * abs(contrast))
+        if contrast > 0 and contrast * box >= MIN_CONTRAST_SNR * noise:
+            return mask, inner, outer, a, b, s_a, s_b
+        last = SolverError(f"no returned-light polygon: contrast {contrast:.3g} is only "
+                           f"{contrast / noise:.2f} times the noise")
+    raise last
+
+
+def _level_areas(img32: NDArray, mask: NDArray, blur_sigma_px: float):
+    """Areas well inside / outside the bright region and their levels and noise:
+    ``inner, outer, a, b, s_a, s_b``.
+
+    The masks reach past the edge bands and the blur's tails (:data:`LEVEL_BLUR_SIGMAS`
+    sigmas): otherwise blurred edge light biases the dark level (and a noise-free blurred
+    image looks noisy and saturated). A polygon too narrow for that falls back step by step to
+    the unblurred reach.
+    """
+    reach = BAND_HALF_WIDTH_PX + int(np.ceil(LEVEL_BLUR_SIGMAS * blur_sigma_px))
+    while True:
+        kernel = np.ones((2 * reach + 3,) * 2, np.uint8)
+        inner = cv2.erode(mask, kernel)
+        outer = 1 - cv2.dilate(mask, kernel)
+        enough = cv2.countNonZero(inner) >= 16 and cv2.countNonZero(outer) >= 16
+        if enough or reach <= BAND_HALF_WIDTH_PX:
+            break
+        reach -= 1
+    if not enough:
+        raise SolverError("no returned-light polygon: no clear bright and dark areas")
+    mb, sb = cv2.meanStdDev(img32, mask=outer)
+    ma, sa = cv2.meanStdDev(img32, mask=inner)
+    return (inner, outer, float(ma[0, 0]), float(mb[0, 0]), float(sa[0, 0]),
+            float(sb[0, 0]))
+
+
 def _vertices(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
     """Vertex ``i`` where line ``i`` meets line ``i + 1`` (mm)."""
     k = len(ang)
@@ -307,5 +368,8 @@ def _vertices(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
     for i in range(k):
         j = (i + 1) % k
         M = np.array([[np.cos(ang[i]), np.sin(ang[i])], [np.cos(ang[j]), np.sin(ang[j])]])
+        if abs(np.linalg.det(M)) < 1e-12:  # parallel neighbours (a cut polygon's)
+            out[i] = np.nan
+            continue
         out[i] = np.linalg.solve(M, [off[i], off[j]])
     return out
