@@ -240,8 +240,44 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         # Lit cells: the constraints up to their last accepted leaf (later ones change
         # no accepted leaf); dark cells: all of them.
         bound.extend(dr.select(any_acc, kept[i], best[i]) for i in (1, 2, 3, 4))
-    dr.eval(sig_w, sig_bits, *[a for entry in sink for a in entry], *(bound or []))
+    packed = Packed(sig_bits, _pack(dr, mi, sink, track))
+    dr.eval(sig_w, sig_bits, *[c for reg in packed.regs for c in reg], *(bound or []))
+    sink.append(packed)
     return sig_w, sig_bits
+
+
+#: Accepted leaves kept per traced cell by the trace kernel itself (:class:`Packed`).
+PACKED_LEAVES = 2
+
+
+@dataclass(frozen=True)
+class Packed:
+    """The accepted leaves of one trace, packed per cell (the last entry of its ``sink``).
+
+    ``regs[r]`` holds ``(x, y, power[, sign])`` of each cell's ``r``-th accepted leaf (slots
+    ascending), ``bits`` the cells' signature bits: the leaf of slot ``k`` is in register
+    ``popcount(bits & (2^k - 1))``. The trace kernel writes these few registers instead of
+    every slot's leaf (most slots accept nothing), which is most of its memory traffic.
+    :func:`collect` falls back to the per-slot entries (evaluated then, by the same kernel
+    again) where a cell accepts more than :data:`PACKED_LEAVES` leaves.
+    """
+
+    bits: Any
+    regs: list
+
+
+def _pack(dr: Any, mi: Any, sink: list, signs: bool) -> list:
+    """The first :data:`PACKED_LEAVES` accepted leaves of every cell, lazily (see Packed)."""
+    ncol = 4 if signs else 3
+    regs = [[mi.Float(0.0)] * ncol for _ in range(PACKED_LEAVES)]
+    count = mi.UInt32(0)
+    for acc, *cols in sink:
+        for r in range(PACKED_LEAVES):
+            here = acc & (count == r)
+            regs[r] = [dr.select(here, v, old) for v, old in zip(cols[:ncol], regs[r],
+                                                                 strict=True)]
+        count += dr.select(acc, mi.UInt32(1), mi.UInt32(0))
+    return regs
 
 
 def mesh_hit(dr: Any, mi: Any, scene: Any, faces: Faces, ray: Any, pos: Any, d: Any, face: Any,
@@ -343,6 +379,15 @@ def collect(dr: Any, mi: Any, sink: list, bits: np.ndarray,
     ``signs``, also the exit sign of each leaf (see :func:`trace`).
     """
     used = int(np.bitwise_or.reduce(bits.ravel())) if bits.size else 0
+    packed = sink[-1] if sink and isinstance(sink[-1], Packed) else None
+    if packed is not None:
+        sink = sink[:-1]
+        lane_bits = np.asarray(packed.bits)
+        if not lane_bits.size or int(np.bitwise_count(lane_bits).max()) <= len(packed.regs):
+            return _collect_packed(packed, lane_bits, used, signs, len(sink))
+        # A cell accepted more leaves than the registers hold: the per-slot leaves, by the
+        # same kernel again (the same values).
+        dr.eval(*[a for slot, entry in enumerate(sink) if used >> slot & 1 for a in entry])
     parts = []
     for slot, (acc, px, py, value, sgn) in enumerate(sink):
         if not used >> slot & 1:
@@ -352,6 +397,32 @@ def collect(dr: Any, mi: Any, sink: list, bits: np.ndarray,
         parts.append((np.asarray(lane, dtype=np.int64),
                       *(np.asarray(dr.gather(mi.Float, c, lane), dtype=np.float64)
                         for c in cols)))
+    if not parts:
+        empty = np.zeros(0)
+        return (np.zeros(0, np.int64), empty, empty, empty) + ((empty,) if signs else ())
+    return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+
+
+def _collect_packed(packed: Packed, lane_bits: np.ndarray, used: int, signs: bool,
+                    slots: int) -> tuple[np.ndarray, ...]:
+    """:func:`collect` from the packed registers (every cell's leaves fit in them)."""
+    ncol = 4 if signs else 3
+    regs = [[np.asarray(c) for c in reg] for reg in packed.regs]
+    parts = []
+    for slot in range(slots):
+        if not used >> slot & 1:
+            continue
+        lane = np.flatnonzero(lane_bits & np.uint32(1 << slot))
+        which = np.bitwise_count(lane_bits[lane] & np.uint32((1 << slot) - 1))
+        cols = []
+        for c in range(ncol):
+            v = regs[0][c][lane].astype(np.float64)
+            for r in range(1, len(regs)):
+                m = which == r
+                if m.any():
+                    v[m] = regs[r][c][lane[m]]
+            cols.append(v)
+        parts.append((lane.astype(np.int64), *cols))
     if not parts:
         empty = np.zeros(0)
         return (np.zeros(0, np.int64), empty, empty, empty) + ((empty,) if signs else ())
