@@ -408,22 +408,20 @@ def _collect_packed(packed: Packed, lane_bits: np.ndarray, used: int, signs: boo
     """:func:`collect` from the packed registers (every cell's leaves fit in them)."""
     ncol = 4 if signs else 3
     regs = [[np.asarray(c) for c in reg] for reg in packed.regs]
-    parts = []
-    for slot in range(slots):
-        if not used >> slot & 1:
-            continue
-        lane = np.flatnonzero(lane_bits & np.uint32(1 << slot))
+    lanes = [(slot, np.flatnonzero(lane_bits & np.uint32(1 << slot)))
+             for slot in range(slots) if used >> slot & 1]
+    total = sum(lane.size for _, lane in lanes)
+    out = [np.empty(total, np.int64)] + [np.empty(total) for _ in range(ncol)]
+    pos = 0
+    for slot, lane in lanes:
+        end = pos + lane.size
+        out[0][pos:end] = lane
         which = np.bitwise_count(lane_bits[lane] & np.uint32((1 << slot) - 1))
-        cols = []
+        later = [(r, np.flatnonzero(which == r)) for r in range(1, len(regs))]
         for c in range(ncol):
-            v = regs[0][c][lane].astype(np.float64)
-            for r in range(1, len(regs)):
-                m = which == r
-                if m.any():
-                    v[m] = regs[r][c][lane[m]]
-            cols.append(v)
-        parts.append((lane.astype(np.int64), *cols))
-    if not parts:
-        empty = np.zeros(0)
-        return (np.zeros(0, np.int64), empty, empty, empty) + ((empty,) if signs else ())
-    return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+            col = out[1 + c][pos:end]
+            col[:] = regs[0][c][lane]
+            for r, at in later:
+                col[at] = regs[r][c][lane[at]]
+        pos = end
+    return tuple(out)

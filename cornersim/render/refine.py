@@ -179,7 +179,24 @@ def split_cells(gx: np.ndarray, gy: np.ndarray, h: np.ndarray, xs: np.ndarray,
 
 
 def flag_cells(sig_w: np.ndarray, sig_bits: np.ndarray) -> np.ndarray:
-    """Cells whose signature differs from any of their 8 neighbours, shape of the inputs."""
+    """Cells whose signature differs from any of their 8 neighbours, shape of the inputs.
+
+    Only the box of the lit cells (any accepted leaf; a dark cell's signature is zero) and one
+    cell around it is compared: beyond it every cell and its neighbours are dark.
+    """
+    flags = np.zeros(sig_w.shape, bool)
+    lit_rows = np.flatnonzero(sig_bits.any(axis=1))
+    if lit_rows.size == 0:
+        return flags
+    lit_cols = np.flatnonzero(sig_bits[lit_rows[0]:lit_rows[-1] + 1].any(axis=0))
+    box = (slice(max(lit_rows[0] - 1, 0), lit_rows[-1] + 2),
+           slice(max(lit_cols[0] - 1, 0), lit_cols[-1] + 2))
+    flags[box] = _flag_box(sig_w[box], sig_bits[box])
+    return flags
+
+
+def _flag_box(sig_w: np.ndarray, sig_bits: np.ndarray) -> np.ndarray:
+    """:func:`flag_cells` of a box (cells outside it are not compared)."""
     flags = np.zeros(sig_w.shape, bool)
     rows, cols = sig_w.shape
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):

@@ -39,33 +39,45 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
     several threads would not be).
     """
     _, px, py, value = leaves
-    if keep is not None:
-        px, py, value = px[keep], py[keep], value[keep]
-    if value.size == 0:
+    sel = None if keep is None else np.flatnonzero(keep)
+    size = value.size if sel is None else sel.size
+    if size == 0:
         return
     p, W, H = grid["p"], grid["W"], grid["H"]
     half = 0.5 * float(s) / p
-    gu = (px - grid["x0"]) / p - half  # footprint's low edge, pixel units
-    gv = (grid["y_top"] - py) / p - half
-    u0, v0 = np.floor(gu), np.floor(gv)
-    fu0 = np.minimum((u0 + 1.0 - gu) / (2.0 * half), 1.0)  # >= 0 since u0 <= gu < u0 + 1
-    fv0 = np.minimum((v0 + 1.0 - gv) / (2.0 * half), 1.0)
-    iu0, iv0 = u0.astype(np.int64), v0.astype(np.int64)
-    a0 = value * fv0
-    a1 = value - a0  # value * (1 - fv0), never negative
-    c00 = a0 * fu0
-    c10 = a1 * fu0
-    parts = ((0, 0, c00), (1, 0, a0 - c00), (0, 1, c10), (1, 1, a1 - c10))
+    iu0, iv0 = np.empty(size, np.int64), np.empty(size, np.int64)
+    wts = np.empty((4, size))
+    # Chunk by chunk, so that the temporaries stay in the cache (the same values as whole
+    # arrays: every step is elementwise).
+    for a in range(0, size, _CHUNK):
+        b = min(a + _CHUNK, size)
+        cx, cy, cv = ((px[a:b], py[a:b], value[a:b]) if sel is None else
+                      (px[sel[a:b]], py[sel[a:b]], value[sel[a:b]]))
+        gu = (cx - grid["x0"]) / p - half  # footprint's low edge, pixel units
+        gv = (grid["y_top"] - cy) / p - half
+        u0, v0 = np.floor(gu), np.floor(gv)
+        fu0 = np.minimum((u0 + 1.0 - gu) / (2.0 * half), 1.0)  # >= 0: u0 <= gu < u0 + 1
+        fv0 = np.minimum((v0 + 1.0 - gv) / (2.0 * half), 1.0)
+        iu0[a:b], iv0[a:b] = u0, v0
+        a0 = cv * fv0
+        a1 = np.subtract(cv, a0, out=fv0)  # value * (1 - fv0), never negative
+        np.multiply(a0, fu0, out=wts[0, a:b])
+        np.subtract(a0, wts[0, a:b], out=wts[1, a:b])
+        np.multiply(a1, fu0, out=wts[2, a:b])
+        np.subtract(a1, wts[2, a:b], out=wts[3, a:b])
+    parts = tuple((du, dv, wts[i]) for i, (du, dv) in enumerate(((0, 0), (1, 0), (0, 1),
+                                                                  (1, 1))))
     inside = (iu0 >= 0) & (iu0 < W - 1) & (iv0 >= 0) & (iv0 < H - 1)
     if not inside.all():  # footprints on the image border: clip them (rare)
         edge = ~inside
-        for du, dv, wts in parts:
+        for du, dv, w in parts:
             iu, iv = iu0[edge] + du, iv0[edge] + dv
             ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
-            _splat(image, (iv * W + iu)[ok], wts[edge][ok])
+            _splat(image, (iv * W + iu)[ok], w[edge][ok])
         iu0, iv0 = iu0[inside], iv0[inside]
-        parts = tuple((du, dv, wts[inside]) for du, dv, wts in parts)
-    base = iv0 * W + iu0
+        parts = tuple((du, dv, w[inside]) for du, dv, w in parts)
+    base = iv0 * W
+    base += iu0
     if 4 * base.size < image.size // 8:
         _splat(image, np.concatenate([base + du + W * dv for du, dv, _ in parts]),
                np.concatenate([wts for _, _, wts in parts]))
@@ -76,6 +88,10 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
     for du, dv, wts in parts:
         shift = du + W * dv
         image[shift:] += np.bincount(base, weights=wts, minlength=n)[:n - shift]
+
+
+#: Leaves per chunk of :func:`accumulate`'s elementwise steps.
+_CHUNK = 1 << 15
 
 
 def _splat(image: np.ndarray, idx: np.ndarray, wts: np.ndarray) -> None:
