@@ -161,6 +161,10 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
     return arr, dep, span
 
 
+#: Rows per block of the x-transforms in :func:`_band_spectrum`.
+_ROW_BLOCK = 128
+
+
 def _band(cut: float, n_pix: int, pixel_mm: float) -> int:
     """Largest DFT index ``q`` with ``q / (n_pix p) <= cut`` (frequency spacing ``1 / (n p)``)."""
     return int(math.floor(cut * n_pix * pixel_mm * (1.0 + 1e-12)))
@@ -195,31 +199,41 @@ def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) ->
     return sfft.ifft2(g, workers=-1).real / (q * q)
 
 
+def _lit_box(arr: NDArray) -> tuple[slice, slice] | None:
+    """Rows and columns of the bounding box of the non-zero sub-pixels (None: all dark)."""
+    mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
+    nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
+    if nz_rows.size == 0:
+        return None
+    r0, r1 = int(nz_rows[0]), int(nz_rows[-1]) + 1
+    nz_cols = np.flatnonzero(mag[r0:r1].max(axis=0) > 0)
+    return slice(r0, r1), slice(int(nz_cols[0]), int(nz_cols[-1]) + 1)
+
+
 def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
-                   shape: tuple[int, int], rows: NDArray, cols: NDArray) -> NDArray:
+                   shape: tuple[int, int], rows: NDArray, cols: NDArray,
+                   box: tuple[slice, slice] | None = None) -> NDArray:
     """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
 
     ``s2 = 2 s``. The terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
     ``g_{m+1} = 2 s g_m - g_{m-1}``, in three zero-padded row buffers. The frame sits at the
     padded grid's origin (zero padding after it: the periodic copies are as far apart as with a
     centred frame). The x-transform runs over the frame's rows only (the padding rows are
-    zero), the y-transform over the band's columns only.
+    zero), the y-transform over the band's columns only. ``box``: the lit box of ``arr``
+    (:func:`_lit_box`), with ``s2`` already cut to it; None: found here.
     """
     ly, lx = shape
-    mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
-    nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
-    nz_cols = np.flatnonzero(mag.max(axis=0) > 0)
-    del mag
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
-    if nz_rows.size == 0:
+    if box is None:
+        box = _lit_box(arr)
+        if box is not None and s2 is not None:
+            s2 = s2[box]
+    if box is None:
         return np.zeros((rows.size, cols.size), dtype=dtype)
     # Only the bounding box of the lit sub-pixels is transformed along x (dark rows give
     # zero spectra); columns keep their positions.
-    r0, r1 = int(nz_rows[0]), int(nz_rows[-1]) + 1
-    c0, c1 = int(nz_cols[0]), int(nz_cols[-1]) + 1
-    arr = arr[r0:r1, c0:c1]
-    if s2 is not None:
-        s2 = s2[r0:r1, c0:c1]
+    r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+    arr = arr[box]
     h = r1 - r0
     bufs = [np.zeros((h, lx), dtype=arr.dtype) for _ in range(min(order, 3))]
     bufs[0][:, c0:c1] = arr
@@ -236,13 +250,13 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
             np.multiply(s2, cur, out=new)
             np.subtract(new, prev, out=new)
         g = bufs[m % 3]
-        if real:
-            x = sfft.rfft(g, axis=1, workers=-1)
-            ybuf[r0:r1] = x[:, :cols.size]
-        else:
-            x = sfft.fft(g, axis=1, workers=-1)
-            ybuf[r0:r1] = x[:, cols % lx]
-        del x
+        # Row blocks, so that each block's full spectrum stays small (the same values).
+        for a in range(0, h, _ROW_BLOCK):
+            b = min(a + _ROW_BLOCK, h)
+            if real:
+                ybuf[r0 + a:r0 + b] = sfft.rfft(g[a:b], axis=1, workers=-1)[:, :cols.size]
+            else:
+                ybuf[r0 + a:r0 + b] = sfft.fft(g[a:b], axis=1, workers=-1)[:, cols % lx]
         ybuf[:r0] = 0.0
         ybuf[r1:] = 0.0
         y = sfft.fft(ybuf, axis=0, workers=-1, overwrite_x=True)
@@ -320,7 +334,9 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
     expansion = depth_expansion(system, zlo, zhi, depth_tol)
-    s2 = None if expansion.order == 1 else _twice_scaled(dep, expansion, rtype)
+    box = _lit_box(arr)
+    s2 = None if expansion.order == 1 or box is None else _twice_scaled(dep[box], expansion,
+                                                                       rtype)
     a = pixel_mm * math.sqrt(fill_factor)
     shift = (k - 1) / 2.0 * d        # the pixel centre, from its first sub-pixel's centre
 
@@ -333,7 +349,8 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         rows, cols = _signed(bi_y), np.arange(bi_x + 1)
         fy, fx = rows / (ny * pixel_mm), cols / (nx * pixel_mm)
         coef = expansion.grid_coefficients(fy, fx, zmax, rtype)
-        spec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), rows, cols)
+        spec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), rows, cols,
+                              box)
         q = k
     else:
         bc_y, bc_x = _band(system.pupil_cutoff, ny, pixel_mm), \
@@ -341,7 +358,7 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         fy, fx = freqs(bc_y, ny), freqs(bc_x, nx)
         coef = expansion.grid_coefficients(fy, fx, zmax, ctype)
         fspec = _band_spectrum(arr, s2, coef, expansion.order, (ny * k, nx * k), _signed(bc_y),
-                               _signed(bc_x))
+                               _signed(bc_x), box)
         fspec *= _axis_factor(fy, d if subpixel_means else 0.0, 0.0, shift)[:, None]
         fspec *= _axis_factor(fx, d if subpixel_means else 0.0, 0.0, shift)[None, :]
         # The field on a grid of pitch p / q fine enough for |E|^2 (band 2 NA / lambda).

@@ -139,7 +139,8 @@ class DepthExpansion:
             i0 = np.minimum(pos.astype(np.int64), _TABLE - 2)
             t = (pos - i0).astype(dtype)
             tab = table.astype(dtype)
-            half = np.stack([tm[i0] + t * (tm[i0 + 1] - tm[i0]) for tm in tab])
+            step = np.diff(tab, axis=1)            # tm[i + 1] - tm[i], looked up once
+            half = np.stack([tm[i0] + t * dm[i0] for tm, dm in zip(tab, step, strict=True)])
         return np.concatenate([half[:, :0:-1], half], axis=1)
 
     def _single(self) -> float:
