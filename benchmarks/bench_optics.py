@@ -5,10 +5,10 @@ Run: ``.venv/bin/python benchmarks/bench_optics.py [--runs 3] [--json]``.
 Times are wall-clock medians of ``--runs`` (>= 3) samples, each the render and optics stages
 exactly as :func:`cornersim.pipeline.run_sample` runs them, after one warm-up sample per case
 (Dr.Jit kernels compiled and cached); the process CPU time (all threads) is given beside it,
-since on a shared machine the wall clock also counts other processes (the load average is
-printed), at the pose ``(phi, theta, gamma) = (10, 20, 0) deg`` of the default cube
-(l = 12.1 mm: the entrance face spans about +-5 mm of defocus), 0.02 mm pixels, the frame
-centred on the returned polygon's centroid. Rows:
+since on a shared machine the wall clock also counts other processes (the 1-min load average
+is printed at the start and after each case), at the pose ``(phi, theta, gamma) = (10, 20, 0)
+deg`` of the default cube (l = 12.1 mm: the entrance face spans about +-5 mm of defocus),
+0.02 mm pixels, the frame centred on the returned polygon's centroid. Rows:
 
 * ``ideal``: the geometric image (``optics=None``): the baseline, render only.
 * ``diffraction``: the default ``OpticalSystem()`` (incoherent, NA 0.0087, 632.8 nm, defocus
@@ -98,10 +98,13 @@ def main(argv: list[str] | None = None) -> int:
 
     params = _params(args.phi, args.theta, args.gamma)
     optics = OpticalSystem()
+    load = {"start": os.getloadavg()[0]}
     ideal = _time(params, None, args.runs)
     rss_ideal = _maxrss_mib()
+    load["ideal"] = os.getloadavg()[0]
     diff = _time(params, optics, args.runs)
     rss_diff = _maxrss_mib()
+    load["diffraction"] = os.getloadavg()[0]
     optics_peak, input_mib = _optics_peak_mib(params, optics)
 
     med = statistics.median
@@ -125,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         "median_s": {name: round(med(ts), 4) for name, ts in rows.items()},
         "runs_s": {name: [round(t, 4) for t in ts] for name, ts in rows.items()},
         "median_cpu_s": {name: round(med(ts), 4) for name, ts in cpu.items()},
-        "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
+        "load_average_1min": {name: round(v, 2) for name, v in load.items()},
+        "cpus": os.cpu_count(),
         "peak_rss_mib": {"ideal": round(rss_ideal, 1), "diffraction": round(rss_diff, 1)},
         "optics_stage_peak_traced_mib": round(optics_peak, 1),
         "supersampled_irradiance_mib": round(input_mib, 1),
@@ -141,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<20} {med(ts):9.3f} {med(cpu[name]):7.3f}  "
               f"{' '.join(f'{t:.3f}' for t in ts)}")
     print(f"peak RSS: ideal {rss_ideal:.0f} MiB, with diffraction {rss_diff:.0f} MiB; "
-          f"load average {result['load_average_1min']} on {result['cpus']} CPUs")
+          f"on {result['cpus']} CPUs; 1-min load average at the start {load['start']:.2f}, "
+          f"after the ideal runs {load['ideal']:.2f}, after the diffraction runs "
+          f"{load['diffraction']:.2f}")
     print(f"optics stage alone: peak {optics_peak:.0f} MiB allocated (tracemalloc), beside its "
           f"{input_mib:.0f} MiB supersampled input")
     for key, ok in result["meets"].items():

@@ -45,8 +45,9 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
         return
     p, W, H = grid["p"], grid["W"], grid["H"]
     half = 0.5 * float(s) / p
-    iu0, iv0 = np.empty(size, np.int64), np.empty(size, np.int64)
-    wts = np.empty((4, size))
+    base = np.empty(size, np.int64)  # pixel index of each footprint's top-left corner
+    wts = np.empty((4, size))  # its power on the 2 x 2 pixels from there
+    edges = []  # footprints on the image border (rare): (iu0, iv0, weights, positions)
     # Chunk by chunk, so that the temporaries stay in the cache (the same values as whole
     # arrays: every step is elementwise).
     for a in range(0, size, _CHUNK):
@@ -58,36 +59,45 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
         u0, v0 = np.floor(gu), np.floor(gv)
         fu0 = np.minimum((u0 + 1.0 - gu) / (2.0 * half), 1.0)  # >= 0: u0 <= gu < u0 + 1
         fv0 = np.minimum((v0 + 1.0 - gv) / (2.0 * half), 1.0)
-        iu0[a:b], iv0[a:b] = u0, v0
+        iu0, iv0 = u0.astype(np.int64), v0.astype(np.int64)
         a0 = cv * fv0
         a1 = np.subtract(cv, a0, out=fv0)  # value * (1 - fv0), never negative
-        np.multiply(a0, fu0, out=wts[0, a:b])
-        np.subtract(a0, wts[0, a:b], out=wts[1, a:b])
-        np.multiply(a1, fu0, out=wts[2, a:b])
-        np.subtract(a1, wts[2, a:b], out=wts[3, a:b])
-    parts = tuple((du, dv, wts[i]) for i, (du, dv) in enumerate(((0, 0), (1, 0), (0, 1),
-                                                                  (1, 1))))
-    inside = (iu0 >= 0) & (iu0 < W - 1) & (iv0 >= 0) & (iv0 < H - 1)
-    if not inside.all():  # footprints on the image border: clip them (rare)
-        edge = ~inside
-        for du, dv, w in parts:
-            iu, iv = iu0[edge] + du, iv0[edge] + dv
+        w = wts[:, a:b]
+        np.multiply(a0, fu0, out=w[0])
+        np.subtract(a0, w[0], out=w[1])
+        np.multiply(a1, fu0, out=w[2])
+        np.subtract(a1, w[2], out=w[3])
+        np.multiply(iv0, W, out=base[a:b])
+        base[a:b] += iu0
+        inside = (iu0 >= 0) & (iu0 < W - 1) & (iv0 >= 0) & (iv0 < H - 1)
+        if not inside.all():
+            out = np.flatnonzero(~inside)
+            edges.append((iu0[out], iv0[out], w[:, out], a + out))
+    corners = ((0, 0), (1, 0), (0, 1), (1, 1))
+    if edges:  # clip the border footprints to the image, then drop them
+        iu0, iv0, w, at = (np.concatenate(c, axis=-1) for c in zip(*edges, strict=True))
+        for i, (du, dv) in enumerate(corners):
+            iu, iv = iu0 + du, iv0 + dv
             ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
-            _splat(image, (iv * W + iu)[ok], w[edge][ok])
-        iu0, iv0 = iu0[inside], iv0[inside]
-        parts = tuple((du, dv, w[inside]) for du, dv, w in parts)
-    base = iv0 * W
-    base += iu0
+            _splat(image, (iv * W + iu)[ok], w[i][ok])
+        inside = np.ones(size, bool)
+        inside[at] = False
+        base, wts = base[inside], wts[:, inside]
+    if base.size == 0:
+        return
     if 4 * base.size < image.size // 8:
-        _splat(image, np.concatenate([base + du + W * dv for du, dv, _ in parts]),
-               np.concatenate([wts for _, _, wts in parts]))
+        _splat(image, np.concatenate([base + du + W * dv for du, dv in corners]),
+               np.concatenate(list(wts)))
         return
     # One bincount per corner of the 2 x 2 block, shifted into place: the same sums in the
-    # same order on every run, without building 4N-long index arrays.
-    n = W * H
-    for du, dv, wts in parts:
-        shift = du + W * dv
-        image[shift:] += np.bincount(base, weights=wts, minlength=n)[:n - shift]
+    # same order on every run, without building 4N-long index arrays. Only the span of the
+    # footprints is counted (the pixels beyond it would get + 0.0).
+    lo = int(base.min())
+    base -= lo
+    span = int(base.max()) + 1
+    for (du, dv), w in zip(corners, wts, strict=True):
+        at = lo + du + W * dv
+        image[at:at + span] += np.bincount(base, weights=w, minlength=span)
 
 
 #: Leaves per chunk of :func:`accumulate`'s elementwise steps.
