@@ -58,7 +58,10 @@ def face_defocus_mm(x: ArrayLike, y: ArrayLike, R: ArrayLike, cube: CubeCorner,
     N = R[:, 2]
     B = apex_exit_world(R, cube, t)
     x, y = np.asarray(x, float), np.asarray(y, float)
-    return (N[0] * (x - B[0]) + N[1] * (y - B[1])) / N[2] + float(focus_mm)
+    out = np.add(N[0] * (x - B[0]), N[1] * (y - B[1]))  # in place from here: one array
+    out /= N[2]
+    out += float(focus_mm)
+    return out
 
 
 def defocus_map(grid: PixelGrid, k: int, R: ArrayLike, cube: CubeCorner,
