@@ -67,10 +67,11 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     """Trace beam cells centred at (x, y) of side s (mm, a Python float).
 
     Every leaf that passes the acceptance is appended to ``sink`` as
-    ``(accepted mask, exit x, exit y, power, exit sign)``; :func:`collect` gathers them and
-    :mod:`cornersim.render.splat` splats them. The power is in units of one pixel's full power
-    (``grid["p"]``, mm). The exit sign is +1 where the exit point moves with the entry point
-    (translation), -1 where it moves against it (point reflection).
+    ``(accepted mask, exit x, exit y, power, exit sign)`` (lazy, one entry per slot), then a
+    :class:`Packed` entry (evaluated: each cell's first accepted leaves); :func:`collect`
+    gathers them and :mod:`cornersim.render.splat` splats them. The power is in units of one
+    pixel's full power (``grid["p"]``, mm). The exit sign is +1 where the exit point moves
+    with the entry point (translation), -1 where it moves against it (point reflection).
 
     With ``bound`` (a list), the cells' *boundary lines* are appended to it as
     ``(gx, gy, h)``: the path (face sequence) of the ray at the cell centre ``w``
