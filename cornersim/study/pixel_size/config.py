@@ -17,8 +17,10 @@ import numpy as np
 from cornersim import schema
 from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_REFINE
+from cornersim.render.params import DEFAULT_ROUND_TRIPS
 from cornersim.schema import Field, param
 from solver.cube_corner import DEFAULT_N
+from solver.optics.system import DEFAULT_NA, DEFAULT_WAVELENGTH_NM, ILLUMINATIONS
 
 #: The two exposure rules, in report order.
 RULES = ("electrons_per_pixel", "photons_per_mm2")
@@ -31,6 +33,16 @@ RULE_TEXT = {
 #: (:mod:`cornersim.study.pixel_size`).
 EXPECTED_SLOPE = {"electrons_per_pixel": 1.5, "photons_per_mm2": 0.5}
 DEFAULT_SIZES = (0.005, 0.01, 0.02, 0.04, 0.08)
+#: The two optics of ``--optics``: the ideal geometric image (box pixels) or a
+#: diffraction-limited telecentric lens (:class:`solver.optics.OpticalSystem`, in focus).
+OPTICS = ("ideal", "diffraction")
+#: Numerical apertures of the bound curves (``--na``).
+DEFAULT_NAS = (0.005, DEFAULT_NA, 0.02, 0.05)
+#: Pitches of the bound curves (``--bound-sizes``), mm: 0.0025 to 0.08 in steps of sqrt(2).
+DEFAULT_BOUND_SIZES = (0.0025, 0.0035, 0.005, 0.007, 0.01, 0.014, 0.02, 0.028, 0.04, 0.057,
+                       0.08)
+#: Camera magnifications of the datasheet sweep (``--magnifications``).
+DEFAULT_MAGNIFICATIONS = (0.1, 0.2, 0.5, 1.0)
 #: Largest image side the study renders (memory: render, bound and solve of one image).
 MAX_SIDE_PX = 6144
 #: Clearance (pixels of the largest pitch, plus 3 blur sigmas) the polygon must keep from the
@@ -69,11 +81,67 @@ class StudyConfig:
     psf_sigma_px: float = param(float, 0.0, "Gaussian PSF at every pitch (0: box pixels)",
                                 unit="px", lo=0.75, hi=10.0, also=(0.0,))
     refine: int = param(float, DEFAULT_REFINE, "renderer edge refinement", power_of_two=True)
+    optics: str = param(str, "ideal", "imaging optics of the measured points", choices=OPTICS)
+    measure_na: float = param(float, DEFAULT_NA, "object-side NA of the measured points "
+                              "(--optics diffraction)", lo=0.0, hi=1.0, lo_open=True,
+                              hi_open=True)
+    nas: tuple[float, ...] = param(
+        tuple, DEFAULT_NAS, "NAs of the bound curves", nonempty=True, unique=True,
+        item=Field(kind=float, lo=0.0, hi=1.0, lo_open=True, hi_open=True))
+    wavelength_nm: float = param(float, DEFAULT_WAVELENGTH_NM, "wavelength", unit="nm", lo=0.0,
+                                 lo_open=True)
+    illumination: str = param(str, "incoherent", "illumination", choices=ILLUMINATIONS)
+    bound_sizes_mm: tuple[float, ...] = param(
+        tuple, DEFAULT_BOUND_SIZES, "pitches of the bound curves", nonempty=True, unique=True,
+        item=Field(kind=float, unit="mm", lo=0.0, lo_open=True))
+    bound_n: int = param(float, 3, "poses of the bound curves and the camera sweep",
+                         integer=True, lo=1)
+    magnifications: tuple[float, ...] = param(
+        tuple, DEFAULT_MAGNIFICATIONS, "camera magnifications", nonempty=True, unique=True,
+        item=Field(kind=float, lo=0.0, hi=10.0, lo_open=True))
+    cameras: tuple[int, ...] = param(
+        tuple, (1, 2, 3, 4, 5), "datasheet cameras swept (numbers in the table, 1-based)",
+        unique=True, item=Field(kind=int, lo=1, hi=5))
+    measure: bool = param(bool, True, "render and solve the measured points")
+    reference_mm: float | None = param(float, None, "pitch at which a lit pixel gets the "
+                                       "preset's photons under constant photons per mm^2 "
+                                       "(None: the largest of sizes_mm)", unit="mm", lo=0.0,
+                                       lo_open=True, optional=True)
+
+    def reference_pitch(self) -> float:
+        """The constant-photons reference pitch, mm."""
+        return float(max(self.sizes_mm) if self.reference_mm is None else self.reference_mm)
+    round_trips: int = param(float, DEFAULT_ROUND_TRIPS, "renderer round trips to the apex "
+                             "(1: no ghost)", integer=True, lo=1, hi=10)
+
+    @property
+    def diffraction(self) -> bool:
+        """Whether the study runs through the diffraction-limited optics."""
+        return self.optics == "diffraction"
+
+    def system(self, na: float | None = None) -> Any:
+        """The :class:`solver.optics.OpticalSystem` at ``na`` (default ``measure_na``), in focus.
+
+        Defocus is off: the solver's optical model is in focus only (docs/optics.md), so a
+        defocused render would measure that model error, not the pixel size.
+        """
+        from solver.optics import OpticalSystem
+
+        return OpticalSystem(na=float(self.measure_na if na is None else na),
+                             wavelength_nm=float(self.wavelength_nm),
+                             illumination=self.illumination, defocus=False)
 
     def validate(self) -> None:
         """Raise a one-line :class:`CornersimError` naming the flag of anything out of range."""
-        schema.validate(self, name=schema.flag_names(sizes_mm="--sizes", n="-n",
-                                                     theta_max_deg="--theta-max"))
+        schema.validate(self, name=schema.flag_names(
+            sizes_mm="--sizes", n="-n", theta_max_deg="--theta-max", nas="--na",
+            bound_sizes_mm="--bound-sizes", optics="--optics"))
+        if self.diffraction and self.psf_sigma_px:
+            raise CornersimError("--psf-sigma-px is the ideal instrument's blur; with "
+                                 "--optics diffraction the lens sets the blur (--na)")
+        if not self.diffraction and not self.measure:
+            raise CornersimError("--no-measure leaves nothing to do without --optics "
+                                 "diffraction")
 
 
 def width_px(field_mm: float, p: float) -> int:
@@ -146,8 +214,11 @@ def layout(cfg: StudyConfig, poses: list[tuple[float, float, float]]
         centres.append((float(c[0]), float(c[1])))
         poly = returned_polygon_from_batch(b)
         half = max(half, float(np.max(np.abs(poly - c))))
+    all_sizes = all_pitches(cfg)
     p_max = max(cfg.sizes_mm)
     need = 2.0 * (half + (BORDER_PX + 3.0 * cfg.psf_sigma_px) * p_max)
+    if cfg.diffraction:  # the PSF's tails: two widths lambda / NA of the measured optics
+        need += 4.0 * cfg.wavelength_nm * 1e-6 / cfg.measure_na
     if cfg.field_mm is None:
         field = math.ceil(need / p_max - 1e-9) * p_max
     elif cfg.field_mm < need:
@@ -156,13 +227,25 @@ def layout(cfg: StudyConfig, poses: list[tuple[float, float, float]]
             f"{p_max:g} mm pixels (l = {cfg.l:g} mm)")
     else:
         field = float(cfg.field_mm)
-    for p in cfg.sizes_mm:
+    for p in all_sizes:
         side = width_px(field, p)
         if side > MAX_SIDE_PX:
             raise CornersimError(
                 f"a {field:.4g} mm field at {p:g} mm is {side} pixels per side, more than "
                 f"{MAX_SIDE_PX}: use a smaller --l or larger --sizes")
     return field, centres
+
+
+def all_pitches(cfg: StudyConfig) -> tuple[float, ...]:
+    """Every pitch the study images: the measured ones and, with diffraction, the bound curves'
+    and the camera sweep's."""
+    sizes = set(cfg.sizes_mm)
+    if cfg.diffraction:
+        from cornersim.study.pixel_size.cameras import camera_pitches
+
+        sizes |= set(cfg.bound_sizes_mm)
+        sizes |= set(camera_pitches(cfg.magnifications, cfg.cameras))
+    return tuple(sorted(sizes))
 
 
 def returned_polygon_from_batch(batch: Any) -> np.ndarray:

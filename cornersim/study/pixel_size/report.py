@@ -45,6 +45,12 @@ def markdown(results: dict[str, Any], command: str | None = None) -> str:
     lines = ["# Pixel-size study", ""]
     if command:
         lines += ["```", command, "```", ""]
+    if cfg.get("optics") == "diffraction":
+        lines += [f"Optics: diffraction-limited telecentric lens, NA {cfg['measure_na']:.4g}, "
+                  f"{cfg['illumination']}, {cfg['wavelength_nm']:g} nm, in focus; the bound "
+                  "columns are the Cramér–Rao bound through those optics; renderer round trips "
+                  f"{cfg['round_trips']}. '±' is the standard error of the RMS "
+                  "(sd(e^2) / (2 RMS sqrt N)).", ""]
     lines += [
         f"{cfg['n']} poses (theta <= {cfg['theta_max_deg']:g} deg, seed {cfg['seed']}), "
         f"cube corner l = {cfg['l']:g} mm, n = {cfg['index']:g}, field {cfg['field_mm']:.4g} mm "
@@ -62,10 +68,13 @@ def markdown(results: dict[str, Any], command: str | None = None) -> str:
         for rule in RULES:
             r = e["rules"][rule]
             rms, crb = r["rms_arcsec"], r["crb_arcsec"]
+            se = (r.get("rms_se_arcsec") or {}).get("geodesic")
+            cells = [fmt(rms[m]) + (f" ± {fmt(se, 2)}" if m == "geodesic" and se else "")
+                     for m in METRICS]
             lines.append(
                 f"| {e['pixel_mm']:g} | {e['width_px']} | {rule} | {r['bright_electrons']:.4g} "
                 f"| {r['n']} | {len(r['failures'])} | "
-                + " | ".join(fmt(rms[m]) for m in METRICS) + " | "
+                + " | ".join(cells) + " | "
                 + " | ".join(fmt(crb[m]) for m in ("geodesic", "normal", "theta", "phi",
                                                      "gamma"))
                 + f" | {fmt(r['ratio_geodesic'])} | {fmt(e['bias']['rms_arcsec']['geodesic'])} |")
@@ -82,6 +91,10 @@ def markdown(results: dict[str, Any], command: str | None = None) -> str:
                      f"{s[rule]['expected_shot_limited']:g} |")
     lines += ["", f"Noise-free bias slope: {fmt(s['noise_free_bias'])}.", "",
               results["explanation"], ""]
+    if "curves" in results:
+        from cornersim.study.pixel_size.figures import diffraction_markdown
+
+        lines += diffraction_markdown(results)
     failures = [(e["pixel_mm"], rule, f) for e in results["sizes"] for rule in RULES
                 for f in e["rules"][rule]["failures"]]
     if failures:
@@ -104,24 +117,41 @@ def plot(results: dict[str, Any], path: str | Path) -> None:
     def arr(vals):
         return np.array([np.nan if v is None else v for v in vals], float)
 
+    def se(block):
+        return (block.get("rms_se_arcsec") or {}).get("geodesic")
+
     for rule in RULES:
         s = results["slopes"][rule]
         rms = arr([e["rules"][rule]["rms_arcsec"]["geodesic"] for e in results["sizes"]])
         crb = arr([e["rules"][rule]["crb_arcsec"]["geodesic"] for e in results["sizes"]])
-        ax.plot(x, rms, "o-", color=colours[rule],
-                label=f"RMS, {RULE_TEXT[rule].split(' (')[0]} (slope "
-                      f"{fmt(s['measured_geodesic'])})")
+        ax.errorbar(x, rms, yerr=arr([se(e["rules"][rule]) for e in results["sizes"]]),
+                    fmt="o-", color=colours[rule], capsize=3,
+                    label=f"RMS ± s.e., {RULE_TEXT[rule].split(' (')[0]} (slope "
+                          f"{fmt(s['measured_geodesic'])})")
         ax.plot(x, crb, "s--", color=colours[rule], mfc="none",
                 label=f"CRB (slope {fmt(s['crb_geodesic'])})")
     bias = arr([e["bias"]["rms_arcsec"]["geodesic"] for e in results["sizes"]])
     if np.any(np.isfinite(bias) & (bias > 0)):
         ax.plot(x, bias, "^:", color="grey",
                 label=f"noise-free bias (slope {fmt(results['slopes']['noise_free_bias'])})")
+    cfg = results["config"]
+    if "curves" in results:
+        from cornersim.study.pixel_size.figures import measured_key
+
+        c = results["curves"]
+        ref = measured_key(c, cfg["measure_na"])
+        for rule in RULES:
+            ax.plot(c["pixel_mm"], ref[rule], "-", color=colours[rule], lw=0.8, alpha=0.6,
+                    label=f"CRB through the optics (NA {ref['na']:.3g}), {c['pixel_mm'][0]:g}-"
+                          f"{c['pixel_mm'][-1]:g} mm")
+            ax.plot(c["pixel_mm"], c["box"][rule], ":", color=colours[rule], lw=0.8,
+                    label="box-pixel CRB (ideal instrument)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    optics = (f", NA {cfg['measure_na']:.3g} {cfg['illumination']}"
+              if cfg.get("optics") == "diffraction" else ", ideal optics (box pixels)")
     ax.set(xlabel="pixel pitch in object space (mm)", ylabel="geodesic error (arcsec)",
-           title=f"cube corner l = {results['config']['l']:g} mm, "
-                 f"{results['config']['n']} poses")
+           title=f"cube corner l = {cfg['l']:g} mm, {cfg['n']} poses{optics}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     save_figure(fig, path)
@@ -142,4 +172,17 @@ def write_outputs(results: dict[str, Any], out_dir: str | Path,
     write_json(paths[0], {**results, "command": command})
     write_text_atomic(paths[1], markdown(results, command))
     plot(results, paths[2])
+    if "curves" in results:
+        from cornersim.study.pixel_size.figures import (
+            CAMERAS_PNG_NAME,
+            NA_PNG_NAME,
+            plot_cameras,
+            plot_curves,
+        )
+
+        paths.append(out / NA_PNG_NAME)
+        plot_curves(results, paths[-1])
+        if results.get("cameras"):
+            paths.append(out / CAMERAS_PNG_NAME)
+            plot_cameras(results, paths[-1])
     return paths

@@ -28,6 +28,7 @@ from cornersim.study.pixel_size.config import (
     width_px,
 )
 from cornersim.study.pixel_size.report import explain, fmt
+from solver.conventions import ARCSEC_PER_RAD
 
 
 def log_slope(x: list[float], y: list[float | None]) -> float | None:
@@ -39,6 +40,22 @@ def log_slope(x: list[float], y: list[float | None]) -> float | None:
     lx, ly = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
     return float(np.polyfit(lx, ly, 1)[0])
 
+
+
+def rms_se_arcsec(rows: list[dict[str, float]], metric: str = "geodesic") -> float | None:
+    """Standard error (arcsec) of the RMS of ``metric`` over ``rows`` (radians).
+
+    The delta method on the sample itself: ``se(RMS) = sd(e^2) / (2 RMS sqrt(N))``, with
+    ``sd`` the sample standard deviation of the squared errors (``ddof=1``). For Gaussian
+    errors of ``k`` degrees of freedom it tends to ``RMS / sqrt(2 N k)``; it also holds for a
+    bias that varies from pose to pose. None for fewer than 2 finite values.
+    """
+    v = np.array([r[metric] for r in rows], float)
+    v = v[np.isfinite(v)] ** 2
+    if v.size < 2 or not np.any(v > 0):
+        return None
+    rms = math.sqrt(float(np.mean(v)))
+    return float(np.std(v, ddof=1) / (2.0 * rms * math.sqrt(v.size)) * ARCSEC_PER_RAD)
 
 
 def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
@@ -67,13 +84,15 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
 
     cfg.validate()
     sizes = sorted(float(p) for p in cfg.sizes_mm)
-    poses = study_poses(cfg)
-    field, centres = layout(cfg, poses)
+    all_poses = study_poses(dataclasses.replace(cfg, n=max(cfg.n, cfg.bound_n)))
+    field, all_centres = layout(cfg, all_poses)
+    poses, centres = all_poses[:cfg.n], all_centres[:cfg.n]
+    system = cfg.system() if cfg.diffraction else None
     base = base_sensor(cfg)
-    p_ref = max(sizes)
+    p_ref = cfg.reference_pitch()
     cube = CubeCorner(cfg.l, cfg.index)
     rotations = [rotation_matrix(*np.deg2rad(pose)) for pose in poses]
-    total = len(sizes) * len(poses)
+    total = len(sizes) * len(poses) if cfg.measure else 0
     done, t0 = 0, time.perf_counter()
 
     def say(text: str) -> None:
@@ -84,7 +103,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
     say(f"pixel-size study: {len(poses)} poses x {len(sizes)} pitches over a {field:.4g} mm "
         f"field (l = {cfg.l:g} mm, theta <= {cfg.theta_max_deg:g} deg, seed {cfg.seed})")
     results = []
-    for p in sizes:
+    for p in sizes if cfg.measure else []:
         W = width_px(field, p)
         sensors = {r: sensor_for(base, r, p, p_ref) for r in RULES}
         clean = sensor_for(base, "electrons_per_pixel", p, p_ref, noise_free=True)
@@ -95,7 +114,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         bias_rows, bias_fail = [], []
         for i, (pose, centre, R) in enumerate(zip(poses, centres, rotations, strict=True)):
             opts = SolveOptions(pixel_mm=p, center_x=centre[0], center_y=centre[1], cube=cube,
-                                blur_sigma_px=float(cfg.psf_sigma_px))
+                                blur_sigma_px=float(cfg.psf_sigma_px), optics=system)
             exposures = (Exposure(clean, 0, quantization_step=0.0),
                          *(Exposure(sensors[rule], frame_seed(cfg.seed, i, p, k))
                            for k, rule in enumerate(RULES)))
@@ -103,8 +122,8 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                 render=RenderParams(
                     phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2], l=cfg.l,
                     n=cfg.index, pixel_mm=p, width=W, height=W, center=centre,
-                    refine=int(cfg.refine)),
-                exposures=exposures, solve=opts))
+                    refine=int(cfg.refine), round_trips=int(cfg.round_trips)),
+                optics=system, exposures=exposures, solve=opts))
             img = sample.irradiance
             level = lit_level(img)
             clean_frame, *rule_frames = sample.frames
@@ -113,7 +132,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             else:
                 bias_fail.append({"index": i, "error": clean_frame.record["error"]})
             grid = PixelGrid(W, W, p, centre[0], centre[1])
-            jac = image_jacobian(R, grid, cube)
+            jac = image_jacobian(R, grid, cube, optics=system)
             for rule, frame in zip(RULES, rule_frames, strict=True):
                 sensor = sensors[rule]
                 if frame.errors is not None:
@@ -122,8 +141,9 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                     fails[rule].append({"index": i, "error": frame.record["error"]})
                 a_e = level * sensor.electrons_at_unit_irradiance
                 bright[rule].append(a_e)
-                bounds[rule].append(fisher_bound(jac, a_e, **noise_terms(sensor),
-                                                 blur=float(cfg.psf_sigma_px)).sigmas())
+                bounds[rule].append(fisher_bound(
+                    jac, a_e, **noise_terms(sensor),
+                    blur=None if system is not None else float(cfg.psf_sigma_px)).sigmas())
             del sample, img, jac
             done += 1
             el = time.perf_counter() - t0
@@ -132,7 +152,8 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         entry: dict[str, Any] = {
             "pixel_mm": p, "width_px": W, "field_mm": W * p,
             "bias": {"rms_arcsec": rms_arcsec(bias_rows), "n": len(bias_rows),
-                     "failures": bias_fail},
+                     "failures": bias_fail,
+                     "rms_se_arcsec": {"geodesic": rms_se_arcsec(bias_rows)}},
             "rules": {},
         }
         for rule in RULES:
@@ -145,6 +166,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                 "bright_electrons": float(np.mean(bright[rule])),
                 "n": len(errs[rule]), "failures": fails[rule],
                 "rms_arcsec": rms, "crb_arcsec": crb, "ratio_geodesic": ratio,
+                "rms_se_arcsec": {"geodesic": rms_se_arcsec(errs[rule])},
             }
         results.append(entry)
         r_e, r_p = (entry["rules"][r] for r in RULES)
@@ -154,12 +176,25 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
             f"\") const photons/mm^2; noise-free {fmt(entry['bias']['rms_arcsec']['geodesic'])}\"")
 
     slopes = fit_slopes(results)
+    extra: dict[str, Any] = {}
+    if cfg.diffraction:
+        from cornersim.study.pixel_size.diffraction import bound_curves, camera_sweep, pose_levels
+
+        b_poses, b_centres = all_poses[:cfg.bound_n], all_centres[:cfg.bound_n]
+        say(f"bound curves: {len(b_poses)} poses x {len(cfg.bound_sizes_mm)} pitches x "
+            f"{len(cfg.nas)} NAs (no rendering beyond one image per pose for its lit level)")
+        levels = pose_levels(cfg, b_poses, b_centres, field)
+        extra["curves"] = bound_curves(cfg, b_poses, b_centres, field, levels, base, p_ref, say)
+        if cfg.cameras:
+            extra["cameras"] = camera_sweep(cfg, b_poses, b_centres, field, levels,
+                                            float(base.photons_per_pixel), say)
     out = {
         "config": {**dataclasses.asdict(cfg), "sizes_mm": sizes, "field_mm": field,
                    "sensor_parameters": base.to_dict(), "reference_pitch_mm": p_ref},
         "poses_deg": [list(pose) for pose in poses],
         "sizes": results,
         "slopes": slopes,
+        **extra,
         "seconds": time.perf_counter() - t0,
     }
     out["explanation"] = explain(out)
