@@ -55,7 +55,8 @@ def markdown(results: dict[str, Any], command: str | None = None) -> str:
         f"{cfg['n']} poses (theta <= {cfg['theta_max_deg']:g} deg, seed {cfg['seed']}), "
         f"cube corner l = {cfg['l']:g} mm, n = {cfg['index']:g}, field {cfg['field_mm']:.4g} mm "
         f"square, sensor `{cfg['sensor']}`, PSF "
-        + (f"Gaussian {cfg['psf_sigma_px']:g} px" if cfg["psf_sigma_px"] else "none (box pixels)")
+        + (f"Gaussian {cfg['psf_sigma_px']:g} px" if cfg["psf_sigma_px"] else
+           "none (the lens above)" if cfg.get("optics") == "diffraction" else "none (box pixels)")
         + f", renderer refine {cfg['refine']}. Errors and bounds in arcsec (RMS over the poses; "
         "the bound is the RMS of the per-pose Cramér–Rao bounds). 'e-' is the mean charge of a "
         "lit pixel; 'bias' is the RMS geodesic error of the noise-free image.", "",
@@ -79,18 +80,21 @@ def markdown(results: dict[str, Any], command: str | None = None) -> str:
                                                      "gamma"))
                 + f" | {fmt(r['ratio_geodesic'])} | {fmt(e['bias']['rms_arcsec']['geodesic'])} |")
     s = results["slopes"]
-    lines += ["", "## Log-log slopes of the geodesic error against the pixel pitch", "",
-              "| exposure | pitches fitted (mm) | measured | bound | bound, all pitches "
-              "| expected (shot-limited) |",
-              "| --- | --- | ---: | ---: | ---: | ---: |"]
-    for rule in RULES:
-        fitted = ", ".join(f"{p:g}" for p in s[rule]["sizes_fitted_mm"]) or "-"
-        lines.append(f"| {RULE_TEXT[rule]} | {fitted} | {fmt(s[rule]['measured_geodesic'])} | "
-                     f"{fmt(s[rule]['crb_geodesic'])} | "
-                     f"{fmt(s[rule]['crb_geodesic_all_sizes'])} | "
-                     f"{s[rule]['expected_shot_limited']:g} |")
-    lines += ["", f"Noise-free bias slope: {fmt(s['noise_free_bias'])}.", "",
-              results["explanation"], ""]
+    if not results["sizes"]:
+        lines += ["", "No measured points (--no-measure): the bounds below only.", ""]
+    else:
+        lines += ["", "## Log-log slopes of the geodesic error against the pixel pitch", "",
+                  "| exposure | pitches fitted (mm) | measured | bound | bound, all pitches "
+                  "| expected (shot-limited) |",
+                  "| --- | --- | ---: | ---: | ---: | ---: |"]
+        for rule in RULES:
+            fitted = ", ".join(f"{p:g}" for p in s[rule]["sizes_fitted_mm"]) or "-"
+            lines.append(f"| {RULE_TEXT[rule]} | {fitted} | {fmt(s[rule]['measured_geodesic'])} | "
+                         f"{fmt(s[rule]['crb_geodesic'])} | "
+                         f"{fmt(s[rule]['crb_geodesic_all_sizes'])} | "
+                         f"{s[rule]['expected_shot_limited']:g} |")
+        lines += ["", f"Noise-free bias slope: {fmt(s['noise_free_bias'])}.", "",
+                  results["explanation"], ""]
     if "curves" in results:
         from cornersim.study.pixel_size.figures import diffraction_markdown
 
