@@ -89,6 +89,16 @@ def diffraction_markdown(results: dict[str, Any]) -> list[str]:
     return lines
 
 
+def log_axes(ax: Any) -> None:
+    """Log-log axes with labels on the decades only (minor labels overlap)."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def _mark_within(ax: Any, curves: dict[str, Any], na: float, curve: str, colour: str) -> None:
     f = floors_of(curves, na)[curve]
     ax.axhline(f["floor_arcsec"] * 1.1, color=colour, lw=0.6, ls=":")
@@ -109,9 +119,9 @@ def plot_curves(results: dict[str, Any], path: str | Path) -> None:
     colours = [f"C{k}" for k in range(len(curves["na"]))]
     for ax, rule in zip(axes, ("photons_per_mm2", "electrons_per_pixel"), strict=True):
         ax.plot(x, curves["box"][rule], "k-", lw=2, label="box pixels (ideal instrument)")
-        if rule == "photons_per_mm2":
-            ax.plot(x, curves["box"]["photons_per_mm2_shot"], "k--", lw=1,
-                    label="box pixels, shot noise only")
+        # (The box pixels' shot-noise-only bound is left out: with no read noise a barely lit
+        # pixel next to a sharp edge carries unbounded information, so that curve jumps with
+        # the pixel phase; it is in the tables.)
         for e, col in zip(curves["na"], colours, strict=True):
             ax.plot(x, e[rule], "o-", color=col, ms=3,
                     label=f"NA {e['na']:.3g} (λ/NA = {e['lambda_over_na_mm']:.3g} mm)")
@@ -121,8 +131,7 @@ def plot_curves(results: dict[str, Any], path: str | Path) -> None:
             k = [e["na"] for e in curves["na"]].index(measured_key(curves,
                                                                    cfg["measure_na"])["na"])
             _mark_within(ax, curves, cfg["measure_na"], "photons_per_mm2_shot", colours[k])
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        log_axes(ax)
         ax.set(xlabel="pixel pitch in object space (mm)", ylabel="CRB, geodesic (arcsec)",
                title=CURVE_TEXT[rule].split(",")[0]
                + (" (dashed: shot noise only)" if rule == "photons_per_mm2" else ""))
@@ -156,8 +165,7 @@ def plot_cameras(results: dict[str, Any], path: str | Path) -> None:
         for r in rows:
             ax.annotate(f"{r['magnification']:g}x", (r["pixel_mm"], r["well"]["optics_arcsec"]),
                         fontsize=6, textcoords="offset points", xytext=(3, 3))
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    log_axes(ax)
     ax.set(xlabel="object pitch = sensor pitch / magnification (mm)",
            ylabel="CRB through the optics, geodesic (arcsec)",
            title=f"datasheet cameras (representative), NA {cfg['measure_na']:.3g}, "

@@ -150,8 +150,9 @@ def plot(results: dict[str, Any], path: str | Path) -> None:
                           f"{c['pixel_mm'][-1]:g} mm")
             ax.plot(c["pixel_mm"], c["box"][rule], ":", color=colours[rule], lw=0.8,
                     label="box-pixel CRB (ideal instrument)")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    from cornersim.study.pixel_size.figures import log_axes
+
+    log_axes(ax)
     optics = (f", NA {cfg['measure_na']:.3g} {cfg['illumination']}"
               if cfg.get("optics") == "diffraction" else ", ideal optics (box pixels)")
     ax.set(xlabel="pixel pitch in object space (mm)", ylabel="geodesic error (arcsec)",
