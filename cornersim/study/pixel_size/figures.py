@@ -89,14 +89,21 @@ def diffraction_markdown(results: dict[str, Any]) -> list[str]:
     return lines
 
 
-def log_axes(ax: Any) -> None:
-    """Log-log axes with labels on the decades only (minor labels overlap)."""
+def log_axes(ax: Any, x: Any = None) -> None:
+    """Log-log axes; the pitch axis labelled at 1-2-4 values within ``x`` (the minor
+    labels matplotlib draws overlap)."""
     from matplotlib.ticker import NullFormatter
 
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.yaxis.set_minor_formatter(NullFormatter())
+    if x is not None and len(x):
+        lo, hi = float(np.min(x)), float(np.max(x))
+        ticks = [k * 10.0 ** e for e in range(-5, 2) for k in (1, 2, 4)
+                 if lo * 0.999 <= k * 10.0 ** e <= hi * 1.001]
+        if ticks:
+            ax.set_xticks(ticks)
+            ax.set_xticklabels([f"{t:g}" for t in ticks])
 
 
 def _mark_within(ax: Any, curves: dict[str, Any], na: float, curve: str, colour: str) -> None:
@@ -131,7 +138,7 @@ def plot_curves(results: dict[str, Any], path: str | Path) -> None:
             k = [e["na"] for e in curves["na"]].index(measured_key(curves,
                                                                    cfg["measure_na"])["na"])
             _mark_within(ax, curves, cfg["measure_na"], "photons_per_mm2_shot", colours[k])
-        log_axes(ax)
+        log_axes(ax, x)
         ax.set(xlabel="pixel pitch in object space (mm)", ylabel="CRB, geodesic (arcsec)",
                title=CURVE_TEXT[rule].split(",")[0]
                + (" (dashed: shot noise only)" if rule == "photons_per_mm2" else ""))
@@ -165,7 +172,7 @@ def plot_cameras(results: dict[str, Any], path: str | Path) -> None:
         for r in rows:
             ax.annotate(f"{r['magnification']:g}x", (r["pixel_mm"], r["well"]["optics_arcsec"]),
                         fontsize=6, textcoords="offset points", xytext=(3, 3))
-    log_axes(ax)
+    log_axes(ax, [r["pixel_mm"] for r in results["cameras"]])
     ax.set(xlabel="object pitch = sensor pitch / magnification (mm)",
            ylabel="CRB through the optics, geodesic (arcsec)",
            title=f"datasheet cameras (representative), NA {cfg['measure_na']:.3g}, "

@@ -152,7 +152,8 @@ def plot(results: dict[str, Any], path: str | Path) -> None:
                     label="box-pixel CRB (ideal instrument)")
     from cornersim.study.pixel_size.figures import log_axes
 
-    log_axes(ax)
+    log_axes(ax, np.concatenate([x, results["curves"]["pixel_mm"]]) if "curves" in results
+             else x)
     optics = (f", NA {cfg['measure_na']:.3g} {cfg['illumination']}"
               if cfg.get("optics") == "diffraction" else ", ideal optics (box pixels)")
     ax.set(xlabel="pixel pitch in object space (mm)", ylabel="geodesic error (arcsec)",
