@@ -1,5 +1,9 @@
 """The pixel-size study: orientation error against pixel pitch, beside the Cramér–Rao bound.
 
+Two instruments: the ideal one (``--optics ideal``, below: box pixels, the geometric image)
+and a diffraction-limited telecentric lens (``--optics diffraction``,
+:mod:`~cornersim.study.pixel_size.diffraction`; docs/study.md, "Pixel size with diffraction").
+
 For each of ``n`` poses (uniform over the normals with theta <= theta_max, gamma uniform, drawn
 from ``(seed, index)`` as in the datasets) and each pixel pitch ``p``, the same physical field
 (``field_mm`` square, centred on the ideal polygon's centroid) is rendered with
@@ -67,6 +71,13 @@ Modules
     :func:`pixel_size_study` (the loop over pitches and poses) and the slope fits.
 :mod:`~cornersim.study.pixel_size.report`
     The explanation, the Markdown report, the plot and the output files.
+:mod:`~cornersim.study.pixel_size.diffraction`
+    ``--optics diffraction``: the bound curves through the optics across NA, their floors and
+    the pitch within 10 % of them, and the camera sweep (bounds only, no solving).
+:mod:`~cornersim.study.pixel_size.cameras`
+    The datasheet camera classes (representative values) and their exposures.
+:mod:`~cornersim.study.pixel_size.figures`
+    The diffraction plots and their Markdown section.
 :mod:`~cornersim.study.pixel_size.cli`
     ``cornersim study pixel-size`` (:func:`register`).
 """
