@@ -97,3 +97,45 @@ def test_cli_bad_options_exit_2_with_one_line(tmp_path, args, match):
     assert match in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert "Traceback" not in r.stderr
     assert list(tmp_path.iterdir()) == []  # nothing on disk
+
+
+def test_camera_response_weights_the_nodes(tmp_path):
+    # A response rising linearly with wavelength (0 at 560 nm, 1 at 700 nm): the interior is
+    # the closed form T(n(lambda))^2 averaged with the weights w_i q_i / sum w_i q_i, which
+    # differs from the flat-response mean by far more than the renders' 1e-6 rounding here.
+    qe = tmp_path / "qe.csv"
+    qe.write_text("wavelength_nm,qe\n560,0\n700,1\n", encoding="utf-8")
+    spec = "led:632.8:30"
+    img, label = render(RenderParams(spectrum=spec, qe=str(qe), **KW))
+    lam, w = quadrature(parse_spectrum(spec), 2)
+    q = (lam - 560.0) / 140.0
+    n = glass_indices("N-BK7", lam)
+    t2 = (1.0 - fresnel_dielectric(np.cos(np.deg2rad(20.0)), n)) ** 2
+    expected = float(np.sum(w * q * t2) / np.sum(w * q))
+    flat = float(np.sum(w * t2))
+    assert abs(expected - flat) > 2e-6  # the test can tell the weighting from none
+    inner = _interior(RenderParams(**KW))
+    assert abs(img[inner].astype(np.float64).mean() - expected) < 1e-6
+    np.testing.assert_allclose(label["spectrum"]["detected_weights"], w * q / np.sum(w * q),
+                               rtol=0, atol=1e-15)
+    assert label["spectrum"]["qe"] == str(qe)
+
+
+@pytest.mark.parametrize("rows, match", [
+    ("wavelength_nm,qe\n640,0\n700,1\n", "covers 640-700 nm"),  # the LED's nodes lie below
+    ("wavelength_nm,qe\n560,1\n550,1\n", "strictly increasing"),
+])
+def test_a_bad_camera_response_is_refused(tmp_path, rows, match):
+    from cornersim.errors import CornersimError
+
+    qe = tmp_path / "qe.csv"
+    qe.write_text(rows, encoding="utf-8")
+    with pytest.raises(CornersimError, match=match):
+        RenderParams(spectrum="led:632.8:30", qe=str(qe), **KW).validate()
+
+
+def test_a_camera_response_needs_a_spectrum(tmp_path):
+    from cornersim.errors import CornersimError
+
+    with pytest.raises(CornersimError, match="give --spectrum too"):
+        RenderParams(qe=str(tmp_path / "qe.csv"), **KW).validate()

@@ -62,6 +62,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pol.add_argument("--spectrum-nodes", type=int, default=DEFAULT_SPECTRUM_NODES, metavar="N",
                      help=f"wavelength nodes (default {DEFAULT_SPECTRUM_NODES}; N + 1 more are "
                      "rendered for the stated quadrature error)")
+    pol.add_argument("--qe", default=None, metavar="FILE.csv",
+                     help="camera's relative spectral response, lines 'wavelength_nm,qe' "
+                     "(with --spectrum; default flat)")
     p.add_argument("--integrator", default="specular", choices=INTEGRATORS)
     p.add_argument("--spp", type=int, default=None, metavar="N",
                    help="samples per pixel (specular: a square, default 1; path: default 64)")
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
         beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine,
         polarization=args.polarization, analyzer=args.analyzer, waveplate=args.waveplate,
-        spectrum=args.spectrum, spectrum_nodes=args.spectrum_nodes)
+        spectrum=args.spectrum, spectrum_nodes=args.spectrum_nodes, qe=args.qe)
     params.validate()
     exposures = ()
     if args.sensor is not None:

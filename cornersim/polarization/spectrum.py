@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cornersim.errors import CornersimError
 from cornersim.polarization.options import Spectrum
@@ -31,15 +31,21 @@ from cornersim.render.glass import get_glass
 TABLE_SAMPLES = 4001
 
 
-def read_spectrum_csv(path: str) -> Spectrum:
-    """Read a spectrum table: lines ``wavelength_nm,relative_power`` (a header line and ``#``
-    comments allowed), wavelengths strictly increasing, powers >= 0 and not all zero."""
+def read_table_csv(path: str, option: str, column: str) -> tuple[NDArray, NDArray]:
+    """Read a two-column table ``wavelength_nm,<column>`` (a header line and ``#`` comments
+    allowed), wavelengths positive and strictly increasing, values >= 0 and not all zero.
+
+    Raises
+    ------
+    CornersimError
+        One line naming ``option`` (e.g. ``--spectrum``), the file and the line at fault.
+    """
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise CornersimError(f"--spectrum: cannot read {path}: {exc.strerror or exc}") from None
+        raise CornersimError(f"{option}: cannot read {path}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
-        raise CornersimError(f"--spectrum: {path} is not UTF-8 text") from None
+        raise CornersimError(f"{option}: {path} is not UTF-8 text") from None
     rows: list[tuple[float, float]] = []
     header_allowed = True
     for number, line in enumerate(text.splitlines(), 1):
@@ -54,25 +60,49 @@ def read_spectrum_csv(path: str) -> Spectrum:
                 header_allowed = False
                 continue
             raise CornersimError(
-                f"--spectrum: {path} line {number}: expected two numbers "
-                f"'wavelength_nm,relative_power', got {line!r}") from None
+                f"{option}: {path} line {number}: expected two numbers "
+                f"'wavelength_nm,{column}', got {line!r}") from None
         header_allowed = False
         if len(values) != 2 or not all(math.isfinite(v) for v in values):
             raise CornersimError(
-                f"--spectrum: {path} line {number}: expected two finite numbers "
-                f"'wavelength_nm,relative_power', got {line!r}")
+                f"{option}: {path} line {number}: expected two finite numbers "
+                f"'wavelength_nm,{column}', got {line!r}")
         rows.append((values[0], values[1]))
     if len(rows) < 2:
-        raise CornersimError(f"--spectrum: {path} needs at least two rows, has {len(rows)}")
-    lam, power = (np.array(c) for c in zip(*rows, strict=True))
+        raise CornersimError(f"{option}: {path} needs at least two rows, has {len(rows)}")
+    lam, value = (np.array(c) for c in zip(*rows, strict=True))
     if lam[0] <= 0 or np.any(np.diff(lam) <= 0):
         raise CornersimError(
-            f"--spectrum: {path}: wavelengths must be positive and strictly increasing")
-    if np.any(power < 0) or not np.any(power > 0):
-        raise CornersimError(f"--spectrum: {path}: powers must be >= 0 and not all zero")
+            f"{option}: {path}: wavelengths must be positive and strictly increasing")
+    if np.any(value < 0) or not np.any(value > 0):
+        raise CornersimError(f"{option}: {path}: {column} values must be >= 0 and not all zero")
+    return lam, value
+
+
+def read_spectrum_csv(path: str) -> Spectrum:
+    """Read a spectrum table: lines ``wavelength_nm,relative_power`` (:func:`read_table_csv`)."""
+    lam, power = read_table_csv(path, "--spectrum", "relative_power")
     area = np.trapezoid(power, lam)
     mean = float(np.trapezoid(power * lam, lam) / area)
     return Spectrum("table", mean, 0.0, tuple(lam.tolist()), tuple(power.tolist()), str(path))
+
+
+def read_response_csv(path: str) -> Callable[[ArrayLike], NDArray]:
+    """The camera's relative spectral response from a table ``wavelength_nm,qe``.
+
+    Returns ``q(lambda_nm)``, linear between the rows; a wavelength outside the table raises a
+    one-line CornersimError naming ``--qe`` (no extrapolation).
+    """
+    lam, qe = read_table_csv(path, "--qe", "qe")
+
+    def response(wavelength_nm: ArrayLike) -> NDArray:
+        w = np.asarray(wavelength_nm, dtype=np.float64)
+        if np.any(w < lam[0]) or np.any(w > lam[-1]):
+            raise CornersimError(f"--qe: {path} covers {lam[0]:g}-{lam[-1]:g} nm, the spectrum "
+                                 f"needs {float(np.min(w)):.3f}-{float(np.max(w)):.3f} nm")
+        return np.interp(w, lam, qe)
+
+    return response
 
 
 def _gauss_from_samples(x: NDArray, w: NDArray, n_nodes: int) -> tuple[NDArray, NDArray]:

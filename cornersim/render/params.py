@@ -107,6 +107,9 @@ class RenderParams:
                                  optional=True)
     spectrum_nodes: int = param(float, DEFAULT_SPECTRUM_NODES, "wavelength nodes",
                                 integer=True, lo=1, hi=39)
+    # The camera's relative spectral response (CSV wavelength_nm,qe), with a spectrum only.
+    qe: str | None = param(str, None, "camera spectral response table (none: flat)",
+                           optional=True)
 
     def validate(self) -> None:
         """Raise CornersimError (one line) for any out-of-range parameter or combination.
@@ -130,6 +133,8 @@ class RenderParams:
         if self.integrator == "path" and self.ar_coating:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")
+        if self.qe is not None and self.spectrum is None:
+            raise CornersimError("--qe weights a source spectrum: give --spectrum too")
         if self.spectrum is not None:
             from cornersim.render.spectral import check_spectrum
 

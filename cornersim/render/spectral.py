@@ -8,6 +8,11 @@ stays fixed) and metal index. The stated quadrature error is that of
 :func:`cornersim.polarization.spectrum.integrate_with_error`, ``max |Q_(N+1) - Q_N|`` over the
 pixels (the ``N + 1`` rule is rendered for it, so a spectral render costs ``2 N + 1``
 monochromatic ones; a laser costs one and its error is 0).
+
+The camera's relative spectral response ``q(lambda)`` (``--qe FILE.csv``, optional; none: flat)
+weights the nodes: ``I = sum_i w_i q_i I(lambda_i) / sum_i w_i q_i``, the response-weighted
+mean irradiance, so the sensor's own quantum efficiency still sets the electrons (at the
+spectrum's effective wavelength) and a flat response gives the source-weighted mean exactly.
 """
 
 from __future__ import annotations
@@ -38,16 +43,30 @@ def rules(spectrum: Spectrum, n_nodes: int) -> list[tuple[NDArray, NDArray]]:
     return [quadrature(spectrum, int(n_nodes)), quadrature(spectrum, int(n_nodes) + 1)]
 
 
+def detected_weights(nodes: NDArray, weights: NDArray, qe: str | None) -> NDArray:
+    """The quadrature weights times the camera's response at the nodes, normalised to sum 1
+    (``qe`` None: the source weights unchanged)."""
+    if qe is None:
+        return np.asarray(weights, dtype=np.float64)
+    from cornersim.polarization.spectrum import read_response_csv
+
+    w = np.asarray(weights, dtype=np.float64) * read_response_csv(qe)(nodes)
+    if not w.sum() > 0:
+        raise CornersimError(f"--qe: {qe} is zero over the whole spectrum")
+    return w / w.sum()
+
+
 def node_params(params: Any, wavelength_nm: float) -> Any:
-    """The monochromatic render parameters of one node (``spectrum`` dropped)."""
-    return dataclasses.replace(params, wavelength_nm=float(wavelength_nm), spectrum=None)
+    """The monochromatic render parameters of one node (``spectrum`` and ``qe`` dropped)."""
+    return dataclasses.replace(params, wavelength_nm=float(wavelength_nm), spectrum=None, qe=None)
 
 
 def check_spectrum(params: Any) -> Spectrum:
     """Parse ``params.spectrum`` and check every node's glass and metal index (one-line
     CornersimError naming ``--spectrum`` otherwise)."""
     spectrum = parse_spectrum(params.spectrum)
-    for nodes, _ in rules(spectrum, params.spectrum_nodes):
+    for nodes, weights in rules(spectrum, params.spectrum_nodes):
+        detected_weights(nodes, weights, params.qe)  # the table covers every node
         for lam in nodes:
             if not lam > 0:
                 raise CornersimError(f"--spectrum: a quadrature node at {lam:g} nm is not "
@@ -70,7 +89,7 @@ def render_spectrum(params: Any, render_one: Callable[[Any], tuple[NDArray, str]
     means, variant = [], ""
     for nodes, weights in rules(spectrum, params.spectrum_nodes):
         total = None
-        for lam, w in zip(nodes, weights, strict=True):
+        for lam, w in zip(nodes, detected_weights(nodes, weights, params.qe), strict=True):
             image, variant = render_one(node_params(params, lam))
             term = float(w) * image.astype(np.float64)
             total = term if total is None else total + term
@@ -85,6 +104,8 @@ def render_spectrum(params: Any, render_one: Callable[[Any], tuple[NDArray, str]
         "fwhm_nm": float(spectrum.fwhm_nm) if spectrum.kind == "led" else None,
         "nodes_nm": [float(v) for v in nodes],
         "weights": [float(v) for v in weights],
+        "qe": None if params.qe is None else str(params.qe),
+        "detected_weights": [float(v) for v in detected_weights(nodes, weights, params.qe)],
         "n_at_nodes": [node_params(params, lam).index() for lam in nodes],
         "quadrature_error": error,
         "quadrature_error_note": "max over pixels of |Q_(N+1) - Q_N|, irradiance units",
