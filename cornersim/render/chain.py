@@ -43,7 +43,8 @@ class Optics:
     (``beam_x``, ``beam_y``), 0 for a uniform beam; ``intersect`` how hits inside the glass are
     found (``"planes"`` or ``"mesh"``, see :mod:`cornersim.render.integrator`); ``slots``
     the hits whose leaves may be recorded (None: all; :mod:`cornersim.render.paths` renders one
-    path class at a time with it).
+    path class at a time with it); ``cut`` a real corner's extra constraints
+    (:meth:`cornersim.render.cuts.CutGeometry.to_json`; None: the ideal tetrahedron).
     """
 
     n: float
@@ -58,6 +59,7 @@ class Optics:
     beam_y: float
     intersect: str
     slots: tuple[int, ...] | None = None
+    cut: str | None = None  # a real corner's constraints (cornersim.render.cuts), JSON
 
 
 def _dr_ops(dr: Any) -> SimpleNamespace:
@@ -101,6 +103,11 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     faces = Faces(dr, mi, grid["planes"])
     ent = grid["entrance_normal"]
     n_ent = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in ent))
+    cut = None
+    if optics.cut is not None:
+        from cornersim.render.cuts import CutGeometry, CutKernel
+
+        cut = CutKernel(dr, mi, CutGeometry.from_json(optics.cut))
 
     if optics.beam_radius > 0:
         r2 = dr.square(x - optics.beam_x) + dr.square(y - optics.beam_y)
@@ -142,19 +149,23 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
                 mask_m = mask & (~miss | out)
                 h, gx, gy = (dr.select(out, -v, v) for v in (h, gx, gy))
                 h = dr.maximum(h, 0.0)
-            l1 = dr.abs(gx) + dr.abs(gy) + 1e-30
-            key = dr.abs(h) / l1
-            cand = (mask if miss is None else mask_m) & (f != m)
-            # The same line met again (the two faces of an edge): not a second line.
-            bl1 = dr.abs(best[1]) + dr.abs(best[2]) + 1e-30
-            same = ((dr.abs(gx / l1 - best[1] / bl1) + dr.abs(gy / l1 - best[2] / bl1)
-                     < 1e-3) & (dr.abs(h / l1 - best[3] / bl1) < same_tol))
-            tighter = cand & (key < best[0])
-            best[4] = dr.select(tighter & ~same, best[0], best[4])
-            best[4] = dr.select(cand & ~tighter & ~same, dr.minimum(key, best[4]),
-                                best[4])
-            for i, v in enumerate((key, gx, gy, h)):
-                best[i] = dr.select(tighter, v, best[i])
+            offer((mask if miss is None else mask_m) & (f != m), gx, gy, h)
+
+    def offer(cand, gx, gy, h):
+        # One candidate line gx dx + gy dy <= h (h >= 0) where ``cand``: keep the nearest,
+        # and the distance of the nearest other one.
+        l1 = dr.abs(gx) + dr.abs(gy) + 1e-30
+        key = dr.abs(h) / l1
+        # The same line met again (the two faces of an edge): not a second line.
+        bl1 = dr.abs(best[1]) + dr.abs(best[2]) + 1e-30
+        same = ((dr.abs(gx / l1 - best[1] / bl1) + dr.abs(gy / l1 - best[2] / bl1)
+                 < 1e-3) & (dr.abs(h / l1 - best[3] / bl1) < same_tol))
+        tighter = cand & (key < best[0])
+        best[4] = dr.select(tighter & ~same, best[0], best[4])
+        best[4] = dr.select(cand & ~tighter & ~same, dr.minimum(key, best[4]),
+                            best[4])
+        for i, v in enumerate((key, gx, gy, h)):
+            best[i] = dr.select(tighter, v, best[i])
 
     def advance(d_in, f):
         # Moving the entry point moves the hit on plane f by (I - d n^T / n.d) J.
@@ -165,6 +176,8 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     def record(slot, mask, throughput, p, d_out):
         nonlocal sig_w, sig_bits, any_acc
         acc = mask & (d_out.z >= cos_acc) & (throughput > 0)
+        if cut is not None:  # a real corner: the leaf must pass the mount's hole
+            acc = cut.leaf(acc, p, d_out, jac if track else None, offer)
         if optics.slots is not None and slot not in optics.slots:
             acc = acc & mi.Bool(False)  # another path class: never recorded
         sig_w += dr.select(acc, throughput, 0.0)
@@ -190,6 +203,9 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         f0, t0 = faces.entry_face(ray.o, ray.d)
         advance(ray.d, f0)
         constrain(mi.Bool(True), ray.o + t0 * ray.d, f0, ~si.is_valid())
+    if cut is not None:  # a real corner: the mount, then the entry point's cut and border
+        active = cut.entry(ray.o, ray.d, active, offer, track)
+        active = cut.vertex(pos, face == 0, active, jac if track else None, offer)
     is_ent = dr.dot(nrm, n_ent) > 0.0
     cos_i = dr.clip(-dr.dot(d, nrm), 0.0, 1.0)
     r_glass = coatings.fresnel_dielectric(cos_i, n, ops)
@@ -221,6 +237,9 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
                                                     active)
         if track:
             advance(d, face)
+        if cut is not None:  # a real corner: lost at a wall, bevel or the border
+            active = cut.vertex(pos, face == 0, active, jac if track else None, offer)
+        if track:
             constrain(active, pos, face)
         is_ent = dr.dot(nrm, n_ent) > 0.0
         cos_i = dr.clip(dr.dot(d, nrm), 0.0, 1.0)

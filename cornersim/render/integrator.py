@@ -115,7 +115,8 @@ def _define_class() -> type:
         ``beam_radius`` (1/e^2 radius of a Gaussian beam, mm; 0 = uniform), ``beam_x``,
         ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`), ``slots``
         (optional: comma-separated hit numbers whose leaves alone are recorded, one path
-        class of :mod:`cornersim.render.paths`; absent: all).
+        class of :mod:`cornersim.render.paths`; absent: all), ``cut`` (optional: a real
+        corner's constraints, :mod:`cornersim.render.cuts`).
         """
 
         def __init__(self, props: mi.Properties) -> None:
@@ -136,6 +137,7 @@ def _define_class() -> type:
                 beam_y=float(props.get("beam_y", 0.0)),
                 intersect=intersect,
                 slots=_slots(props),
+                cut=_cut(props),
             )
             self.refine = int(props.get("refine", DEFAULT_REFINE))
             self.last_stats: dict[str, int] = {}
@@ -209,6 +211,13 @@ def _define_class() -> type:
             return mi.TensorXf(image.astype(np.float32), shape=(H, W, 1))
 
     return SpecularIntegrator
+
+
+def _cut(props: Any) -> str | None:
+    """The plugin's optional ``cut`` property: a real corner's constraints as JSON
+    (:meth:`cornersim.render.cuts.CutGeometry.to_json`), or None."""
+    value = props.get("cut", None)
+    return None if value is None or not str(value) else str(value)
 
 
 def _slots(props: Any) -> tuple[int, ...] | None:

@@ -6,7 +6,8 @@ Angles in degrees, lengths in mm. Every out-of-range parameter raises a one-line
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +20,8 @@ from cornersim.render.integrator import DEFAULT_ACCEPTANCE_DEG, DEFAULT_ROUND_TR
 from cornersim.render.refine import DEFAULT_REFINE
 from cornersim.schema import Field, param
 from solver.conventions import rotation_matrix
-from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, CubeCorner
+from solver.errors import SolverError
 
 #: Integrators the renderer offers.
 INTEGRATORS = ("specular", "path")
@@ -53,7 +55,9 @@ class RenderParams:
     ``n`` (an index) and ``glass`` (a named glass at ``wavelength_nm``) exclude each other;
     neither gives the conventions' default n = 1.51. ``spp=None`` takes the integrator's
     default. ``beam_radius_mm`` 0 is a uniform beam, else the 1/e^2 radius of a Gaussian
-    beam centred on ``beam_center``.
+    beam centred on ``beam_center``. ``cube`` describes a real corner (cut, hollow,
+    chamfers, dihedral errors, apex offset, wedge, mount; docs/cube_corners.md); its ``l`` and
+    ``n`` are this render's (:meth:`corner`). None: the ideal solid triangle corner.
     """
 
     phi_deg: float = param(float, 0.0, "tilt azimuth", unit="deg", lo=0.0, hi=360.0,
@@ -93,6 +97,7 @@ class RenderParams:
                              integer=True, lo=1, hi=10)
     refine: int = param(float, DEFAULT_REFINE, "edge-cell refinement", power_of_two=True,
                         hi=MAX_REFINE)
+    cube: CubeCorner | None = field(default=None)
 
     def validate(self) -> None:
         """Raise CornersimError (one line) for any out-of-range parameter or combination.
@@ -117,6 +122,7 @@ class RenderParams:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")
         self.index()
+        self._check_cube()
         if self.coating != "tir":
             coatings.metal_index(self.coating, self.wavelength_nm)
         if self.integrator == "specular":
@@ -124,12 +130,45 @@ class RenderParams:
 
             check_budget(self)
 
+    def _check_cube(self) -> None:
+        """One-line errors for a real corner the renderer cannot take as given."""
+        if self.cube is None:
+            return
+        if not isinstance(self.cube, CubeCorner):
+            raise CornersimError(f"cube must be a CubeCorner, got {type(self.cube).__name__}")
+        if self.cube.hollow:
+            if self.n is not None or self.glass is not None:
+                raise CornersimError("a hollow corner has no glass: drop --n and --glass")
+            if self.coating == "tir":
+                raise CornersimError("a hollow corner's three mirrors are metal: give "
+                                     "--coating silver or aluminium")
+            if self.ar_coating:
+                raise CornersimError("a hollow corner has no entrance face to AR-coat")
+        if self.integrator != "specular" and not self.cube.is_ideal_triangle:
+            raise CornersimError("real cube corners (cut, hollow, chamfer, dihedral errors, "
+                                 "wedge, mount) need --integrator specular")
+        self.corner()
+
+    def corner(self) -> CubeCorner:
+        """The :class:`CubeCorner` rendered: ``cube`` with this render's l and n (the ideal
+        triangle of l and n without ``cube``)."""
+        hollow = self.cube is not None and self.cube.hollow
+        n = None if hollow else self.index()
+        try:
+            if self.cube is None:
+                return CubeCorner(self.l, n)
+            return dataclasses.replace(self.cube, l=self.l, n=n)
+        except SolverError as exc:
+            raise CornersimError(str(exc)) from None
+
     def samples(self) -> int:
         """Samples per pixel (the integrator's default when ``spp`` is None)."""
         return DEFAULT_SPP[self.integrator] if self.spp is None else self.spp
 
     def index(self) -> float:
         """Refractive index of the glass at the working wavelength."""
+        if self.cube is not None and self.cube.hollow:
+            return 1.0  # mirrors in air
         if self.glass is not None:
             return get_glass(self.glass).index(self.wavelength_nm)
         return DEFAULT_N if self.n is None else float(self.n)

@@ -26,6 +26,7 @@ def scene_spec(params: RenderParams):
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
     return SceneSpec(
+        cube=params.corner() if params.cube is not None else None,
         R=params.rotation(), t=np.asarray(params.t, float), l=params.l, n=params.index(),
         metal_index=metal, ar=params.ar_coating, width=int(params.width),
         height=int(params.height), pixel_mm=params.pixel_mm, center=tuple(params.center),
@@ -43,15 +44,36 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
 
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
+    real = real_corner(params)
+    refine = int(real.pop("refine", params.refine))
     return {
+        **real,
         "type": register(), "n": params.index(), "metal": metal is not None,
         "metal_eta": 0.0 if metal is None else metal.real,
         "metal_k": 0.0 if metal is None else metal.imag,
         "ar": bool(params.ar_coating), "acceptance_deg": float(params.acceptance_deg),
-        "round_trips": int(params.round_trips), "refine": int(params.refine),
+        "round_trips": int(params.round_trips),
+        "refine": refine,
         "beam_radius": float(params.beam_radius_mm),
         "beam_x": float(params.beam_center[0]), "beam_y": float(params.beam_center[1]),
     }
+
+
+def real_corner(params: RenderParams) -> dict[str, Any]:
+    """The plugin properties of a real corner (:mod:`cornersim.render.cuts`): its ``cut``
+    constraints and the ``refine`` its curved boundaries need; empty for the ideal corner
+    (and for corners that only the scene's planes describe: dihedral errors, wedge)."""
+    if params.cube is None:
+        return {}
+    from cornersim.render.cuts import curved_refine, cut_geometry
+
+    geo = cut_geometry(params.corner(), params.rotation(), np.asarray(params.t, float))
+    if geo is None:
+        return {}
+    nc = int(round(np.sqrt(params.samples())))
+    return {"cut": geo.to_json(),
+            "refine": curved_refine(geo, params.theta_deg, params.pixel_mm, nc,
+                                    int(params.refine))}
 
 
 def render(params: RenderParams) -> tuple[NDArray[np.float32], dict[str, Any]]:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, edge_directions
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, CubeCorner, edge_directions
 
 #: Height (mm) of the orthographic camera above the cube corner's top.
 CAMERA_CLEARANCE_MM = 10.0
@@ -62,6 +62,10 @@ class SceneSpec:
         Acceptance half-angle of the telecentric stop.
     spp : int
     seed : int
+    cube : CubeCorner or None
+        A real corner: its back-face normals (dihedral errors), wedged entrance face and
+        hollow entrance (an open aperture) shape the meshes; the cut, chamfers and mount are
+        the specular chain's (:mod:`cornersim.render.cuts`). None: the ideal corner.
     """
 
     R: NDArray[np.float64]
@@ -77,13 +81,34 @@ class SceneSpec:
     acceptance_deg: float = 0.5
     spp: int = 1
     seed: int = 0
+    cube: CubeCorner | None = None
+
+
+def real_entrance_vertices(cube: CubeCorner) -> NDArray[np.float64]:
+    """Body positions of the three entrance vertices of a corner with dihedral errors or a
+    wedge, (3, 3): each edge is the line through the apex where two back faces (normals
+    :meth:`CubeCorner.face_normals`) meet, and ends on the (wedged) entrance plane through
+    ``(0, 0, l)``."""
+    f = cube.face_normals()
+    nw = cube.entrance_normal()
+    e0 = edge_directions()
+    out = []
+    for k in range(3):
+        e = np.cross(f[(k + 1) % 3], f[(k + 2) % 3])
+        e *= np.sign(e @ e0[k]) / np.linalg.norm(e)
+        out.append(e * (cube.l * nw[2]) / (nw @ e))
+    return np.array(out)
 
 
 def cube_vertices_world(
-    R: NDArray[np.float64], t: NDArray[np.float64], l: float  # noqa: E741
+    R: NDArray[np.float64], t: NDArray[np.float64], l: float,  # noqa: E741
+    cube: CubeCorner | None = None,
 ) -> NDArray[np.float64]:
-    """World positions of the apex and the three entrance vertices ``l sqrt 3 e_k``, (4, 3)."""
+    """World positions of the apex and the three entrance vertices ``l sqrt 3 e_k``, (4, 3)
+    (with ``cube``'s dihedral errors and wedge, :func:`real_entrance_vertices`)."""
     body = np.vstack([np.zeros(3), l * np.sqrt(3.0) * edge_directions()])
+    if cube is not None and (any(cube.dihedral_errors_arcsec) or cube.wedge_arcsec):
+        body = np.vstack([np.zeros(3), real_entrance_vertices(cube)])
     return body @ np.asarray(R, float).T + np.asarray(t, float)
 
 
@@ -140,6 +165,8 @@ def sensor_to_world(spec: SceneSpec, z_camera: float) -> NDArray[np.float64]:
 def bsdf_dicts(spec: SceneSpec) -> tuple[dict, dict]:
     """Mitsuba BSDF dictionaries of the entrance face and of the back faces."""
     glass = {"type": "dielectric", "int_ior": float(spec.n), "ext_ior": 1.0}
+    if spec.cube is not None and spec.cube.hollow:
+        glass = {"type": "null"}  # an open aperture; the mirrors are metal in air
     if spec.metal_index is None:
         return glass, dict(glass)
     m = complex(spec.metal_index)
@@ -159,7 +186,7 @@ def scene_dict(spec: SceneSpec, integrator: str = "specular") -> dict[str, Any]:
     """
     import mitsuba as mi
 
-    V = cube_vertices_world(spec.R, spec.t, spec.l)
+    V = cube_vertices_world(spec.R, spec.t, spec.l, spec.cube)
     ent_faces, back_faces = face_indices()
     ent_bsdf, back_bsdf = bsdf_dicts(spec)
     z_cam = float(V[:, 2].max() + CAMERA_CLEARANCE_MM)
