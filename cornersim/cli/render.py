@@ -11,7 +11,9 @@ from cornersim.errors import CornersimError
 from cornersim.render import DEFAULT_ACCEPTANCE_DEG, DEFAULT_REFINE
 from cornersim.render.coatings import COATINGS
 from cornersim.render.params import INTEGRATORS
+from solver.cli.forward import CUBE_OPTIONS, add_cube_arguments, cube_from_args
 from solver.cube_corner import DEFAULT_L_MM
+from solver.errors import SolverError
 
 #: Default object-space pixel pitch, mm.
 DEFAULT_PIXEL_MM = 0.02
@@ -44,6 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--coating", default="tir", choices=COATINGS,
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
+    add_cube_arguments(p, apex_offset=False)
     add_optics_arguments(p)
     p.add_argument("--integrator", default="specular", choices=INTEGRATORS)
     p.add_argument("--spp", type=int, default=None, metavar="N",
@@ -78,6 +81,17 @@ def _check_output(path: str) -> str:
     return path
 
 
+def _cube(args: argparse.Namespace):
+    """The real corner the ``python -m solver forward`` options describe (their parsing and
+    checks, :func:`solver.cli.forward.cube_from_args`), or None when none is given."""
+    if all(getattr(args, k, None) is None for k in CUBE_OPTIONS if k not in ("tx", "ty")):
+        return None
+    try:
+        return cube_from_args(args, apex_offset=(0.0, 0.0))
+    except SolverError as exc:
+        raise CornersimError(str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Render, write FILE.exr and FILE.json (atomically), print the time, log the run."""
     from cornersim.pipeline import Exposure, SampleSpec, run_sample
@@ -95,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height, center=(args.center_x, args.center_y),
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
-        beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine)
+        beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine,
+        cube=_cube(args))
     params.validate()
     exposures = ()
     if args.sensor is not None:

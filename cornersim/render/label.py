@@ -16,7 +16,7 @@ from cornersim import __version__
 from cornersim.io import write_json
 from cornersim.render import coatings
 from solver.cube_corner import CubeCorner
-from solver.errors import ApertureError
+from solver.errors import ApertureError, SolverError
 from solver.forward import returned_polygon
 from solver.pixel_grid import PixelGrid
 
@@ -27,17 +27,23 @@ if TYPE_CHECKING:
 SCHEMA = "cornersim.render/1"
 
 
-def ideal_polygon_label(R: np.ndarray, l: float, n: float, t_xy, grid: PixelGrid) -> dict | None:  # noqa: E741
+def ideal_polygon_label(R: np.ndarray, l: float, n: float, t_xy, grid: PixelGrid,  # noqa: E741
+                        cube: CubeCorner | None = None) -> dict | None:
     """The exact forward model's returned-light polygon in pixel coordinates, or None.
 
     ``vertices_px`` are continuous image coordinates ``(u, v)`` (pixel (u, v) spans
     ``[u, u + 1) x [v, v + 1)``); they are counter-clockwise in the world frame, hence
-    clockwise on screen (v grows downwards). None when no light returns.
+    clockwise on screen (v grows downwards). None when no light returns, or when a real
+    ``cube``'s region is not a polygon (its ``returned_region`` label says it all).
     """
     try:
-        poly = returned_polygon(R, CubeCorner(l, n), t_xy)
+        poly = returned_polygon(R, CubeCorner(l, n) if cube is None else cube, t_xy)
     except ApertureError:
         return None
+    except SolverError:
+        if cube is None:
+            raise
+        return None  # a curved region
     p = grid.pixel_mm
     return {
         "vertices_px": grid.world_to_pixel(poly.vertices).tolist(),
@@ -48,6 +54,49 @@ def ideal_polygon_label(R: np.ndarray, l: float, n: float, t_xy, grid: PixelGrid
         "area_px": poly.area / (p * p),
         "n_edges": poly.n_edges,
     }
+
+
+def cube_label(params: RenderParams, grid: PixelGrid) -> dict[str, Any]:
+    """A real corner's label keys: ``cube`` (the whole :class:`CubeCorner` description, the
+    names and units of docs/cube_corners.md) and ``returned_region`` (the exact forward model's
+    region, :func:`solver.forward_cut.returned_region`, in pixels; None when no light
+    returns); ``dark_lines`` (chamfer bands, :func:`solver.forward_lines.dark_lines`) and
+    ``refine``, the edge-cell refinement used (raised for curved boundaries,
+    :func:`cornersim.render.cuts.curved_refine`)."""
+    import dataclasses
+
+    from solver.forward_cut import returned_region
+
+    cube = params.corner()
+    R = params.rotation()
+    t_xy = np.asarray(params.t[:2], float)
+    from cornersim.render.renderer import real_corner
+
+    out: dict[str, Any] = {"refine": real_corner(params).get("refine", int(params.refine)),
+                           "cube": {k: (list(v) if isinstance(v, tuple) else v)
+                                    for k, v in dataclasses.asdict(cube).items()}}
+    p = grid.pixel_mm
+    try:
+        reg = returned_region(R, cube, t_xy)
+    except ApertureError:
+        out["returned_region"] = None
+        return out
+    out["returned_region"] = {
+        "boundary_px": grid.world_to_pixel(reg.boundary).tolist(),
+        "tolerance_px": reg.tolerance_mm / p,
+        "corners_px": grid.world_to_pixel(reg.corners).tolist() if len(reg.corners) else [],
+        "straight": bool(reg.straight),
+        "centroid_px": grid.world_to_pixel(reg.centroid).tolist(),
+        "area_px": reg.area / (p * p),
+    }
+    if cube.chamfer_mm > 0:
+        from solver.forward_lines import dark_lines
+
+        out["dark_lines"] = [{"edge": d.edge,
+                              "normal_angle_deg": float(np.rad2deg(d.normal_angle)),
+                              "offset_mm": d.offset, "half_width_mm": d.half_width}
+                             for d in dark_lines(R, cube, t_xy)]
+    return out
 
 
 def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
@@ -61,7 +110,8 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
     n = params.index()
     metal = None if params.coating == "tir" else coatings.metal_index(
         params.coating, params.wavelength_nm)
-    return {
+    real = {} if params.cube is None else cube_label(params, grid)
+    label = {
         "schema": SCHEMA,
         "angles_deg": {"phi": params.phi_deg, "theta": params.theta_deg,
                        "gamma": params.gamma_deg},
@@ -83,7 +133,8 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
                  "radius_1e2_mm": params.beam_radius_mm or None,
                  "center_mm": list(map(float, params.beam_center))},
         "normalisation": "1.0 = the whole incident beam returned losslessly",
-        "ideal_polygon": ideal_polygon_label(R, params.l, n, np.asarray(params.t[:2]), grid),
+        "ideal_polygon": ideal_polygon_label(R, params.l, n, np.asarray(params.t[:2]), grid,
+                                             None if params.cube is None else params.corner()),
         "spp": int(params.samples()),
         "integrator": params.integrator,
         "round_trips": int(params.round_trips),
@@ -93,6 +144,8 @@ def make_label(params: RenderParams, variant: str) -> dict[str, Any]:
                      "drjit": drjit.__version__},
         "seed": int(params.seed),
     }
+    label.update(real)
+    return label
 
 
 def write_label(path: str | os.PathLike, label: dict[str, Any]) -> None:

@@ -56,6 +56,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="world y of the apex, mm (default 0)")
     p.add_argument("--json", action="store_true",
                    help="accepted for compatibility: the output is always one JSON object")
+    add_cube_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_cube_arguments(p: argparse.ArgumentParser, apex_offset: bool = True) -> None:
+    """Add the real-corner options (docs/cube_corners.md) to ``p``; ``cornersim render``
+    shares them (without ``--tx/--ty`` when ``apex_offset`` is False: there they are the
+    apex's world position)."""
     g = p.add_argument_group("real cube corners (docs/cube_corners.md)")
     g.add_argument("--cut", choices=CUTS, default=None, help="outline of the entrance face "
                    "(default triangle)")
@@ -69,9 +77,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "the entrance face when it differs from --chamfer, mm")
     g.add_argument("--dihedral-errors", type=_three_arcsec, metavar="A1,A2,A3",
                    help="deviations of the three 90 deg dihedral angles, arcsec")
-    g.add_argument("--tx", type=float, metavar="MM", help="apex offset from the cut's axis, "
-                   "body x, mm")
-    g.add_argument("--ty", type=float, metavar="MM", help="apex offset, body y, mm")
+    if apex_offset:
+        g.add_argument("--tx", type=float, metavar="MM", help="apex offset from the cut's "
+                       "axis, body x, mm")
+        g.add_argument("--ty", type=float, metavar="MM", help="apex offset, body y, mm")
     g.add_argument("--wedge", type=float, metavar="ARCSEC", help="entrance-face wedge, arcsec")
     g.add_argument("--wedge-azimuth", type=float, metavar="DEG", help="azimuth of the wedge's "
                    "tilt in the body frame, deg (default 0)")
@@ -82,18 +91,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--mount-y", type=float, metavar="MM", help="mount centre, body y, mm")
     g.add_argument("--mount-height", type=float, metavar="MM", help="mount plane above the "
                    "entrance face, mm (default 0)")
-    p.set_defaults(func=run)
 
 
-def cube_from_args(args: argparse.Namespace) -> CubeCorner:
-    """The :class:`CubeCorner` the ``forward`` options describe."""
+def cube_from_args(args: argparse.Namespace,
+                   apex_offset: tuple[float, float] | None = None) -> CubeCorner:
+    """The :class:`CubeCorner` the ``forward`` options describe (``apex_offset``, mm,
+    instead of ``--tx/--ty`` where given)."""
+    if apex_offset is None:
+        apex_offset = (args.tx or 0.0, args.ty or 0.0)
     chamfer = args.chamfer or 0.0
     entrance = chamfer if args.entrance_chamfer is None else args.entrance_chamfer
     return CubeCorner(
         l=args.l, n=args.n, cut=args.cut or "triangle", diameter_mm=args.diameter,
         hollow=bool(args.hollow), chamfer_mm=chamfer, entrance_chamfer_mm=entrance,
         dihedral_errors_arcsec=args.dihedral_errors or (0.0, 0.0, 0.0),
-        apex_offset_mm=(args.tx or 0.0, args.ty or 0.0), wedge_arcsec=args.wedge or 0.0,
+        apex_offset_mm=apex_offset, wedge_arcsec=args.wedge or 0.0,
         wedge_azimuth_deg=args.wedge_azimuth or 0.0, mount_diameter_mm=args.mount_diameter,
         mount_center_mm=(args.mount_x or 0.0, args.mount_y or 0.0),
         mount_height_mm=args.mount_height or 0.0)

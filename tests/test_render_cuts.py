@@ -1,0 +1,152 @@
+"""Real cube corners in the renderer (cornersim/render/cuts.py) against the exact forward model.
+
+The reference is :func:`solver.forward_cut.returned_region` (checked against the independent ray
+trace in tests/test_forward_cuts.py), rasterised with exact pixel coverage
+(:func:`solver.raster.coverage`; every region here is convex). Renders are primary-only
+(``round_trips = 1``) and divided by their uniform level, so they should equal that coverage.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cornersim.render import RenderParams, render
+from cornersim.render.cuts import CURVED_AREA_TOL, curved_refine, cut_geometry
+from solver.cube_corner import CubeCorner
+from solver.forward_cut import returned_region
+from solver.forward_lines import dark_lines
+from solver.raster import coverage
+from tests.render_fixtures import primary_level
+
+POSE = dict(phi_deg=30.0, theta_deg=8.0, gamma_deg=5.0)
+#: Small images: l = 2 mm, 0.04 mm pixels, 96 x 96 px (a region of ~60 px across).
+SMALL = dict(l=2.0, width=96, height=96, pixel_mm=0.04, round_trips=1)
+#: Interior pixels: the ideal corner's own render differs from the closed-form level by up to
+#: 2.7e-5 (median 3.9e-6) at POSE: float32 throughputs and cell powers. Twice that, rounded up.
+INTERIOR_TOL = 1e-4
+
+
+def _render(cube: CubeCorner, **kw):
+    p = RenderParams(**{**POSE, **SMALL, **kw}, cube=cube)
+    img, label = render(p)
+    return img / primary_level(p), label, p
+
+
+def _reference(p: RenderParams, n_directions: int = 16384):
+    reg = returned_region(p.rotation(), p.corner(), np.asarray(p.t[:2]), n_directions)
+    cov = coverage(reg.boundary, p.width, p.height, p.pixel_mm, p.center)
+    return cov, reg
+
+
+def _centroid(img):
+    v, u = np.mgrid[0:img.shape[0], 0:img.shape[1]] + 0.5
+    return np.array([(img * u).sum(), (img * v).sum()]) / img.sum()
+
+
+def _check_straight(img, cov):
+    # Straight boundaries are split exactly: only the cells at the region's corners keep a
+    # sampling error (1/16 of a last-level cell each), far below these bounds.
+    assert abs(img.sum() / cov.sum() - 1.0) < 5e-4  # area within 0.05 %
+    assert np.all(np.abs(_centroid(img) - _centroid(cov)) < 5e-3)  # centroid within 0.005 px
+    # Each pixel: float32 weights and exit points (~1e-6), corner cells (< 1e-3 of a pixel).
+    assert np.max(np.abs(img - cov)) < 2e-3
+
+
+@pytest.mark.slow  # ~7-13 s each: a kernel compile per constraint set
+@pytest.mark.parametrize("cube", [
+    CubeCorner(2.0, cut="hex", diameter_mm=2.4),
+    CubeCorner(2.0, cut="hex", diameter_mm=2.4, entrance_chamfer_mm=0.05),
+    CubeCorner(2.0, entrance_chamfer_mm=0.08),
+], ids=["hex", "hex-border", "triangle-border"])
+def test_straight_cuts_match_the_forward_model(cube):
+    img, label, p = _render(cube)
+    cov, reg = _reference(p)
+    assert reg.straight and label["returned_region"]["straight"]
+    _check_straight(img, cov)
+    assert label["cube"]["cut"] == cube.cut
+    assert label["cube"]["entrance_chamfer_mm"] == cube.entrance_chamfer_mm
+
+
+def test_hollow_corner_is_the_solid_geometry_at_n_1():
+    # Metal mirrors in air, an open aperture: the region is the forward model's at n = 1 and
+    # the level is the three metal reflectances alone (no entrance-face transmission).
+    img, label, p = _render(CubeCorner(2.0, hollow=True), coating="aluminium")
+    assert p.index() == 1.0 and label["n"] == 1.0 and label["cube"]["hollow"]
+    cov, reg = _reference(p)
+    _check_straight(img, cov)
+
+
+def _check_curved(img, cov, reg, p):
+    # Curved boundaries are split along their tangent in each cell: the area error per
+    # boundary pixel must stay below CURVED_AREA_TOL, plus the reference polygon's own chord
+    # error (its tolerance, as an area per pixel: tol * p / p^2).
+    # A cell's footprint may spill its error into the next pixel: every pixel is bounded,
+    # and pixels more than one pixel from the boundary are exact.
+    boundary = (cov > 0) & (cov < 1)
+    near = boundary.copy()
+    for axis in (0, 1):
+        for shift in (-1, 1):
+            near |= np.roll(boundary, shift, axis)
+    err = np.abs(img - cov)
+    assert np.max(err) < CURVED_AREA_TOL + reg.tolerance_mm / p.pixel_mm
+    # Away from the boundary only the level's float32 rounding is left (INTERIOR_TOL).
+    assert np.max(err[~near]) < INTERIOR_TOL
+    assert abs(img.sum() / cov.sum() - 1.0) < 5e-4
+    assert np.all(np.abs(_centroid(img) - _centroid(cov)) < 5e-3)
+
+
+@pytest.mark.slow  # ~15 s each
+@pytest.mark.parametrize("kw", [
+    dict(cut="round", diameter_mm=2.4),
+    dict(mount_diameter_mm=2.0, mount_height_mm=0.5),
+], ids=["round", "mount"])
+def test_curved_boundaries_area_error_per_pixel(kw):
+    cube = CubeCorner(2.0, **kw)
+    img, label, p = _render(cube)
+    cov, reg = _reference(p)
+    assert not reg.straight
+    assert label["refine"] > p.refine  # raised for the curve
+    _check_curved(img, cov, reg, p)
+
+
+def test_curved_refine_bound():
+    # The bound of curved_refine falls as refine^-2; a straight corner keeps its refine.
+    p = RenderParams(**POSE, **SMALL, cube=CubeCorner(2.0, cut="round", diameter_mm=2.4))
+    geo = cut_geometry(p.corner(), p.rotation(), np.zeros(3))
+    r = curved_refine(geo, 8.0, 0.04, 1, 2)
+    assert r > 2 and r & (r - 1) == 0
+    assert curved_refine(geo, 8.0, 0.04, 1, r) == r
+    assert curved_refine(geo, 8.0, 0.04, 1, r // 2) == r  # the smallest that passes
+    assert curved_refine(None, 8.0, 0.04, 1, 2) == 2
+
+
+def test_chamfer_dark_lines():
+    # Each chamfered edge darkens one band through the centroid (solver.forward_lines):
+    # pixels wholly inside a band are dark, pixels a pixel clear of every band and inside the
+    # region are at the full level.
+    cube = CubeCorner(2.0, chamfer_mm=0.12, entrance_chamfer_mm=0.0)
+    img, label, p = _render(cube)
+    cov, reg = _reference(p)
+    assert len(label["dark_lines"]) == 3
+    v, u = np.mgrid[0:p.height, 0:p.width] + 0.5
+    w = np.stack([p.center[0] + (u - p.width / 2) * p.pixel_mm,
+                  p.center[1] - (v - p.height / 2) * p.pixel_mm], -1)
+    half_diag = p.pixel_mm / np.sqrt(2)
+    clear = cov == 1
+    dark = np.zeros_like(clear)
+    for d in dark_lines(p.rotation(), p.corner()):
+        dist = np.abs(w @ d.normal - d.offset)
+        dark |= (dist < d.half_width - half_diag) & (cov == 1)
+        clear &= dist > d.half_width + half_diag
+    assert dark.sum() > 20 and clear.sum() > 1000
+    assert np.max(img[dark]) < 1e-6
+    assert np.max(np.abs(img[clear] - 1.0)) < INTERIOR_TOL
+
+
+def test_ideal_cube_keeps_the_default_render_bit_for_bit():
+    p = RenderParams(**POSE, **SMALL)
+    a, la = render(p)
+    b, lb = render(RenderParams(**POSE, **SMALL, cube=CubeCorner(2.0)))
+    assert np.array_equal(a, b)
+    assert "cube" not in la and lb["cube"]["cut"] == "triangle"
