@@ -150,3 +150,42 @@ def test_ideal_cube_keeps_the_default_render_bit_for_bit():
     b, lb = render(RenderParams(**POSE, **SMALL, cube=CubeCorner(2.0)))
     assert np.array_equal(a, b)
     assert "cube" not in la and lb["cube"]["cut"] == "triangle"
+
+
+def _star_coverage(reg, p: RenderParams) -> np.ndarray:
+    """Exact coverage of a region star-shaped about its centroid (the image of B): the sum of
+    the convex fan triangles (centroid, b_i, b_i+1), which tile it."""
+    b = reg.boundary
+    c = reg.centroid
+    cov = np.zeros((p.height, p.width))
+    for i in range(len(b)):
+        tri = np.array([c, b[i], b[(i + 1) % len(b)]])
+        u, w = tri[1] - tri[0], tri[2] - tri[0]
+        if abs(u[0] * w[1] - u[1] * w[0]) > 0:
+            cov += coverage(tri, p.width, p.height, p.pixel_mm, p.center)
+    return cov
+
+
+@pytest.mark.slow  # ~10 s each
+@pytest.mark.parametrize("kw", [
+    dict(cut="hex", diameter_mm=2.0, apex_offset_mm=(0.3, 0.1)),
+    dict(cut="round", diameter_mm=2.0, apex_offset_mm=(0.3, 0.1)),
+], ids=["hex", "round"])
+def test_apex_offset_walls_bind(kw):
+    # With the apex off the cut's axis the walls clip reflection points (docs/cube_corners.md
+    # section 4): the region is no longer K n (2B - K) and need not be convex.
+    pose = dict(phi_deg=200.0, theta_deg=5.0, gamma_deg=0.0)
+    cube = CubeCorner(2.0, **kw)
+    p = RenderParams(**{**SMALL, **pose}, cube=cube)
+    img, label = render(p)
+    img = img / primary_level(p)
+    reg = returned_region(p.rotation(), p.corner(), None, 4096)
+    cov = _star_coverage(reg, p)
+    free = returned_region(p.rotation(), CubeCorner(2.0, cut=kw["cut"], diameter_mm=2.0))
+    assert reg.area < free.area - 4 * p.pixel_mm ** 2  # the walls take a visible part
+    assert abs(img.sum() / cov.sum() - 1.0) < 5e-4
+    assert np.all(np.abs(_centroid(img) - _centroid(cov)) < 5e-3)
+    # Straight walls split exactly; a curved wall to CURVED_AREA_TOL per pixel (plus the
+    # reference's chord tolerance).
+    bound = 2e-3 if kw["cut"] == "hex" else CURVED_AREA_TOL + reg.tolerance_mm / p.pixel_mm
+    assert np.max(np.abs(img - cov)) < bound
