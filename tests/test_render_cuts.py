@@ -189,3 +189,65 @@ def test_apex_offset_walls_bind(kw):
     # reference's chord tolerance).
     bound = 2e-3 if kw["cut"] == "hex" else CURVED_AREA_TOL + reg.tolerance_mm / p.pixel_mm
     assert np.max(np.abs(img - cov)) < bound
+
+
+def _traced_image(p: RenderParams, sub: int = 4
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The independent ray trace's image (solver.raytrace_cube): ``sub x sub`` beam rays per
+    pixel, each returned ray within the acceptance binned at its exit point with its cell's
+    area; the accepted rays' face orders (as 3-digit codes) for the sector check; and the
+    mean of their exit points in pixel coordinates (binning would move each to its pixel's
+    centre)."""
+    from solver.raytrace_cube import trace_cube
+
+    q = p.pixel_mm / sub
+    n_u, n_v = p.width * sub, p.height * sub
+    x = p.center[0] + (np.arange(n_u) + 0.5 - n_u / 2) * q
+    y = p.center[1] - (np.arange(n_v) + 0.5 - n_v / 2) * q
+    X, Y = np.meshgrid(x, y)
+    tr = trace_cube(p.rotation(), p.corner(), np.column_stack([X.ravel(), Y.ravel()]), p.t)
+    tilt = np.degrees(np.arccos(np.clip(tr.exit_direction[:, 2], -1, 1)))
+    ok = tr.returned & (tilt <= p.acceptance_deg)
+    e = tr.exit_point[ok]
+    u = np.floor((e[:, 0] - p.center[0]) / p.pixel_mm + p.width / 2).astype(int)
+    v = np.floor((p.center[1] - e[:, 1]) / p.pixel_mm + p.height / 2).astype(int)
+    img = np.zeros((p.height, p.width))
+    np.add.at(img, (v, u), 1.0 / sub ** 2)
+    codes = tr.faces[ok, :3] @ np.array([100, 10, 1])
+    mean_px = np.array([(e[:, 0] - p.center[0]) / p.pixel_mm + p.width / 2,
+                        (p.center[1] - e[:, 1]) / p.pixel_mm + p.height / 2]).mean(axis=1)
+    return img, np.unique(codes), mean_px
+
+
+@pytest.mark.slow  # ~10 s each
+@pytest.mark.parametrize("kw", [
+    dict(dihedral_errors_arcsec=(20.0, -15.0, 8.0)),
+    dict(dihedral_errors_arcsec=(600.0, -600.0, 0.0)),
+    dict(wedge_arcsec=60.0, wedge_azimuth_deg=40.0),
+], ids=["dihedral-small", "dihedral-large", "wedge"])
+def test_dihedral_errors_and_wedge_match_the_ray_trace(kw):
+    # The perturbed back faces and the wedged entrance face are the meshes' own planes. Each
+    # sub-beam leaves in its own direction: with errors of arcseconds all six pass the 0.5 deg
+    # stop; at 0.5 deg some do not (solver.forward_dihedral.sub_beams says which), and the
+    # render keeps exactly the sectors whose rays the independent trace accepts.
+    from solver.forward_dihedral import sub_beams, telecentric_image
+
+    cube = CubeCorner(2.0, **kw)
+    p = RenderParams(**{**POSE, **SMALL}, cube=cube)
+    img, _ = render(p)
+    img = img / primary_level(p)
+    ref, codes, mean_px = _traced_image(p)
+    _, accepted = telecentric_image(np.array([b.direction for b in sub_beams(p.rotation(),
+                                                                             p.corner())]),
+                                    0.0, p.acceptance_deg)
+    assert len(codes) == int(accepted.sum())
+    if kw.get("dihedral_errors_arcsec", (0,))[0] > 100:
+        assert len(codes) == 4  # two sub-beams at 0.71 deg, four at 0.38 deg
+    # The trace bins 16 rays per pixel: its area is exact to about one ray per boundary
+    # pixel, |error| <= perimeter (~250 px) x 1/16 px^2 x 1/2 on average, i.e. < 0.5 % of a
+    # region of >= 1500 px^2 (the error is random-signed, so far less in practice).
+    assert ref.sum() > 1500 * 0.3
+    assert abs(img.sum() / ref.sum() - 1.0) < 5e-3
+    # Centroid: the trace's mean exit point; its sampling error is about (boundary rays /
+    # all rays) x 1/8 px, ~ 1e-3 px.
+    assert np.all(np.abs(_centroid(img) - mean_px) < 5e-3)
