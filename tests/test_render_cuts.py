@@ -251,3 +251,56 @@ def test_dihedral_errors_and_wedge_match_the_ray_trace(kw):
     # Centroid: the trace's mean exit point; its sampling error is about (boundary rays /
     # all rays) x 1/8 px, ~ 1e-3 px.
     assert np.all(np.abs(_centroid(img) - mean_px) < 5e-3)
+
+
+def _clip(poly: np.ndarray, a: np.ndarray, c: float) -> np.ndarray:
+    """The convex polygon ``poly`` (k, 2) cut to the half-plane ``a . x <= c``."""
+    out = []
+    for i in range(len(poly)):
+        p0, p1 = poly[i], poly[(i + 1) % len(poly)]
+        s0, s1 = a @ p0 - c, a @ p1 - c
+        if s0 <= 0:
+            out.append(p0)
+        if s0 * s1 < 0:
+            out.append(p0 + (s0 / (s0 - s1)) * (p1 - p0))
+    return np.array(out)
+
+
+@pytest.mark.slow  # ~8 s
+def test_dark_line_centres_within_5e_3_px():
+    # Each band's centre in the render against the forward model's (dark_lines): the first
+    # moment across the band of the missing light, over pixels wholly inside the region, away
+    # from the other bands and from the band's ends (where the bevel's kink leaves the path,
+    # within ~w of the boundary). The same statistic of the exact coverage of the band
+    # (strip n region, convex) takes the pixels' own discretisation out.
+    cube = CubeCorner(2.0, chamfer_mm=0.12, entrance_chamfer_mm=0.0)
+    img, label, p = _render(cube)
+    cov, reg = _reference(p)
+    poly = reg.boundary
+    v, u = np.mgrid[0:p.height, 0:p.width] + 0.5
+    w = np.stack([p.center[0] + (u - p.width / 2) * p.pixel_mm,
+                  p.center[1] - (v - p.height / 2) * p.pixel_mm], -1)
+    # Distance of each pixel centre inside the convex region from its boundary, mm.
+    inner = np.full(img.shape, np.inf)
+    for i in range(len(poly)):
+        a, b = poly[i], poly[(i + 1) % len(poly)]
+        nrm = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+        inner = np.minimum(inner, a @ nrm - w @ nrm)
+    lines = dark_lines(p.rotation(), p.corner())
+    px = p.pixel_mm
+    for d in lines:
+        dist = w @ d.normal - d.offset
+        sel = (np.abs(dist) < d.half_width + 2 * px) & (inner > 3 * cube.chamfer_mm + 2 * px)
+        for o in lines:
+            if o is not d:
+                sel &= np.abs(w @ o.normal - o.offset) > o.half_width + 2 * px
+        strip = _clip(_clip(poly, d.normal, d.offset + d.half_width), -d.normal,
+                      -(d.offset - d.half_width))
+        ref = coverage(strip, p.width, p.height, p.pixel_mm, p.center)
+        miss = 1.0 - img
+        assert sel.sum() > 50
+        c_img = (miss[sel] * dist[sel]).sum() / miss[sel].sum() / px
+        c_ref = (ref[sel] * dist[sel]).sum() / ref[sel].sum() / px
+        assert abs(c_img - c_ref) < 5e-3, (d.edge, c_img, c_ref)
+        # The band's width too: the missing area per unit length.
+        assert abs(miss[sel].sum() / ref[sel].sum() - 1.0) < 1e-3
