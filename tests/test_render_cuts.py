@@ -8,6 +8,8 @@ trace in tests/test_forward_cuts.py), rasterised with exact pixel coverage
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -16,8 +18,9 @@ from cornersim.render.cuts import CURVED_AREA_TOL, curved_refine, cut_geometry
 from solver.cube_corner import CubeCorner
 from solver.forward_cut import returned_region
 from solver.forward_lines import dark_lines
+from solver.pixel_grid import PixelGrid
 from solver.raster import coverage
-from tests.render_fixtures import primary_level
+from tests.render_fixtures import edge_offsets, primary_level
 
 POSE = dict(phi_deg=30.0, theta_deg=8.0, gamma_deg=5.0)
 #: Small images: l = 2 mm, 0.04 mm pixels, 96 x 96 px (a region of ~60 px across).
@@ -44,13 +47,17 @@ def _centroid(img):
     return np.array([(img * u).sum(), (img * v).sum()]) / img.sum()
 
 
-def _check_straight(img, cov):
+def _check_straight(img, cov, reg, p):
     # Straight boundaries are split exactly: only the cells at the region's corners keep a
     # sampling error (1/16 of a last-level cell each), far below these bounds.
     assert abs(img.sum() / cov.sum() - 1.0) < 5e-4  # area within 0.05 %
     assert np.all(np.abs(_centroid(img) - _centroid(cov)) < 5e-3)  # centroid within 0.005 px
     # Each pixel: float32 weights and exit points (~1e-6), corner cells (< 1e-3 of a pixel).
     assert np.max(np.abs(img - cov)) < 2e-3
+    # Each straight edge within 0.005 px (area difference in a band about it / its length).
+    grid = PixelGrid(p.width, p.height, p.pixel_mm, *p.center)
+    offsets = edge_offsets(img, cov, SimpleNamespace(vertices=reg.corners), grid)
+    assert len(offsets) >= 4 and np.all(np.abs(offsets) < 5e-3), offsets
 
 
 @pytest.mark.slow  # ~7-13 s each: a kernel compile per constraint set
@@ -63,7 +70,7 @@ def test_straight_cuts_match_the_forward_model(cube):
     img, label, p = _render(cube)
     cov, reg = _reference(p)
     assert reg.straight and label["returned_region"]["straight"]
-    _check_straight(img, cov)
+    _check_straight(img, cov, reg, p)
     assert label["cube"]["cut"] == cube.cut
     assert label["cube"]["entrance_chamfer_mm"] == cube.entrance_chamfer_mm
 
@@ -74,7 +81,7 @@ def test_hollow_corner_is_the_solid_geometry_at_n_1():
     img, label, p = _render(CubeCorner(2.0, hollow=True), coating="aluminium")
     assert p.index() == 1.0 and label["n"] == 1.0 and label["cube"]["hollow"]
     cov, reg = _reference(p)
-    _check_straight(img, cov)
+    _check_straight(img, cov, reg, p)
 
 
 def _check_curved(img, cov, reg, p):

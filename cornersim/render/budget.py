@@ -52,6 +52,10 @@ def estimate(params: Any) -> dict[str, float]:
     coarse = (wx / sc + 3.0) * (wy / sc + 3.0)
     flagged = FLAGGED_PER_PERIMETER_CELL * 2.0 * (wx + wy) / sc
     r = float(params.refine)
+    if getattr(params, "cube", None) is not None:  # curved boundaries may raise it
+        from cornersim.render.renderer import real_corner
+
+        r = float(real_corner(params).get("refine", params.refine))
     # Refined cells per flagged level-0 cell: r along the edge, times the cells across it
     # and the corner subdivisions, which grow with r (measured 459 and 3487 at r = 32 and
     # 128, fitted by r (10 + r / 7.5); at r = 2 it overestimates 4.5 as 21, a small term).
