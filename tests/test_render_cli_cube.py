@@ -1,0 +1,55 @@
+"""``cornersim render``'s real-corner options (those of ``python -m solver forward``): the label
+holds the whole description; bad combinations are one-line errors with exit status 2 and
+nothing on disk."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = ("--phi", "20", "--theta", "10", "--gamma", "0", "--l", "2", "--width", "48",
+         "--height", "48", "--pixel-size", "0.08", "--round-trips", "1")
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cornersim", "render", *SMALL, *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.slow  # 4 s with Dr.Jit's kernel cache warm, ~25 s cold
+def test_render_label_holds_the_real_corner(tmp_path):
+    out = tmp_path / "hex.exr"
+    r = _run("--cut", "hex", "--diameter", "2.4", "--chamfer", "0.05", "--dihedral-errors",
+             "2,-3,1", "--wedge", "10", "--wedge-azimuth", "30", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    label = json.loads((tmp_path / "hex.json").read_text())
+    cube = label["cube"]
+    assert cube["cut"] == "hex" and cube["diameter_mm"] == 2.4
+    assert cube["chamfer_mm"] == 0.05 and cube["entrance_chamfer_mm"] == 0.05
+    assert cube["dihedral_errors_arcsec"] == [2.0, -3.0, 1.0]
+    assert cube["wedge_arcsec"] == 10.0 and cube["wedge_azimuth_deg"] == 30.0
+    assert cube["mount_diameter_mm"] is None and cube["l"] == 2.0
+    assert cube["apex_offset_mm"] == [0.0, 0.0] and cube["hollow"] is False
+    assert label["returned_region"]["area_px"] > 100
+    assert len(label["dark_lines"]) == 3
+    assert label["refine"] >= 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--hollow",), "mirrors are metal"),
+    (("--hollow", "--coating", "silver", "--n", "1.5"), "hollow cube corner has n = 1"),
+    (("--cut", "round", "--diameter", "50"), "does not fit the blank"),
+    (("--dihedral-errors", "1,2"), "three numbers"),
+    (("--cut", "round", "--integrator", "path"), "need --integrator specular"),
+])
+def test_real_corner_errors(tmp_path, args, message):
+    out = tmp_path / "x.exr"
+    r = _run(*args, "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not out.exists() and not (tmp_path / "x.json").exists()
