@@ -38,6 +38,10 @@ def test_render_label_holds_the_real_corner(tmp_path):
     assert label["returned_region"]["area_px"] > 100
     assert len(label["dark_lines"]) == 3
     assert label["refine"] >= 2
+    beams = label["sub_beams"]
+    assert len(beams) == 6 and all(b["accepted"] for b in beams)
+    assert sorted(tuple(b["faces"]) for b in beams) == sorted(
+        [(0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)])
 
 
 @pytest.mark.parametrize("args, message", [

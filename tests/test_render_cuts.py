@@ -273,8 +273,7 @@ def _clip(poly: np.ndarray, a: np.ndarray, c: float) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.slow  # ~8 s
-def test_dark_line_centres_within_5e_3_px():
+def test_dark_line_centres_within_5e_3_px():  # the same render as test_chamfer_dark_lines
     # Each band's centre in the render against the forward model's (dark_lines): the first
     # moment across the band of the missing light, over pixels wholly inside the region, away
     # from the other bands and from the band's ends (where the bevel's kink leaves the path,

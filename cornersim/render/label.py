@@ -61,7 +61,10 @@ def cube_label(params: RenderParams, grid: PixelGrid) -> dict[str, Any]:
     names and units of docs/cube_corners.md) and ``returned_region`` (the exact forward model's
     region, :func:`solver.forward_cut.returned_region`, in pixels; None when no light
     returns); ``dark_lines`` (chamfer bands, :func:`solver.forward_lines.dark_lines`) and
-    ``refine``, the edge-cell refinement used (raised for curved boundaries,
+    ``sub_beams`` (dihedral errors: each of the six sub-beams' face order, direction,
+    deviation from +z and whether the telecentric stop accepts it,
+    :func:`solver.forward_dihedral.sub_beams`) when they apply; and ``refine``, the
+    edge-cell refinement used (raised for curved boundaries,
     :func:`cornersim.render.cuts.curved_refine`)."""
     import dataclasses
 
@@ -96,6 +99,14 @@ def cube_label(params: RenderParams, grid: PixelGrid) -> dict[str, Any]:
                               "normal_angle_deg": float(np.rad2deg(d.normal_angle)),
                               "offset_mm": d.offset, "half_width_mm": d.half_width}
                              for d in dark_lines(R, cube, t_xy)]
+    if any(cube.dihedral_errors_arcsec):
+        from solver.forward_dihedral import sub_beams
+
+        out["sub_beams"] = [{"faces": list(b.faces), "direction": b.direction.tolist(),
+                             "deviation_arcsec": b.deviation_arcsec,
+                             "accepted": bool(b.deviation_arcsec
+                                              <= params.acceptance_deg * 3600.0)}
+                            for b in sub_beams(R, cube)]
     return out
 
 
