@@ -12,7 +12,9 @@ from cornersim.render import DEFAULT_ACCEPTANCE_DEG, DEFAULT_REFINE
 from cornersim.render.coatings import COATINGS
 from cornersim.render.params import INTEGRATORS
 from cornersim.render.spectral import DEFAULT_SPECTRUM_NODES
+from solver.cli.forward import CUBE_OPTIONS, add_cube_arguments, cube_from_args
 from solver.cube_corner import DEFAULT_L_MM
+from solver.errors import SolverError
 
 #: Default object-space pixel pitch, mm.
 DEFAULT_PIXEL_MM = 0.02
@@ -45,6 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--coating", default="tir", choices=COATINGS,
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
+    add_cube_arguments(p, apex_offset=False)
     add_optics_arguments(p)
     pol = p.add_argument_group("polarization and spectrum (docs/polarization.md; angles in the "
                                "image plane, degrees from +x toward +y)")
@@ -98,6 +101,17 @@ def _check_output(path: str) -> str:
     return path
 
 
+def _cube(args: argparse.Namespace):
+    """The real corner the ``python -m solver forward`` options describe (their parsing and
+    checks, :func:`solver.cli.forward.cube_from_args`), or None when none is given."""
+    if all(getattr(args, k, None) is None for k in CUBE_OPTIONS if k not in ("tx", "ty")):
+        return None
+    try:
+        return cube_from_args(args, apex_offset=(0.0, 0.0))
+    except SolverError as exc:
+        raise CornersimError(str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Render, write FILE.exr and FILE.json (atomically), print the time, log the run."""
     from cornersim.pipeline import Exposure, SampleSpec, run_sample
@@ -117,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         integrator=args.integrator, spp=args.spp, variant=args.variant, seed=args.seed,
         beam_radius_mm=args.beam_radius, round_trips=args.round_trips, refine=args.refine,
         polarization=args.polarization, analyzer=args.analyzer, waveplate=args.waveplate,
-        spectrum=args.spectrum, spectrum_nodes=args.spectrum_nodes, qe=args.qe)
+        spectrum=args.spectrum, spectrum_nodes=args.spectrum_nodes, qe=args.qe,
+        cube=_cube(args))
     params.validate()
     exposures = ()
     if args.sensor is not None:

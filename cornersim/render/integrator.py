@@ -118,7 +118,8 @@ def _define_class() -> type:
         (optional: comma-separated hit numbers whose leaves alone are recorded, one path
         class of :mod:`cornersim.render.paths`; absent: all), ``polarization`` (optional: the
         Jones constants of :func:`cornersim.render.polarized.to_property`; absent: the scalar
-        chain).
+        chain), ``cut`` (optional: a real
+        corner's constraints, :mod:`cornersim.render.cuts`).
         """
 
         def __init__(self, props: mi.Properties) -> None:
@@ -140,6 +141,7 @@ def _define_class() -> type:
                 intersect=intersect,
                 slots=_slots(props),
                 polarization=from_property(props.get("polarization", None)),
+                cut=_cut(props),
             )
             self.refine = int(props.get("refine", DEFAULT_REFINE))
             self.last_stats: dict[str, int] = {}
@@ -213,6 +215,13 @@ def _define_class() -> type:
             return mi.TensorXf(image.astype(np.float32), shape=(H, W, 1))
 
     return SpecularIntegrator
+
+
+def _cut(props: Any) -> str | None:
+    """The plugin's optional ``cut`` property: a real corner's constraints as JSON
+    (:meth:`cornersim.render.cuts.CutGeometry.to_json`), or None."""
+    value = props.get("cut", None)
+    return None if value is None or not str(value) else str(value)
 
 
 def _slots(props: Any) -> tuple[int, ...] | None:
