@@ -15,7 +15,6 @@ from typing import Any
 from cornersim.bounds import AIRY_GAUSSIAN_SIGMA, blur_sigma_px  # noqa: F401 - re-exported
 from cornersim.errors import CornersimError
 from cornersim.report import ERRORS_CSV, PLOTS, REPORT, table  # noqa: F401 - re-exported
-from solver.cube_corner import CubeCorner
 from solver.solve import METHODS, SolveOptions, solve_files
 
 
@@ -23,12 +22,12 @@ def _options(label: dict[str, Any], method: str) -> SolveOptions:
     """The solver's options of a sample: camera, cube and optics from its label
     (:func:`solver.sidecar.label_values`, as ``python -m solver solve`` reads them)."""
     from solver.optics import OpticalSystem
-    from solver.sidecar import label_values
+    from solver.sidecar import cube_of, label_values
 
     values = label_values(label)
     optics = values.get("optics")
     return SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
-                        center_y=values["center_y"], cube=CubeCorner(values["l"], values["n"]),
+                        center_y=values["center_y"], cube=cube_of(values),
                         method=method, blur_sigma_px=blur_sigma_px(label.get("sensor")),
                         optics=None if optics is None else OpticalSystem(**optics))
 

@@ -9,12 +9,14 @@ needs nothing else of the label, and never its ground truth.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 from pathlib import Path
 from typing import Any
 
+from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 
 
@@ -62,8 +64,10 @@ def _number(label: dict[str, Any], key: str, path: Any) -> float | None:
 
 def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]:
     """What the solver takes from a label: ``pixel_mm``, ``center_x``, ``center_y``, ``l``,
-    ``n`` and ``optics`` (a dict of :class:`solver.optics.OpticalSystem` fields, or None for
-    the ideal geometric image); only the keys the label has.
+    ``n``, ``cube`` (a real corner's whole description, the fields of
+    :class:`solver.cube_corner.CubeCorner`; see :func:`cube_of`) and ``optics`` (a dict of
+    :class:`solver.optics.OpticalSystem` fields, or None for the ideal geometric image); only
+    the keys the label has.
 
     Raises
     ------
@@ -81,6 +85,11 @@ def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]
                 and all(isinstance(c, int | float) and math.isfinite(c) for c in centre)):
             raise SolverError(f"label {path}: image_center_mm is {centre!r}, not [x, y] in mm")
         out["center_x"], out["center_y"] = float(centre[0]), float(centre[1])
+    cube = label.get("cube")
+    if cube is not None:
+        if not isinstance(cube, dict):
+            raise SolverError(f"label {path}: cube is {cube!r}, not a cube-corner description")
+        out["cube"] = cube
     optics = label.get("optics")
     if isinstance(optics, dict):
         if optics.get("model") == "diffraction":
@@ -89,3 +98,27 @@ def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]
         elif optics.get("model") == "ideal":
             out["optics"] = None
     return out
+
+
+def cube_of(values: dict[str, Any], path: Any = "<label>") -> CubeCorner:
+    """The :class:`CubeCorner` of :func:`label_values` (plus any options merged into them):
+    the label's ``cube`` description with ``l`` and ``n`` from ``values`` (a hollow corner
+    keeps n = 1), or the ideal triangle of ``l`` and ``n``.
+
+    Raises
+    ------
+    SolverError
+        One line, for a description that is not a valid corner.
+    """
+    cube = values.get("cube")
+    if cube is None:
+        return CubeCorner(l=values["l"], n=values["n"])
+    fields = {f.name for f in dataclasses.fields(CubeCorner)}
+    unknown = sorted(set(cube) - fields)
+    if unknown:
+        raise SolverError(f"label {path}: cube has unknown keys {', '.join(unknown)}")
+    spec = {k: tuple(v) if isinstance(v, list) else v for k, v in cube.items()}
+    spec["l"] = values["l"]
+    if not spec.get("hollow", False):
+        spec["n"] = values["n"]
+    return CubeCorner(**spec)

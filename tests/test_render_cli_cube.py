@@ -57,3 +57,33 @@ def test_real_corner_errors(tmp_path, args, message):
     assert r.returncode == 2, r.stderr
     assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not out.exists() and not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.slow  # a render (kernel compile when cold) and a solve in two processes: ~15 s
+def test_hollow_corner_renders_and_solves_from_its_label(tmp_path):
+    # The solver takes the whole corner from the label (hollow: n = 1, no refraction), so the
+    # noise-free hollow image solves. Tolerance: the exact-area render of a 96 x 96 px image of
+    # 0.04 mm pixels recovers the pose to ~1e-4 deg (the ideal corner's own render accuracy);
+    # the tilt sign of a hollow corner with a free apex is ambiguous (its centroid is the apex
+    # image at every tilt), so the note must say so.
+    out = tmp_path / "hollow.exr"
+    r = subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "20", "--theta",
+                        "10", "--gamma", "0", "--l", "2", "--width", "96", "--height", "96",
+                        "--pixel-size", "0.04", "--hollow", "--coating", "aluminium",
+                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    s = subprocess.run([sys.executable, "-W", "error", "-m", "solver", "solve", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert s.returncode == 0, s.stdout + s.stderr
+    rec = json.loads(s.stdout)
+    assert rec["status"] == "ok"
+    assert abs(rec["theta_deg"] - 10.0) < 1e-3
+
+    def off(a: float, b: float, period: float) -> float:
+        return abs((a - b + period / 2) % period - period / 2)
+
+    true = off(rec["phi_deg"], 20.0, 360.0) + off(rec["gamma_deg"], 0.0, 120.0)
+    mirror = off(rec["phi_deg"], 200.0, 360.0) + off(rec["gamma_deg"], 60.0, 120.0)
+    assert min(true, mirror) < 2e-3  # the pose or its mirror, nothing in between
+    assert "mirror pose" in rec["note"]

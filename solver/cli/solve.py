@@ -10,7 +10,7 @@ import argparse
 import json
 import math
 
-from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N, CubeCorner
+from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 from solver.errors import SolverError
 
 
@@ -112,7 +112,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def options_for(args: argparse.Namespace, image: str):
     """The :class:`SolveOptions` of one image: defaults, then its label, then the options."""
     from solver.optics import OpticalSystem
-    from solver.sidecar import find_label, label_values, read_label
+    from solver.sidecar import cube_of, find_label, label_values, read_label
     from solver.solve import SolveOptions
 
     values: dict = {"pixel_mm": None, "center_x": 0.0, "center_y": 0.0, "l": DEFAULT_L_MM,
@@ -142,7 +142,7 @@ def options_for(args: argparse.Namespace, image: str):
         if args.defocus is not None:
             optics["defocus"] = args.defocus == "on"
         optics = OpticalSystem(**optics)
-    cube = CubeCorner(l=values["l"], n=values["n"])
+    cube = cube_of(values, label_path)
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
                         args.method, not args.apex_on_axis, args.blur, args.dark, optics,
                         args.apex_max)

@@ -18,6 +18,7 @@ analytic Jacobian (the tests pin both to the forward model); it is about ten tim
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,15 +105,19 @@ def centroid_radius(theta: ArrayLike, l: float, n: float) -> NDArray[np.float64]
 def theta_from_centroid_radius(radius: ArrayLike, l: float, n: float) -> NDArray[np.float64]:  # noqa: E741
     """Invert :func:`centroid_radius` (monotonic on [0, 90 deg)) by Newton's method, radians."""
     r = np.abs(np.asarray(radius, float))
-    th = np.clip(r / (l * (1.0 - 1.0 / n)), 0.0, 1.2)
-    for _ in range(8):
-        s, c = np.sin(th), np.cos(th)
-        sn = s / n
-        cn = np.sqrt(1.0 - sn * sn)
-        tn = sn / cn
-        f = l * (s - tn * c) - r
-        fp = l * (c - c * c / (n * cn**3) + tn * s)
-        th = np.clip(th - f / fp, 0.0, 1.5)
+    # A hollow corner (n = 1) has C(theta) = 0 at every tilt: the centroid says nothing about
+    # the tilt, the start is not finite and the callers' rows fall back to the grid start.
+    quiet = np.errstate(divide="ignore", invalid="ignore") if not n > 1.0 else nullcontext()
+    with quiet:
+        th = np.clip(r / (l * (1.0 - 1.0 / n)), 0.0, 1.2)
+        for _ in range(8):
+            s, c = np.sin(th), np.cos(th)
+            sn = s / n
+            cn = np.sqrt(1.0 - sn * sn)
+            tn = sn / cn
+            f = l * (s - tn * c) - r
+            fp = l * (c - c * c / (n * cn**3) + tn * s)
+            th = np.clip(th - f / fp, 0.0, 1.5)
     return th
 
 
