@@ -20,13 +20,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--l", type=float, default=DEFAULT_L_MM, metavar="MM", help="apex distance, mm")
     s.add_argument("--n", type=float, default=DEFAULT_N, help="refractive index")
     s.set_defaults(func=_run_seed_figures)
-    try:
-        pixel_size = importlib.import_module("cornersim.study.pixel_size")
-    except ModuleNotFoundError as exc:
-        if exc.name != "cornersim.study.pixel_size":
-            raise
-    else:
-        pixel_size.register(studies)
+    for module in ("cornersim.study.pixel_size", "cornersim.study.tolerance"):
+        try:
+            study = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+        else:
+            study.register(studies)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
