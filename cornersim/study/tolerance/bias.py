@@ -83,7 +83,8 @@ def _pieces(region) -> list[tuple[float, float, NDArray, NDArray]]:
                  and abs(float(n @ s) - off) < 1e-6]
         s, e = (match[0][1], match[0][2]) if match else (None, None)
         for j, (a0, o0, s0, e0) in enumerate(out):
-            if abs(np.angle(np.exp(1j * (a0 - ang)))) < SAME_LINE_RAD and abs(o0 - off) < SAME_LINE_MM:
+            if (abs(np.angle(np.exp(1j * (a0 - ang)))) < SAME_LINE_RAD
+                    and abs(o0 - off) < SAME_LINE_MM):
                 pts = np.array([s0, e0, s, e])
                 t = pts @ np.array([-n[1], n[0]])
                 out[j] = (a0, o0, pts[np.argmin(t)], pts[np.argmax(t)])

@@ -32,7 +32,7 @@ def register(studies: argparse._SubParsersAction) -> None:
     s.add_argument("--out", default="tolerance_study", metavar="DIR",
                    help="output folder (default ./tolerance_study)")
     s.add_argument("--quick", action="store_true",
-                   help="two magnitudes per imperfection (none and the largest), the middle pose only")
+                   help="two magnitudes per imperfection (none and the largest), middle pose only")
     s.add_argument("--only", type=_names, default=(), metavar="NAME,...",
                    help="only these imperfections: " + ", ".join(i.name for i in imperfections()))
     s.add_argument("--l", type=float, default=DEFAULT_L_MM, metavar="MM",

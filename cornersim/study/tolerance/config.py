@@ -49,7 +49,7 @@ class Imperfection:
     quick: tuple[float, ...]
     true: Callable[[float, float, float], CubeCorner]
     assumed: Callable[[float, float, float], CubeCorner] = field(
-        default=lambda m, l, n: CubeCorner(l, n))  # noqa: E741
+        default=lambda m, ln, n: CubeCorner(ln, n))
     reference: Callable[[float, float, float], CubeCorner] | None = None
 
 
@@ -64,36 +64,36 @@ def imperfections(defocus_note: str = "") -> tuple[Imperfection, ...]:
     return (
         Imperfection("dihedral_all", "arcsec", "dihedral errors (d, d, d)",
                      (0.0, 1.0, 2.0, 5.0, 10.0), (0.0, 10.0),
-                     lambda m, l, n: CubeCorner(l, n, dihedral_errors_arcsec=(m, m, m))),
+                     lambda m, ln, n: CubeCorner(ln, n, dihedral_errors_arcsec=(m, m, m))),
         Imperfection("dihedral_one", "arcsec", "dihedral error (d, 0, 0)",
                      (0.0, 1.0, 2.0, 5.0, 10.0), (0.0, 10.0),
-                     lambda m, l, n: CubeCorner(l, n, dihedral_errors_arcsec=(m, 0.0, 0.0))),
+                     lambda m, ln, n: CubeCorner(ln, n, dihedral_errors_arcsec=(m, 0.0, 0.0))),
         Imperfection("edge_chamfer", "mm", "chamfer of the dihedral edges",
                      (0.0, 0.05, 0.1, 0.2, 0.3), (0.0, 0.3),
-                     lambda m, l, n: CubeCorner(l, n, chamfer_mm=m)),
+                     lambda m, ln, n: CubeCorner(ln, n, chamfer_mm=m)),
         Imperfection("entrance_border", "mm", "chamfer of the entrance face's border",
                      (0.0, 0.05, 0.1, 0.2, 0.3), (0.0, 0.3),
-                     lambda m, l, n: CubeCorner(l, n, entrance_chamfer_mm=m)),
+                     lambda m, ln, n: CubeCorner(ln, n, entrance_chamfer_mm=m)),
         Imperfection("apex_offset", "mm", "apex offset (body +x), hex cut",
                      (0.0, 0.025, 0.05, 0.1), (0.0, 0.1),
-                     lambda m, l, n: CubeCorner(l, n, cut="hex", diameter_mm=hex_diameter(l),
+                     lambda m, ln, n: CubeCorner(ln, n, cut="hex", diameter_mm=hex_diameter(ln),
                                                 apex_offset_mm=(m, 0.0)),
-                     reference=lambda m, l, n: CubeCorner(l, n, cut="hex",
-                                                          diameter_mm=hex_diameter(l))),
+                     reference=lambda m, ln, n: CubeCorner(ln, n, cut="hex",
+                                                          diameter_mm=hex_diameter(ln))),
         Imperfection("wedge", "arcsec", "entrance-face wedge (azimuth 0)",
                      (0.0, 5.0, 10.0, 20.0, 30.0), (0.0, 30.0),
-                     lambda m, l, n: CubeCorner(l, n, wedge_arcsec=m)),
+                     lambda m, ln, n: CubeCorner(ln, n, wedge_arcsec=m)),
         Imperfection("index_error", "-", "error of the assumed n",
                      (0.0, 0.001, 0.002, 0.005, 0.01), (0.0, 0.01),
-                     lambda m, l, n: CubeCorner(l, n),
-                     assumed=lambda m, l, n: CubeCorner(l, n + m)),
+                     lambda m, ln, n: CubeCorner(ln, n),
+                     assumed=lambda m, ln, n: CubeCorner(ln, n + m)),
         Imperfection("length_error", "mm", "error of the assumed l",
                      (0.0, 0.01, 0.02, 0.05, 0.1), (0.0, 0.1),
-                     lambda m, l, n: CubeCorner(l, n),
-                     assumed=lambda m, l, n: CubeCorner(l + m, n)),
+                     lambda m, ln, n: CubeCorner(ln, n),
+                     assumed=lambda m, ln, n: CubeCorner(ln + m, n)),
         Imperfection("mount", "mm", f"mount hole diameter (height {MOUNT_HEIGHT_MM:g} mm)",
                      (40.0, 26.0, 24.0, 22.0, 20.0), (40.0, 22.0),
-                     lambda m, l, n: CubeCorner(l, n, mount_diameter_mm=m,
+                     lambda m, ln, n: CubeCorner(ln, n, mount_diameter_mm=m,
                                                 mount_height_mm=MOUNT_HEIGHT_MM)),
     )
 
