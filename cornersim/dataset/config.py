@@ -16,6 +16,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from cornersim.dataset.imperfections import CUBE_KEYS, CUTS, NUISANCE_KEYS
 from cornersim.errors import CornersimError
 from cornersim.render.coatings import COATINGS
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM
@@ -159,6 +160,16 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
 }
 
+# The cube corner's imperfections (cornersim.dataset.imperfections): [cube] keys and [nuisance]
+# distributions, all late keys (recorded only where they differ from their default).
+SCHEMA["cube"].update({
+    "cut": Field(kind=str, default=CUBE_KEYS["cut"][0], doc=CUBE_KEYS["cut"][2], choices=CUTS),
+    "diameter_mm": Field(kind=float, default=CUBE_KEYS["diameter_mm"][0], lo=0.0,
+                         unit=CUBE_KEYS["diameter_mm"][1], doc=CUBE_KEYS["diameter_mm"][2]),
+})
+SCHEMA["nuisance"].update({key: _distribution(0.0, doc, unit, **bounds)
+                           for key, (unit, doc, bounds) in NUISANCE_KEYS.items()})
+
 #: Keys added after the first dataset format, recorded only where they differ from their
 #: default (so configs that do not use them keep their ``config.json`` bytes).
 LATE_KEYS: dict[str, tuple[str, ...]] = {
@@ -168,6 +179,7 @@ LATE_KEYS: dict[str, tuple[str, ...]] = {
     "preview": tuple(SCHEMA["preview"]),
     "optics": tuple(SCHEMA["optics"]),
 }
+LATE_KEYS["cube"] = tuple(CUBE_KEYS)
 
 #: Sections made of late keys alone: left out of the record when they hold none.
 LATE_SECTIONS = ("nuisance", "preview", "optics")

@@ -25,6 +25,7 @@ from cornersim.dataset import layout
 from cornersim.dataset.card import write_card
 from cornersim.dataset.config import setting
 from cornersim.dataset.engines import check_engine, run_tasks
+from cornersim.dataset.imperfections import check_config as check_imperfections
 from cornersim.dataset.lock import LOCK_NAME, folder_lock
 from cornersim.dataset.manifest import MANIFEST, sha256_file, write_manifest
 from cornersim.dataset.poses import pose_count
@@ -227,6 +228,7 @@ def generate(config: dict[str, Any], out_dir: str | Path, n: int | None = None,
         check_count(default_count(config), "the config's sample count")
     if root.exists() and not root.is_dir():
         raise CornersimError(f"{root} exists and is not a folder")
+    check_imperfections(config)  # a corner the renderer cannot draw fails before any work
     inputs = input_hashes(config)
     fresh = not root.exists()
     try:

@@ -19,16 +19,19 @@ from typing import Any
 
 from cornersim.dataset import layout
 from cornersim.dataset.config import optical_system, setting
+from cornersim.dataset.imperfections import cube_corner, sample_imperfections
 from cornersim.dataset.nuisance import sample_nuisances
 from cornersim.dataset.poses import noise_seed, sample_pose_draws
 
 
 def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float],
-                  apex_xy_mm: tuple[float, float] = (0.0, 0.0)) -> Any:
+                  apex_xy_mm: tuple[float, float] = (0.0, 0.0), cube_corner: Any = None) -> Any:
     """The :class:`cornersim.render.RenderParams` of one sample of ``config``.
 
     ``apex_xy_mm`` is the sample's apex offset nuisance (world x, y of the apex, mm); the image
-    centre does not follow it, so the polygon moves by it in the image.
+    centre does not follow it, so the polygon moves by it in the image. ``cube_corner`` is the
+    sample's imperfect :class:`~solver.cube_corner.CubeCorner`
+    (:mod:`cornersim.dataset.imperfections`), None for the ideal one.
     """
     from cornersim.render import DEFAULT_ACCEPTANCE_DEG, RenderParams
 
@@ -53,6 +56,8 @@ def render_params(config: dict[str, Any], pose_deg: tuple[float, float, float],
         variant=None if render["variant"] == "auto" else render["variant"],
         seed=config["seed"],
     )
+    if cube_corner is not None:
+        params = dataclasses.replace(params, cube=cube_corner)
     if render["center_on"] == "polygon":
         params = dataclasses.replace(params, center=_polygon_centre(params))
     return params
@@ -123,6 +128,7 @@ def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> di
     if sensor is None:
         sensor = resolve_dataset_sensor(config)
     nuisance = sample_nuisances(config, index)
+    imperfect = sample_imperfections(config, index)
     pose, draws = _pose(config, index)
     frame_seed = noise_seed(config["seed"], index)
     scale = config["sensor"]["exposure_scale"]
@@ -133,8 +139,11 @@ def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> di
     optics = optical_system(config)
     if nuisance is not None and optics is not None:
         optics = dataclasses.replace(optics, focus_mm=optics.focus_mm + nuisance["focus_mm"])
+    params = render_params(config, pose, apex)
+    if imperfect is not None:
+        params = render_params(config, pose, apex, cube_corner(config, imperfect, params.index()))
     spec = SampleSpec(
-        render=render_params(config, pose, apex), optics=optics,
+        render=params, optics=optics,
         exposures=(Exposure(sensor=sensor, seed=frame_seed, exposure_scale=scale),))
     result = run_sample(spec)
     frame = result.frames[0]
@@ -146,6 +155,8 @@ def compute_sample(config: dict[str, Any], index: int, sensor: Any = None) -> di
     label["sensor"] = frame.sensor
     if nuisance is not None:
         label["nuisance"] = nuisance
+    if imperfect is not None:
+        label["imperfections"] = imperfect
     preview = sample_preview(frame.dn, label, setting(config, "preview", "outline"))
     label["sample"] = {
         "index": index,
