@@ -45,6 +45,9 @@ def register(studies: argparse._SubParsersAction) -> None:
     s.add_argument("--acceptance", type=float, default=ToleranceConfig.acceptance_deg,
                    metavar="DEG", help="telecentric acceptance half-angle, deg (default "
                    f"{ToleranceConfig.acceptance_deg:g})")
+    s.add_argument("--images", action="store_true",
+                   help="also solve the rasterised exact image (0.02 mm box pixels, no noise) "
+                        "with the full solver")
     s.add_argument("--source", choices=SOURCES, default="forward",
                    help="image source: the exact forward model (default) or the renderer "
                         "(not yet supported)")
@@ -56,7 +59,8 @@ def _run(args: argparse.Namespace) -> int:
         raise CornersimError("--source render: not yet supported (the renderer does not render "
                              "imperfect corners yet); use --source forward")
     cfg = ToleranceConfig(l=args.l, n=args.n, defocus_mm=args.defocus,
-                          acceptance_deg=args.acceptance, quick=args.quick, only=args.only)
+                          acceptance_deg=args.acceptance, quick=args.quick, only=args.only,
+                          images=args.images)
     cfg.validate()
     out = Path(args.out)
     if out.exists() and not out.is_dir():

@@ -104,6 +104,8 @@ class ToleranceConfig:
 
     ``defocus_mm`` and ``acceptance_deg`` are the telecentric camera's focus error and
     acceptance half-angle, which turn the dihedral errors' sub-beam tilts into image shifts.
+    ``images`` adds the rasterised exact images solved from pixels
+    (:mod:`cornersim.study.tolerance.image`).
     """
 
     l: float = DEFAULT_L_MM  # noqa: E741
@@ -113,6 +115,7 @@ class ToleranceConfig:
     acceptance_deg: float = 1.0
     quick: bool = False
     only: tuple[str, ...] = ()
+    images: bool = False
 
     def validate(self) -> None:
         """One-line :class:`CornersimError` for a bad setting."""

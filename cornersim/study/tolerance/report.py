@@ -24,9 +24,11 @@ def _fmt(v: Any) -> str:
 
 def markdown(results: dict[str, Any]) -> str:
     """The table: one line per imperfection, magnitude, tilt and method (arcsec)."""
-    head = ("imperfection", "magnitude", "unit", "theta (deg)", "method", "geodesic (\")",
+    head = ("imperfection", "magnitude", "unit", "theta (deg)", "source", "method",
+            "geodesic (\")",
             "phi (\")", "theta (\")", "gamma (\")", "status")
-    keys = ("imperfection", "magnitude", "unit", "theta_deg", "method", "geodesic_arcsec",
+    keys = ("imperfection", "magnitude", "unit", "theta_deg", "source", "method",
+            "geodesic_arcsec",
             "phi_arcsec", "theta_arcsec", "gamma_arcsec", "status")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results["rows"]:
@@ -47,14 +49,16 @@ def _plot(results: dict[str, Any], imp, path: Path) -> None:
     fig = new_figure(6.4, 4.2)
     ax = fig.add_subplot(1, 1, 1)
     thetas = sorted({r["theta_deg"] for r in results["rows"]})
-    for method, style in (("lsq", "-o"), ("paper", "--s")):
+    styles = {("lines", "lsq"): "-o", ("lines", "paper"): "--s", ("image", "lsq"): ":^",
+              ("image", "paper"): ":v"}
+    for (source, method), style in styles.items():
         for th in thetas:
             pts = [(r["magnitude"], r["geodesic_arcsec"]) for r in results["rows"]
                    if r["imperfection"] == imp.name and r["method"] == method
-                   and r["theta_deg"] == th and r["status"] == "ok"]
+                   and r["source"] == source and r["theta_deg"] == th and r["status"] == "ok"]
             if pts:
                 x, y = zip(*sorted(pts), strict=True)
-                ax.plot(x, y, style, label=f"{method}, theta {th:g} deg")
+                ax.plot(x, y, style, label=f"{method} ({source}), theta {th:g} deg")
     ax.set_xlabel(f"{imp.label} ({imp.unit})")
     ax.set_ylabel("geodesic bias (arcsec)")
     ax.set_title(f"Bias against {imp.label}")
