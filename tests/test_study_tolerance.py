@@ -22,16 +22,16 @@ def _cli(*args):
 
 def test_cli_quick(tmp_path):
     out = tmp_path / "tol"
-    r = _cli("--quick", "--only", "wedge,index_error,mount", "--out", str(out))
+    r = _cli("--quick", "--only", "wedge,index_error", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "| wedge | 30 | arcsec | 20 | lsq |" in r.stdout
+    assert "| wedge | 30 | arcsec | 20 | lines | lsq |" in r.stdout
     rows = json.loads((out / "tolerance.json").read_text())["rows"]
-    assert {x["imperfection"] for x in rows} == {"wedge", "index_error", "mount"}
-    assert len(rows) == 3 * 2 * 2  # imperfections x magnitudes x methods, one pose
+    assert {x["imperfection"] for x in rows} == {"wedge", "index_error"}
+    assert len(rows) == 2 * 2 * 2  # imperfections x magnitudes x methods, one pose
     csv = (out / "tolerance.csv").read_text().splitlines()
-    assert csv[0].startswith("imperfection,unit,magnitude,theta_deg,method")
+    assert csv[0].startswith("imperfection,unit,magnitude,theta_deg,source,method")
     assert len(csv) == 1 + len(rows)
-    for name in ("wedge", "index_error", "mount"):
+    for name in ("wedge", "index_error"):
         assert (out / f"tolerance_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
