@@ -1,5 +1,5 @@
 """Per-sample imperfections in dataset configs (issue 11, deliverable 6): schema, draws,
-labels, the Parquet columns, and the refusal while the renderer cannot draw them."""
+labels, the Parquet columns, and a generated dataset of a sampled corner."""
 
 import subprocess
 import sys
@@ -13,7 +13,6 @@ from cornersim.dataset.imperfections import (
     STREAMS,
     check_config,
     cube_corner,
-    renderer_takes_cube,
     sample_imperfections,
 )
 from cornersim.dataset.nuisance import STREAMS as OTHER_STREAMS
@@ -84,14 +83,28 @@ def test_impossible_corner_is_one_line():
         cube_corner(c, sample_imperfections(c, 0))
 
 
-@pytest.mark.skipif(renderer_takes_cube(), reason="the renderer draws imperfect corners")
-def test_generate_refuses_until_rendered(tmp_path):
+@pytest.mark.slow  # one small render in a subprocess: ~10-25 s (kernel compile when cold)
+def test_generate_renders_the_sampled_corner(tmp_path):
+    # The sampled corner reaches the renderer: the label's cube description (the renderer's
+    # own) holds the drawn chamfer and cut, the three dark bands are labelled, and the Parquet
+    # table has the imperfection columns.
+    import json
+
+    import pandas as pd
+
     cfg = tmp_path / "c.toml"
-    cfg.write_text('[nuisance]\nchamfer_mm = {fixed = 0.1}\n')
+    cfg.write_text('samples = 1\n[cube]\nl_mm = 2.0\ncut = "hex"\ndiameter_mm = 2.4\n'
+                   '[render]\nwidth_px = 64\nheight_px = 64\npixel_mm = 0.06\n'
+                   '[sensor]\npreset = "ideal"\n[optics]\nmodel = "ideal"\n'
+                   '[nuisance]\nchamfer_mm = {uniform = [0.02, 0.05]}\n', encoding="utf-8")
     out = tmp_path / "ds"
     r = subprocess.run([sys.executable, "-m", "cornersim", "generate", str(cfg), "--out",
-                        str(out), "-n", "1", "--quiet"], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert len(r.stderr.strip().splitlines()) == 1 and "not rendered yet" in r.stderr
-    assert not out.exists()
+                        str(out), "--quiet"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    label = json.loads(next((out / "labels").glob("*.json")).read_text(encoding="utf-8"))
+    drawn = label["imperfections"]["chamfer_mm"]
+    assert 0.02 <= drawn <= 0.05
+    assert label["cube"]["chamfer_mm"] == drawn and label["cube"]["cut"] == "hex"
+    assert len(label["dark_lines"]) == 3
+    table = pd.read_parquet(out / "labels.parquet")
+    assert table["imperfections_chamfer_mm"].iloc[0] == drawn

@@ -11,13 +11,12 @@ and ``config.json`` keep their bytes). Otherwise each label gets an ``imperfecti
 with every value of the sample's corner (flattened into ``labels.parquet`` as
 ``imperfections_KEY`` columns), and the sample's :class:`~solver.cube_corner.CubeCorner` is
 built (its range checks apply per sample: one line, exit 2). The corner goes to the renderer
-as ``RenderParams.cube``; a renderer without that field cannot draw it, and the dataset is
-refused before any work rather than labelled with a corner it does not show.
+as ``RenderParams.cube`` (docs/renderer.md, "Real cube corners"), whose label then holds the
+same description.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from cornersim.errors import CornersimError
@@ -117,22 +116,11 @@ def cube_corner(config: dict[str, Any], values: dict[str, Any], n: float | None 
         raise CornersimError(f"imperfections: {exc}") from None
 
 
-def renderer_takes_cube() -> bool:
-    """Whether :class:`cornersim.render.RenderParams` has a ``cube`` field."""
-    from cornersim.render.params import RenderParams
-
-    return "cube" in {f.name for f in dataclasses.fields(RenderParams)}
-
-
 def check_config(config: dict[str, Any]) -> None:
-    """Refuse, before any work, a config whose imperfections cannot be rendered or built."""
+    """Refuse, before any work, a config whose first sample's corner cannot be built."""
     if not configured(config):
         return
     from cornersim.dataset.task import render_params
 
     n = render_params(config, (0.0, 0.0, 0.0)).index()
     cube_corner(config, sample_imperfections(config, 0), n)
-    if not renderer_takes_cube():
-        raise CornersimError("imperfect cube corners (config keys cube.cut, cube.diameter_mm, "
-                             "nuisance imperfections) are not rendered yet: the renderer has no "
-                             "RenderParams.cube")
