@@ -42,6 +42,9 @@ from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper", "edge-lines")
+#: Sources of the edge-line method's three lines: the dark bands of a chamfered corner, or the
+#: seed's construction CC', DD', EE' on the polygon.
+LINE_SOURCES = ("bands", "polygon")
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,11 @@ class SolveOptions:
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
         Path of a dark frame to subtract.
+    lines : {"bands", "polygon"} or None
+        Lines of ``edge-lines``: the fitted dark bands (:mod:`solver.edge_lines.bands`) or the
+        polygon's construction; None: bands when ``cube.chamfer_mm > 0``, else polygon. With
+        a chamfer every method finds the bands first and leaves them out of the polygon's
+        edge fits (box-pixel model only).
     """
 
     pixel_mm: float
@@ -82,6 +90,12 @@ class SolveOptions:
     blur_sigma_px: float = 0.0
     dark_frame: str | None = None
     optics: OpticalSystem | None = None
+    lines: str | None = None
+
+    @property
+    def band_lines(self) -> bool:
+        """Whether ``edge-lines`` takes its lines from the dark bands."""
+        return self.lines == "bands" or (self.lines is None and self.cube.chamfer_mm > 0)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -90,6 +104,9 @@ class SolveOptions:
             raise SolverError("image centre must be finite")
         if self.method not in METHODS:
             raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.lines is not None and self.lines not in LINE_SOURCES:
+            raise SolverError(f"lines must be one of {', '.join(LINE_SOURCES)}, got "
+                              f"{self.lines!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
 
@@ -259,7 +276,42 @@ def measure_array(image: ArrayLike, options: SolveOptions,
                      options.center_y)
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark)
+    if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
+        mask = measure_bands_array(img, options, quantization_step, dark).exclusion_mask()
+        return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
+                               fill=mask, exclude=mask)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
+
+
+def measure_bands_array(image: ArrayLike, options: SolveOptions,
+                        quantization_step: float | None = None, dark: ArrayLike | None = None):
+    """The dark bands of one image (:func:`solver.edge_lines.bands.measure_bands`)."""
+    from solver.edge_lines.bands import measure_bands
+
+    img = np.asarray(image)
+    if img.ndim != 2 or img.size == 0:
+        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+    if quantization_step is None:
+        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    pixels = img.astype(np.float64)
+    if dark is not None:
+        pixels = pixels - np.asarray(dark, dtype=np.float64)
+    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                     options.center_y)
+    return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
+                         quantization_step=quantization_step)
+
+
+def solve_bands_record(image: ArrayLike, options: SolveOptions, name: str,
+                       quantization_step: float | None = None,
+                       dark: ArrayLike | None = None) -> dict:
+    """``edge-lines`` from the dark bands: the ``"ok"`` record (raises SolverError)."""
+    from solver.edge_lines.band_solve import band_residual_mm, solve_bands
+
+    bm = measure_bands_array(image, options, quantization_step, dark)
+    phi, theta, gamma, R = solve_bands(bm, options.cube)
+    res = band_residual_mm(bm, R, options.cube) / options.pixel_mm
+    return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, 3)
 
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
@@ -280,6 +332,10 @@ def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
+    if options.method == "edge-lines" and options.band_lines:
+        return guarded_record(
+            lambda: solve_bands_record(image, options, name, quantization_step, dark),
+            name, options.method)
     return guarded_record(
         lambda: solve_measurement(measure_array(image, options, quantization_step, dark),
                                   options, name),
@@ -330,6 +386,9 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     def work() -> dict:
         img, dark = _read_file(name, options)
         try:
+            if options.method == "edge-lines" and options.band_lines:
+                return solve_bands_record(img.pixels, options, name, img.quantization_step,
+                                          dark)
             m = measure_array(img.pixels, options, img.quantization_step, dark)
             return solve_measurement(m, options, name)
         except SolverError as exc:

@@ -50,6 +50,12 @@ def band_pixels(p0, p1, others, H, W, half_width, clearance):
     return uu[keep_line], vv[keep_line], horizontal
 
 
+def drop_lines(uu, vv, exclude):
+    """The band's lines (rows of ``uu``, ``vv``) that meet no pixel of ``exclude`` (H, W)."""
+    ok = ~np.asarray(exclude, bool)[vv, uu].any(axis=1)
+    return uu[ok], vv[ok]
+
+
 def line_uv(p0, p1, centre):
     """Outward unit normal and offset (n . (u, v) = o) of the line through p0, p1 (pixels)."""
     d = p1 - p0

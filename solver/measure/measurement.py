@@ -15,6 +15,7 @@ from solver.measure.edges import (
     CORNER_CLEARANCE_PX,
     MIN_EDGE_PX,
     band_pixels,
+    drop_lines,
     fit_edge,
     line_uv,
 )
@@ -153,6 +154,8 @@ def measure_polygon(
     blur_sigma_px: float = 0.0,
     quantization_step: float = 0.0,
     iterations: int = 4,
+    fill: NDArray[np.bool_] | None = None,
+    exclude: NDArray[np.bool_] | None = None,
 ) -> PolygonMeasurement:
     """Measure the returned-light polygon of one image.
 
@@ -170,6 +173,13 @@ def measure_polygon(
         Step of the pixel values (1 for integer images), adds ``step^2 / 12`` to the variance.
     iterations : int
         Gauss-Newton iterations of each edge fit.
+    fill : ndarray of bool, shape (H, W), optional
+        Pixels counted as bright when the region is found (the dark bands of a chamfered
+        corner, :meth:`solver.edge_lines.bands.BandMeasurement.exclusion_mask`, which cut the
+        region into pieces).
+    exclude : ndarray of bool, shape (H, W), optional
+        Pixels left out of the dark level and the edge fits (every column or row of an edge's
+        band that meets one is dropped): the same dark bands.
 
     Raises
     ------
@@ -228,7 +238,9 @@ def measure_polygon(
         raise SolverError("the polygon is saturated (many bright pixels at the maximum value): "
                           "reduce the exposure")
 
-    poly = find_polygon(img32, mask)
+    if exclude is not None:  # dark bands (solver.edge_lines.bands): not background
+        outer = outer & ~np.asarray(exclude, bool).astype(outer.dtype)
+    poly = find_polygon(img32, mask if fill is None else mask | np.asarray(fill, mask.dtype))
     k = len(poly)
     if k < 4:
         raise SolverError(f"the bright region has {k} long edges: not a cube-corner polygon")
@@ -241,6 +253,8 @@ def measure_polygon(
     for i in range(k):
         others = [lines[j] for j in range(k) if j != i]
         uu, vv, horizontal = band_pixels(poly[i - 1], poly[i], others, H, W, half_w, clearance)
+        if exclude is not None:
+            uu, vv = drop_lines(uu, vv, exclude)
         if uu.shape[0] < MIN_EDGE_PX:
             continue  # too short to measure: only bounds the other edges' bands
         vals = img[vv, uu].astype(np.float64)

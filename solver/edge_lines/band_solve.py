@@ -1,0 +1,87 @@
+"""Orientation from the measured dark bands: their centre lines are the three edge lines.
+
+The three bands (:mod:`solver.edge_lines.bands`) come unlabelled, by increasing normal angle.
+The edges' lines taken in one rotational sense are ``(e_0, e_1, e_2)`` up to a cyclic shift
+(the 120-degree symmetry), in the other sense a reflection of it; which sense depends on the
+pose, so both orders go to the refraction-corrected solver
+(:func:`solver.edge_lines.solve.roots_batch`) and, as :mod:`solver.edge_lines.polygon` does,
+the root whose polygon centroid (apex on the optical axis) is nearest the measured centroid
+(the bands' common point) is the estimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.conventions import angles_from_rotation
+from solver.cube_corner import CubeCorner
+from solver.edge_lines.bands import BandMeasurement
+from solver.edge_lines.solve import roots_batch
+from solver.errors import SolverError
+from solver.forward import returned_polygon_batch
+from solver.forward_lines import dark_lines
+
+
+def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorner,
+                     t_xy: ArrayLike = (0.0, 0.0)
+                     ) -> tuple[float, float, float, NDArray[np.float64]]:
+    """The pose whose edge lines have these directions, picked by the centroid.
+
+    Parameters
+    ----------
+    line_angles : array_like, shape (3,)
+        Directions of the three lines (radians, modulo pi), any order.
+    centroid : array_like, shape (2,)
+        Measured centroid (the lines' common point), mm.
+    cube : CubeCorner
+    t_xy : array_like, shape (2,)
+        Apex position, mm.
+
+    Returns
+    -------
+    phi, theta, gamma : float
+        Canonical angles, radians.
+    R : ndarray, shape (3, 3)
+
+    Raises
+    ------
+    SolverError
+        No root in the domain.
+    """
+    a = np.asarray(line_angles, float).ravel()
+    if a.size != 3 or not np.all(np.isfinite(a)):
+        raise SolverError(f"need three finite band angles, got {a.tolist()}")
+    rows = np.stack([a, a[::-1]])
+    roots = roots_batch(rows, cube.n)
+    Rs = [r.R for r in roots if len(r.R)]
+    if not Rs:
+        raise SolverError("no orientation in the domain has these dark bands")
+    R_all = np.concatenate(Rs)
+    poly = returned_polygon_batch(R_all, cube.l, cube.n, np.asarray(t_xy, float))
+    miss = np.linalg.norm(poly.centroid - np.asarray(centroid, float), axis=-1)
+    miss = np.where(np.isfinite(miss), miss, np.inf)
+    R = R_all[int(np.argmin(miss))]
+    phi, theta, gamma = angles_from_rotation(R)
+    return float(phi), float(theta), float(gamma), R
+
+
+def solve_bands(bm: BandMeasurement, cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0)
+                ) -> tuple[float, float, float, NDArray[np.float64]]:
+    """:func:`solve_band_lines` on measured bands (``solve --method edge-lines --lines
+    bands``)."""
+    return solve_band_lines(bm.line_angles, bm.centroid, cube, t_xy)
+
+
+def band_residual_mm(bm: BandMeasurement, R: ArrayLike, cube: CubeCorner,
+                     t_xy: ArrayLike | None = None) -> float:
+    """RMS offset difference between the measured centre lines and the model's dark lines
+    at ``R`` (each matched to the nearest in normal angle), mm."""
+    model = dark_lines(R, cube, t_xy)
+    out = []
+    for b in bm.bands:
+        d = [abs(np.angle(np.exp(2j * (b.angle - m.normal_angle)))) for m in model]
+        m = model[int(np.argmin(d))]
+        s = 1.0 if np.cos(b.angle - m.normal_angle) > 0 else -1.0
+        out.append(b.offset - s * m.offset)
+    return float(np.sqrt(np.mean(np.square(out))))
