@@ -27,8 +27,9 @@ def _options(label: dict[str, Any], method: str) -> SolveOptions:
 
     values = label_values(label)
     optics = values.get("optics")
+    cube = CubeCorner(values["l"], values["n"], chamfer_mm=values.get("chamfer_mm", 0.0))
     return SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
-                        center_y=values["center_y"], cube=CubeCorner(values["l"], values["n"]),
+                        center_y=values["center_y"], cube=cube,
                         method=method, blur_sigma_px=blur_sigma_px(label.get("sensor")),
                         optics=None if optics is None else OpticalSystem(**optics))
 

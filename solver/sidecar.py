@@ -62,8 +62,9 @@ def _number(label: dict[str, Any], key: str, path: Any) -> float | None:
 
 def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]:
     """What the solver takes from a label: ``pixel_mm``, ``center_x``, ``center_y``, ``l``,
-    ``n`` and ``optics`` (a dict of :class:`solver.optics.OpticalSystem` fields, or None for
-    the ideal geometric image); only the keys the label has.
+    ``n``, ``chamfer_mm`` (of the ``cube`` block) and ``optics`` (a dict of
+    :class:`solver.optics.OpticalSystem` fields, or None for the ideal geometric image); only
+    the keys the label has.
 
     Raises
     ------
@@ -81,6 +82,9 @@ def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]
                 and all(isinstance(c, int | float) and math.isfinite(c) for c in centre)):
             raise SolverError(f"label {path}: image_center_mm is {centre!r}, not [x, y] in mm")
         out["center_x"], out["center_y"] = float(centre[0]), float(centre[1])
+    cube = label.get("cube")
+    if isinstance(cube, dict) and cube.get("chamfer_mm") is not None:
+        out["chamfer_mm"] = _number(cube, "chamfer_mm", path)
     optics = label.get("optics")
     if isinstance(optics, dict):
         if optics.get("model") == "diffraction":

@@ -24,6 +24,16 @@ def _positive(text: str) -> float:
     return v
 
 
+def _nonnegative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
 def _finite(text: str) -> float:
     try:
         v = float(text)
@@ -59,6 +69,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="lsq: weighted least squares over all edges (default); paper: the "
                    "seed's double bisection; edge-lines: the seed's lines CC', DD', EE' of "
                    "the hexagon and the edge-line solver")
+    p.add_argument("--lines", choices=("bands", "polygon"), default=None,
+                   help="edge-lines: the fitted dark bands of the chamfered edges, or the "
+                   "polygon's lines CC', DD', EE' (default: bands when the corner has a "
+                   "chamfer, else polygon)")
+    p.add_argument("--chamfer", type=_nonnegative, default=None, metavar="MM",
+                   help="width of the dihedral edges' chamfers, mm (default: the label's "
+                   "cube.chamfer_mm, else 0): their dark bands are fitted and left out of "
+                   "the polygon's edge fits")
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
@@ -101,12 +119,13 @@ def options_for(args: argparse.Namespace, image: str):
     from solver.solve import SolveOptions
 
     values: dict = {"pixel_mm": None, "center_x": 0.0, "center_y": 0.0, "l": DEFAULT_L_MM,
-                    "n": DEFAULT_N, "optics": None}
+                    "n": DEFAULT_N, "optics": None, "chamfer_mm": 0.0}
     label_path = None if args.no_label else (args.label or find_label(image))
     if label_path is not None:
         values.update(label_values(read_label(label_path), label_path))
     for name, given in (("pixel_mm", args.pixel_size), ("center_x", args.center_x),
-                        ("center_y", args.center_y), ("l", args.l), ("n", args.n)):
+                        ("center_y", args.center_y), ("l", args.l), ("n", args.n),
+                        ("chamfer_mm", args.chamfer)):
         if given is not None:
             values[name] = given
     if values["pixel_mm"] is None:
@@ -127,9 +146,10 @@ def options_for(args: argparse.Namespace, image: str):
         if args.defocus is not None:
             optics["defocus"] = args.defocus == "on"
         optics = OpticalSystem(**optics)
-    cube = CubeCorner(l=values["l"], n=values["n"])
+    cube = CubeCorner(l=values["l"], n=values["n"], chamfer_mm=values["chamfer_mm"])
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
-                        args.method, args.free_translation, args.blur, args.dark, optics)
+                        args.method, args.free_translation, args.blur, args.dark, optics,
+                        args.lines)
 
 
 def run(args: argparse.Namespace) -> int:
