@@ -199,3 +199,36 @@ def test_cli_usage_errors(tmp_path, argv, capsys):
         main(["solve", str(tmp_path / "x.png"), "--pixel-size", "0.02", *argv])
     assert exc.value.code == 2
     capsys.readouterr()
+
+
+def test_band_fit_of_a_blurred_image():
+    # The optics' Gaussian blur before pixel integration (the blurred box model's image):
+    # reference = coverage on a 3x finer grid, a sampled Gaussian of 1 px there, binned 3x3.
+    # The sampled Gaussian on the fine grid is the only approximation: measured 3e-6 px
+    # (2e-7 px at 5x); tolerance 1e-4 px.
+    from scipy.ndimage import gaussian_filter
+
+    R, grid, _ = _scene(POSES_DEG[0])
+    k, sigma = 3, 1.0
+    fine = PixelGrid(grid.width * k, grid.height * k, PIXEL_MM / k, grid.center_x,
+                     grid.center_y)
+    img = gaussian_filter(chamfered_coverage(R, CUBE, fine), sigma * k, mode="constant",
+                          truncate=6.0)
+    img = img.reshape(grid.height, k, grid.width, k).mean(axis=(1, 3))
+    bm = measure_bands(img, grid, blur_sigma_px=sigma)
+    for b, d in zip(bm.bands, _truth(R), strict=True):
+        assert abs(b.angle - d.normal_angle) * 200 < 1e-4
+        assert abs(b.offset - d.offset) / PIXEL_MM < 1e-4
+        assert abs(b.half_width - d.half_width) / PIXEL_MM < 1e-4
+
+
+def test_band_fit_with_the_model_half_widths():
+    # Half-widths given (the model's at the pose), not fitted: the fit keeps them exactly and
+    # lands on the lines as the free fit does; the covariance has no width entry.
+    R, grid, cov = _scene(POSES_DEG[1])
+    truth = _truth(R)
+    bm = measure_bands(cov, grid, half_widths_mm=[d.half_width for d in truth])
+    for b, d in zip(bm.bands, truth, strict=True):
+        assert b.half_width == pytest.approx(d.half_width, rel=1e-12)
+        assert abs(b.offset - d.offset) / PIXEL_MM < 1e-6
+        assert b.cov[2, 2] == 0.0
