@@ -28,11 +28,12 @@ from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.crb import fisher_bound, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import chamfered_coverage
+from solver.edge_lines.band_solve import measure_bands_array
 from solver.edge_lines.model import model_line_angles, wrap_line_angle
 from solver.forward import returned_polygon
 from solver.metrics import geodesic_error
 from solver.pixel_grid import PixelGrid
-from solver.solve import SolveOptions, measure_bands_array, solve_array
+from solver.solve import SolveOptions, solve_array
 
 PIXEL_MM = 0.02
 BRIGHT_E, READ_E, GAIN, BLACK, FULL = 1.0e4, 5.0, 3.0, 64, 4095

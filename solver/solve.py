@@ -277,41 +277,12 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark)
     if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
+        from solver.edge_lines.band_solve import measure_bands_array
+
         mask = measure_bands_array(img, options, quantization_step, dark).exclusion_mask()
         return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
                                fill=mask, exclude=mask)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
-
-
-def measure_bands_array(image: ArrayLike, options: SolveOptions,
-                        quantization_step: float | None = None, dark: ArrayLike | None = None):
-    """The dark bands of one image (:func:`solver.edge_lines.bands.measure_bands`)."""
-    from solver.edge_lines.bands import measure_bands
-
-    img = np.asarray(image)
-    if img.ndim != 2 or img.size == 0:
-        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
-    if quantization_step is None:
-        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
-    pixels = img.astype(np.float64)
-    if dark is not None:
-        pixels = pixels - np.asarray(dark, dtype=np.float64)
-    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
-                     options.center_y)
-    return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
-                         quantization_step=quantization_step)
-
-
-def solve_bands_record(image: ArrayLike, options: SolveOptions, name: str,
-                       quantization_step: float | None = None,
-                       dark: ArrayLike | None = None) -> dict:
-    """``edge-lines`` from the dark bands: the ``"ok"`` record (raises SolverError)."""
-    from solver.edge_lines.band_solve import band_residual_mm, solve_bands
-
-    bm = measure_bands_array(image, options, quantization_step, dark)
-    phi, theta, gamma, R = solve_bands(bm, options.cube)
-    res = band_residual_mm(bm, R, options.cube) / options.pixel_mm
-    return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, 3)
 
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
@@ -333,6 +304,8 @@ def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
     if options.method == "edge-lines" and options.band_lines:
+        from solver.edge_lines.band_solve import solve_bands_record
+
         return guarded_record(
             lambda: solve_bands_record(image, options, name, quantization_step, dark),
             name, options.method)
@@ -387,6 +360,8 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
         img, dark = _read_file(name, options)
         try:
             if options.method == "edge-lines" and options.band_lines:
+                from solver.edge_lines.band_solve import solve_bands_record
+
                 return solve_bands_record(img.pixels, options, name, img.quantization_step,
                                           dark)
             m = measure_array(img.pixels, options, img.quantization_step, dark)

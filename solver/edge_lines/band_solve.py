@@ -11,16 +11,22 @@ the root whose polygon centroid (apex on the optical axis) is nearest the measur
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
-from solver.edge_lines.bands import BandMeasurement
+from solver.edge_lines.bands import BandMeasurement, measure_bands
 from solver.edge_lines.solve import roots_batch
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.forward_lines import dark_lines
+from solver.pixel_grid import PixelGrid
+
+if TYPE_CHECKING:
+    from solver.solve import SolveOptions
 
 
 def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorner,
@@ -85,3 +91,32 @@ def band_residual_mm(bm: BandMeasurement, R: ArrayLike, cube: CubeCorner,
         s = 1.0 if np.cos(b.angle - m.normal_angle) > 0 else -1.0
         out.append(b.offset - s * m.offset)
     return float(np.sqrt(np.mean(np.square(out))))
+
+
+def measure_bands_array(image: ArrayLike, options: SolveOptions,
+                        quantization_step: float | None = None, dark: ArrayLike | None = None):
+    """The dark bands of one image (:func:`solver.edge_lines.bands.measure_bands`)."""
+    img = np.asarray(image)
+    if img.ndim != 2 or img.size == 0:
+        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+    if quantization_step is None:
+        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    pixels = img.astype(np.float64)
+    if dark is not None:
+        pixels = pixels - np.asarray(dark, dtype=np.float64)
+    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                     options.center_y)
+    return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
+                         quantization_step=quantization_step)
+
+
+def solve_bands_record(image: ArrayLike, options: SolveOptions, name: str,
+                       quantization_step: float | None = None,
+                       dark: ArrayLike | None = None) -> dict:
+    """``edge-lines`` from the dark bands: the ``"ok"`` record (raises SolverError)."""
+    from solver.solve import _ok_record
+
+    bm = measure_bands_array(image, options, quantization_step, dark)
+    phi, theta, gamma, R = solve_bands(bm, options.cube)
+    res = band_residual_mm(bm, R, options.cube) / options.pixel_mm
+    return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, 3)
