@@ -103,16 +103,15 @@ def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]
 def cube_of(values: dict[str, Any], path: Any = "<label>") -> CubeCorner:
     """The :class:`CubeCorner` of :func:`label_values` (plus any options merged into them):
     the label's ``cube`` description with ``l`` and ``n`` from ``values`` (a hollow corner
-    keeps n = 1), or the ideal triangle of ``l`` and ``n``.
+    keeps n = 1) and ``chamfer_mm`` where given (``--chamfer``), or the ideal triangle of ``l``
+    and ``n``.
 
     Raises
     ------
     SolverError
         One line, for a description that is not a valid corner.
     """
-    cube = values.get("cube")
-    if cube is None:
-        return CubeCorner(l=values["l"], n=values["n"])
+    cube = values.get("cube") or {}
     fields = {f.name for f in dataclasses.fields(CubeCorner)}
     unknown = sorted(set(cube) - fields)
     if unknown:
@@ -121,4 +120,6 @@ def cube_of(values: dict[str, Any], path: Any = "<label>") -> CubeCorner:
     spec["l"] = values["l"]
     if not spec.get("hollow", False):
         spec["n"] = values["n"]
+    if values.get("chamfer_mm") is not None:  # an option given over the label's
+        spec["chamfer_mm"] = values["chamfer_mm"]
     return CubeCorner(**spec)

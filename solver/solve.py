@@ -45,6 +45,9 @@ from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper", "edge-lines")
+#: Sources of the edge-line method's three lines: the dark bands of a chamfered corner, or the
+#: seed's construction CC', DD', EE' on the polygon.
+LINE_SOURCES = ("bands", "polygon")
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,11 @@ class SolveOptions:
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
         Path of a dark frame to subtract.
+    lines : {"bands", "polygon"} or None
+        Lines of ``edge-lines``: the fitted dark bands (:mod:`solver.edge_lines.bands`) or the
+        polygon's construction; None: bands when ``cube.chamfer_mm > 0``, else polygon. With
+        a chamfer every method finds the bands first and leaves them out of the polygon's
+        edge fits (box-pixel model only).
     """
 
     pixel_mm: float
@@ -91,6 +99,12 @@ class SolveOptions:
     dark_frame: str | None = None
     optics: OpticalSystem | None = None
     apex_max_mm: float = 0.1
+    lines: str | None = None
+
+    @property
+    def band_lines(self) -> bool:
+        """Whether ``edge-lines`` takes its lines from the dark bands."""
+        return self.lines == "bands" or (self.lines is None and self.cube.chamfer_mm > 0)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -99,6 +113,9 @@ class SolveOptions:
             raise SolverError("image centre must be finite")
         if self.method not in METHODS:
             raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.lines is not None and self.lines not in LINE_SOURCES:
+            raise SolverError(f"lines must be one of {', '.join(LINE_SOURCES)}, got "
+                              f"{self.lines!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
         if not (np.isfinite(self.apex_max_mm) and self.apex_max_mm >= 0):
@@ -329,6 +346,12 @@ def measure_array(image: ArrayLike, options: SolveOptions,
                      options.center_y)
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark)
+    if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
+        from solver.edge_lines.band_solve import measure_bands_array
+
+        mask = measure_bands_array(img, options, quantization_step, dark).exclusion_mask()
+        return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
+                               fill=mask, exclude=mask)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
@@ -350,6 +373,12 @@ def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
+    if options.method == "edge-lines" and options.band_lines:
+        from solver.edge_lines.band_solve import solve_bands_record
+
+        return guarded_record(
+            lambda: solve_bands_record(image, options, name, quantization_step, dark),
+            name, options.method)
     return guarded_record(
         lambda: solve_measurement(measure_array(image, options, quantization_step, dark),
                                   options, name),
@@ -397,6 +426,11 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     def work() -> dict:
         img, dark = _read_file(name, options)
         try:
+            if options.method == "edge-lines" and options.band_lines:
+                from solver.edge_lines.band_solve import solve_bands_record
+
+                return solve_bands_record(img.pixels, options, name, img.quantization_step,
+                                          dark)
             m = measure_array(img.pixels, options, img.quantization_step, dark)
             return solve_measurement(m, options, name)
         except SolverError as exc:
