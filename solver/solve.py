@@ -42,6 +42,9 @@ from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
 METHODS = ("lsq", "paper")
+#: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
+#: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
+GHOST_SHIFT_TOL_PX = 0.05
 
 
 @dataclass(frozen=True)
@@ -257,22 +260,52 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
                      options.center_y)
     if options.optics is not None:
-        return measure_with_optics(img, grid, options.optics, quantization_step, dark)
+        return measure_with_optics(img, grid, options.optics, quantization_step, dark,
+                                   options.cube)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
-                        quantization_step: float, dark: ArrayLike | None = None
+                        quantization_step: float, dark: ArrayLike | None = None,
+                        cube: CubeCorner | None = None, ghost: bool = True
                         ) -> PolygonMeasurement:
-    """The whole-polygon measurement through ``system`` (in focus)."""
-    from solver.imagefit.fit import measure_polygon_optics
+    """The whole-polygon measurement through ``system`` (in focus), with the first ghost.
+
+    The ghost's shift and level (:func:`solver.imagefit.ghost.first_ghost`) come from the
+    pose of the initial lines; the fit is repeated once when the fitted lines' pose moves the
+    shift by more than :data:`GHOST_SHIFT_TOL_PX`.
+    """
+    from solver.imagefit.fit import initial_lines, measure_polygon_optics
+    from solver.imagefit.ghost import first_ghost
 
     pixels = np.asarray(img, dtype=np.float64)
     if dark is not None:
         pixels = pixels - np.asarray(dark, dtype=np.float64)
-    return measure_polygon_optics(pixels, grid, optics_transfer(system), system.cutoff,
-                                  coherent=system.coherent, fill=system.fill_factor,
-                                  quantization_step=quantization_step)
+    cube = cube or CubeCorner()
+
+    def fit(start, gh=None):
+        return measure_polygon_optics(
+            pixels, grid, optics_transfer(system), system.cutoff, coherent=system.coherent,
+            fill=system.fill_factor, quantization_step=quantization_step, initial=start,
+            ghost_shift=None if gh is None else gh.shift,
+            ghost_level=0.0 if gh is None else gh.level)
+
+    if not ghost:
+        return fit(None)
+    start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
+                          else system.cutoff)
+    ang, off = np.asarray(start[0], float), np.asarray(start[1], float)
+    pose = solve_features(ang[None], off[None], cube=cube)
+    if not bool(pose.ok[0]):
+        return fit(start)
+    gh = first_ghost(pose.R[0], cube)
+    m = fit(start, gh)
+    pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
+    if bool(pose.ok[0]):
+        gh2 = first_ghost(pose.R[0], cube)
+        if np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm:
+            m = fit(m, gh2)
+    return m
 
 
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.errors import SolverError
-from solver.imagefit.lines import intersect, lines_of_polygon, polygon_tags
+from solver.imagefit.lines import ghost_part, intersect, lines_of_polygon, polygon_tags
 from solver.imagefit.model import OpticalModel, Transfer
 from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
 from solver.measure.measurement import image_on_grid
@@ -62,6 +62,9 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     iterations : int
     region : tuple of int
         ``(u0, v0, width, height)`` of the fitted pixels.
+    ghost : complex or None
+        The ghost's weight in the model: ``g`` (incoherent) or the fitted field amplitude
+        ``c`` (coherent); None without a ghost.
     """
 
     line_cov_full: NDArray[np.float64]
@@ -69,6 +72,7 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     dof: int
     iterations: int
     region: tuple[int, int, int, int]
+    ghost: complex | None = None
 
 
 def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
@@ -100,8 +104,13 @@ def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
     return angle, offset, a, b, s, s
 
 
-def _initial(img, grid, cutoff_inc):
-    """Initial lines (sorted by angle), levels a, b and noise (dark, bright)."""
+def initial_lines(img: NDArray[np.float64], grid: PixelGrid, cutoff_inc: float) -> tuple:
+    """Initial lines, levels ``a``, ``b`` and noise (dark, bright) of an image.
+
+    ``cutoff_inc`` is the incoherent cutoff ``2 NA / lambda`` (cycles/mm). The tuple
+    ``(angle, offset, a, b, noise_dark, noise_bright)`` may be passed to
+    :func:`measure_polygon_optics` as ``initial``.
+    """
     hull = _initial_hull(img, grid)
     sigma_px = INITIAL_BLUR_FACTOR * AIRY_SIGMA / (cutoff_inc * grid.pixel_mm)
     try:
@@ -130,7 +139,7 @@ def measure_polygon_optics(
     coherent: bool = False,
     fill: float = 1.0,
     quantization_step: float = 0.0,
-    initial: PolygonMeasurement | None = None,
+    initial: PolygonMeasurement | tuple | None = None,
     noise: tuple[float, float] | None = None,
     margin_px: int | None = None,
     pad_px: int | None = None,
@@ -138,6 +147,8 @@ def measure_polygon_optics(
     max_iter: int = 20,
     tol_px: float = 1e-4,
     band_px: float | None = DEFAULT_BAND_PX,
+    ghost_shift: ArrayLike | None = None,
+    ghost_level: float = 0.0,
 ) -> OpticsPolygonMeasurement:
     """Measure the returned-light polygon by fitting the whole polygon through the optics.
 
@@ -156,8 +167,9 @@ def measure_polygon_optics(
         Pixel fill factor (active square of side ``sqrt(fill) p``).
     quantization_step : float
         Step of the pixel values; adds ``step^2 / 12`` to the variance.
-    initial : PolygonMeasurement, optional
-        Start from these lines and levels (else measured, see the module docstring).
+    initial : PolygonMeasurement or tuple, optional
+        Start from these lines and levels (a tuple from :func:`initial_lines`; else
+        measured, see the module docstring).
     noise : (float, float), optional
         ``(s_b, gain)``: dark noise sigma and shot-noise gain (variance per unit of
         ``I - b``), image units. Default: estimated from the image.
@@ -175,6 +187,12 @@ def measure_polygon_optics(
         band keeps light the model does not describe (the ghost returns of an uncoated
         entrance face, T^2 R^2 ~ 0.2 % of the level, whose own edges cross the polygon) out
         of the fit except where it meets an edge band.
+    ghost_shift, ghost_level : array_like (2,) and float, optional
+        Model the first ghost return ``H  (H + ghost_shift)`` (world mm) at the relative
+        irradiance ``ghost_level`` (:func:`solver.imagefit.ghost.first_ghost`). Incoherent:
+        fixed weight ``g``; coherent: the ghost's field ``c E_G`` with the complex ``c``
+        fitted (two more parameters, starting at ``sqrt(g)``): its phase is a path difference
+        that no pose estimate gives precisely enough. No ghost where the region is empty.
     max_iter : int
         Levenberg-Marquardt iterations at most.
     tol_px : float
@@ -192,12 +210,14 @@ def measure_polygon_optics(
         raise SolverError("image has non-finite pixel values (NaN or inf)")
     p = grid.pixel_mm
     cutoff_inc = 2.0 * cutoff if coherent else cutoff
-    if initial is not None:
+    if isinstance(initial, tuple):
+        ang, off, a, b, s_d, s_a = initial
+    elif initial is not None:
         ang, off = initial.line_angles, initial.line_offsets
         a, b = initial.bright - initial.dark, initial.dark
         s_d, s_a = initial.noise_dark, initial.noise_bright
     else:
-        ang, off, a, b, s_d, s_a = _initial(img, grid, cutoff_inc)
+        ang, off, a, b, s_d, s_a = initial_lines(img, grid, cutoff_inc)
     order = np.argsort(np.mod(ang, 2 * np.pi))
     ang, off = np.asarray(ang, float)[order], np.asarray(off, float)[order]
     k = len(ang)
@@ -218,27 +238,40 @@ def measure_polygon_optics(
     u1 = min(int(np.ceil(uv[:, 0].max())) + margin, W)
     v1 = min(int(np.ceil(uv[:, 1].max())) + margin, H)
     region = (u0, v0, u1 - u0, v1 - v0)
-    model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips)
-    y = img[v0:v1, u0:u1].ravel()
-    inband = _edge_band(grid, region, ang, off, band_px, cutoff_inc)
+    if ghost_shift is not None and (ghost_level <= 0 or ghost_part(ang, off, ghost_shift) is None):
+        ghost_shift = None  # no ghost light, or the region is empty
+    model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips,
+                         ghost_shift)
+    inband = np.flatnonzero(_edge_band(grid, region, ang, off, band_px, cutoff_inc))
+    y = img[v0:v1, u0:u1].ravel()[inband]  # only the band's pixels enter the fit
     var_q = quantization_step**2 / 12.0
-    P = 2 * k + 2
+    n_c = 2 if (coherent and ghost_shift is not None) else 0
+    P = 2 * k + 2 + n_c
+    ia, ib = 2 * k, 2 * k + 1  # the levels' indices; then Re c, Im c (coherent ghost)
+
+    def ghost_weight(th):
+        if ghost_shift is None:
+            return 0.0
+        return complex(th[2 * k + 2], th[2 * k + 3]) if n_c else float(ghost_level)
 
     def evaluate(th, jac):
-        out = model.unit_image(th[0:2 * k:2], th[1:2 * k:2], jac=jac)
+        out = model.unit_image(th[0:2 * k:2], th[1:2 * k:2], jac=jac, ghost=ghost_weight(th))
         S, dS = out if jac else (out, None)
-        return S.ravel(), (None if dS is None else dS.reshape(2 * k, -1))
+        return S.ravel()[inband], (None if dS is None else
+                                   dS.reshape(2 * k + n_c, -1)[:, inband])
 
     def weights(S, th):
         level = np.maximum(th[2 * k] * S, 0.0)
         floor = (1e-6 * abs(th[2 * k])) ** 2
-        return inband / (s_b2 + gain * level + var_q + floor)
+        return 1.0 / (s_b2 + gain * level + var_q + floor)
 
     def normal(th, S, dS):
         J = np.empty((P, S.size))
-        J[:2 * k] = th[2 * k] * dS
-        J[2 * k] = S
-        J[2 * k + 1] = 1.0
+        J[:2 * k] = th[ia] * dS[:2 * k]
+        J[ia] = S
+        J[ib] = 1.0
+        if n_c:
+            J[ib + 1:] = th[ia] * dS[2 * k:]
         w = weights(S, th)
         r = y - th[2 * k + 1] - th[2 * k] * S
         Jw = J * w
@@ -246,6 +279,8 @@ def measure_polygon_optics(
 
     th = np.empty(P)
     th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
+    if n_c:
+        th[2 * k + 2:] = np.sqrt(ghost_level), 0.0
     size = float(np.max(np.linalg.norm(verts - verts.mean(0), axis=1)))
     lam = 1e-4
     it = 0
@@ -262,22 +297,28 @@ def measure_polygon_optics(
             except np.linalg.LinAlgError as exc:
                 raise SolverError("the polygon fit is degenerate") from exc
             trial = th + step
-            S_t, dS_t = evaluate(trial, True)
+            # The trial image alone (no derivatives): a rejected step costs one image.
+            S_t, _ = evaluate(trial, False)
             w_t = weights(S, th)  # same weights for the comparison
-            r_t = y - trial[2 * k + 1] - trial[2 * k] * S_t
+            r_t = y - trial[ib] - trial[ia] * S_t
             chi_t = float(np.sum(w_t * r_t * r_t))
             chi_old = float(np.sum(w_t * r * r))
             move = max(np.max(np.abs(step[1:2 * k:2])), size * np.max(np.abs(step[0:2 * k:2])))
+            small = move < tol_px * p
             if chi_t <= chi_old:
-                th, S, dS = trial, S_t, dS_t
+                th, S = trial, S_t
                 lam = max(lam / 10.0, 1e-9)
+                if not small:
+                    S, dS = evaluate(th, True)
+                # A step below the tolerance keeps the derivatives of the point before it
+                # (they differ by O(tol) relative: nothing in the covariance).
                 Hm, g, chi2, r = normal(th, S, dS)
-                if move < tol_px * p:
+                if small:
                     converged = True
                     break
             else:
                 lam *= 10.0
-                if move < tol_px * p:
+                if small:
                     converged = True
                     break
         if not converged:
@@ -289,8 +330,8 @@ def measure_polygon_optics(
         # equations for s_b^2 and the gain.
         level = th[2 * k] * S
         r2 = r * r - var_q
-        dark_px = (level < 0.02 * th[2 * k]) & (inband > 0)
-        bright_px = (level > 0.98 * th[2 * k]) & (inband > 0)
+        dark_px = level < 0.02 * th[2 * k]
+        bright_px = level > 0.98 * th[2 * k]
         if dark_px.sum() >= 50 and bright_px.sum() >= 50:
             ld, lb = float(np.mean(level[dark_px])), float(np.mean(level[bright_px]))
             md, mb = float(np.mean(r2[dark_px])), float(np.mean(r2[bright_px]))
@@ -300,8 +341,10 @@ def measure_polygon_optics(
         Hm, g, chi2, r = normal(th, S, dS)
         max_iter = it + 5
     cov = np.linalg.inv(Hm)
-    return _result(th, cov, chi2, int(inband.sum()), it, region, model, S, r, grid, s_b2, gain,
-                   var_q, k)
+    ghost = (complex(th[ib + 1], th[ib + 2]) if n_c else complex(ghost_level)) \
+        if ghost_shift is not None else None
+    return _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost,
+                   n_c)
 
 
 def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
@@ -326,7 +369,8 @@ def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
     return (np.abs(d) <= half).astype(np.float64).ravel()
 
 
-def _result(th, cov, chi2, n, it, region, model, S, r, grid, s_b2, gain, var_q, k):
+def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost, n_c):
+    n = inband.size
     ang = np.mod(th[0:2 * k:2], 2 * np.pi)
     off = th[1:2 * k:2]
     a, b = th[2 * k], th[2 * k + 1]
@@ -340,7 +384,7 @@ def _result(th, cov, chi2, n, it, region, model, S, r, grid, s_b2, gain, var_q, 
     p = grid.pixel_mm
     u0, v0, w, h = region
     uu, vv = np.meshgrid(np.arange(u0, u0 + w) + 0.5, np.arange(v0, v0 + h) + 0.5)
-    xy = grid.pixel_to_world(np.stack([uu.ravel(), vv.ravel()], -1))
+    xy = grid.pixel_to_world(np.stack([uu.ravel()[inband], vv.ravel()[inband]], -1))
     dist = np.abs(xy @ np.stack([np.cos(ang), np.sin(ang)]) - off)
     nearest = np.argmin(dist, axis=1)
     level = np.maximum(a * S, 0.0)
@@ -357,4 +401,5 @@ def _result(th, cov, chi2, n, it, region, model, S, r, grid, s_b2, gain, var_q, 
         edges=edges, vertices=verts, centroid=_centroid(ang, off), bright=float(a + b),
         dark=float(b), noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
         noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines, chi2=float(chi2),
-        dof=int(n - 2 * k - 2), iterations=int(it), region=tuple(int(x) for x in region))
+        dof=int(n - 2 * k - 2 - n_c), iterations=int(it),
+        region=tuple(int(x) for x in region), ghost=ghost)

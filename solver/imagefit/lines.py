@@ -119,3 +119,38 @@ def clipped_tags(
         if len(verts) < 3:
             return all_ang, all_off, np.zeros((0, 2), int)
     return all_ang, all_off, tags
+
+
+def ghost_part(
+    angle: NDArray[np.float64], offset: NDArray[np.float64], shift: NDArray[np.float64],
+    strip_vertices: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Vertices and line derivatives of ``H  (H + shift)`` (clipped to a strip), or None.
+
+    ``H`` is the polygon of the ``k`` lines; ``H + shift`` has the same normals and offsets
+    ``offset_i + n_i . shift`` (:mod:`solver.imagefit.ghost`). The shifted lines are tagged
+    ``k + i`` and their derivatives folded back onto line ``i``:
+    ``d/d angle_i += t_i . shift d/d offset_(k+i)`` (``t_i`` the line's direction).
+    """
+    k = len(angle)
+    nrm = np.stack([np.cos(angle), np.sin(angle)], -1)
+    tng = np.stack([-np.sin(angle), np.cos(angle)], -1)
+    s = np.asarray(shift, float)
+    sh = offset + nrm @ s
+    all_a, all_o = np.concatenate([angle, angle]), np.concatenate([offset, sh])
+    if strip_vertices is not None:
+        s_ang, s_off = lines_of_polygon(strip_vertices)
+        all_a, all_o = np.concatenate([all_a, s_ang]), np.concatenate([all_o, s_off])
+    tags = polygon_tags(k)
+    verts, _ = intersect(all_a, all_o, tags, k)
+    cuts = [(all_a[i], all_o[i], i) for i in range(k, 2 * k) if nrm[i - k] @ s < 0]
+    cuts += [(all_a[i], all_o[i], i) for i in range(2 * k, len(all_a))]
+    for a_i, o_i, line in cuts:
+        verts, tags = clip(verts, tags, a_i, o_i, line)
+        if len(verts) < 3:
+            return None
+    v, dv = intersect(all_a, all_o, tags, 2 * k)
+    out = dv[..., :2 * k].copy()
+    out[..., 0::2] += dv[..., 2 * k::2] + dv[..., 2 * k + 1::2] * (tng @ s)
+    out[..., 1::2] += dv[..., 2 * k + 1::2]
+    return v, out

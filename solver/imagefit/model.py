@@ -43,8 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from solver.errors import SolverError
-from solver.imagefit.lines import clipped_tags, intersect, lines_of_polygon, polygon_tags
-from solver.imagefit.polygon_ft import polygon_ft_grad
+from solver.imagefit.lines import (clipped_tags, ghost_part, intersect, lines_of_polygon,
+                                   polygon_tags)
+from solver.imagefit.polygon_ft import polygon_ft_lattice
 from solver.pixel_grid import PixelGrid
 
 Transfer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.complex128]]
@@ -125,12 +126,16 @@ class OpticalModel:
         Pixels of padding around the region (default :data:`PAD_PX`).
     strips : sequence of (vertices, transfer), optional
         Space-variant transfer: convex ccw strips (world mm) tiling the polygon.
+    ghost_shift : array_like, shape (2,), optional
+        Model the ghost return ``H  (H + ghost_shift)`` (world mm,
+        :mod:`solver.imagefit.ghost`) too; its weight is :meth:`unit_image`'s ``ghost``.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
                  cutoff: float, coherent: bool = False, fill: float = 1.0,
                  pad_px: int | None = None,
-                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None) -> None:
+                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
+                 ghost_shift: ArrayLike | None = None) -> None:
         if not (np.isfinite(cutoff) and cutoff > 0):
             raise SolverError(f"cutoff must be a positive frequency, got {cutoff}")
         if not (0 < fill <= 1):
@@ -147,6 +152,7 @@ class OpticalModel:
         origin_uv = np.array([u0 - pad + 0.5, v0 - pad + 0.5])
         self.origin = grid.pixel_to_world(origin_uv)
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
+        self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
         tfs = [tf for _, tf in self.strips] if self.strips else [transfer]
         Lx, Ly = self.Mx * p, self.My * p
         side = np.sqrt(fill) * p
@@ -154,6 +160,7 @@ class OpticalModel:
             self.m = int(np.floor(4.0 * cutoff * p)) + 1
             kx, ky = _half_disk(Lx, Ly, cutoff, full=True)
             self.fx, self.fy = kx / Lx, ky / Ly
+            self.kx, self.ky = kx, ky
             Nx, Ny = self.m * self.Mx, self.m * self.My
             self.field_index = np.mod(ky, Ny) * Nx + np.mod(kx, Nx)
             self.weights = [np.asarray(tf(self.fx, -self.fy), complex) for tf in tfs]
@@ -165,50 +172,69 @@ class OpticalModel:
         else:
             kx, ky = _half_disk(Lx, Ly, cutoff)
             self.fx, self.fy = kx / Lx, ky / Ly
+            self.kx, self.ky = kx, ky
             pix = np.sinc(self.fx * side) * np.sinc(self.fy * side)
             self.weights = [np.asarray(tf(self.fx, -self.fy), complex) * pix for tf in tfs]
             self.plan = _fold_plan(kx, ky, self.Mx, self.My)
         self.n_freq = self.fx.size
+        self.L = (Lx, Ly)
 
     # ------------------------------------------------------------------------------------
 
     def _parts(self, angle: NDArray, offset: NDArray):
-        """Local-frame vertices and their line derivatives of each part (strip) of the polygon."""
+        """Local-frame vertices and line derivatives of each part of the polygon and ghost.
+
+        Returns two lists (primary, ghost), one entry per strip (or one for the whole
+        polygon), None where the part is empty; the ghost list is empty without a ghost.
+        """
         k = len(angle)
         flip = np.array([1.0, -1.0])
-        parts = []
-        if self.strips is None:
-            groups = [(angle, offset, polygon_tags(k))]
-        else:
-            groups = [clipped_tags(angle, offset, sv) for sv, _ in self.strips]
-        for all_a, all_o, tags in groups:
-            if len(tags) < 3:
-                parts.append(None)
-                continue
-            v, dv = intersect(all_a, all_o, tags, k)
-            loc = (v - self.origin) * flip
-            parts.append((loc, dv * flip[None, :, None]))
-        return parts
+        strips = [None] if self.strips is None else [sv for sv, _ in self.strips]
+
+        def local(part):
+            if part is None:
+                return None
+            v, dv = part
+            return (v - self.origin) * flip, dv * flip[None, :, None]
+
+        prim = []
+        for sv in strips:
+            if sv is None:
+                all_a, all_o, tags = angle, offset, polygon_tags(k)
+            else:
+                all_a, all_o, tags = clipped_tags(angle, offset, sv)
+            prim.append(local(intersect(all_a, all_o, tags, k) if len(tags) >= 3 else None))
+        ghost = [] if self.ghost_shift is None else [
+            local(ghost_part(angle, offset, self.ghost_shift, sv)) for sv in strips]
+        return prim, ghost
 
     def _spectra(self, angle, offset, jac: bool):
-        """Spectrum (weighted by the transfers) and its derivatives at the frequency points."""
-        parts = self._parts(angle, offset)
+        """Spectra (weighted by the transfers) and derivatives: primary, then ghost (or None)."""
+        prim, ghost = self._parts(angle, offset)
         P = 2 * len(angle)
-        spec = np.zeros(self.n_freq, complex)
-        dspec = np.zeros((P, self.n_freq), complex) if jac else None
-        for c0 in range(0, self.n_freq, CHUNK):
-            sl = slice(c0, min(c0 + CHUNK, self.n_freq))
-            fx, fy = self.fx[sl], self.fy[sl]
-            for part, wt in zip(parts, self.weights, strict=True):
-                if part is None:
-                    continue
-                loc, dv = part
-                F, dF = polygon_ft_grad(loc, fx, fy, orientation=-1.0)  # the flip reverses it
-                spec[sl] += F * wt[sl]
-                if jac:
-                    dvc = dv.reshape(-1, P).T.astype(complex)
-                    dspec[:, sl] += (dvc @ dF.reshape(dvc.shape[1], -1)) * wt[sl]
-        return spec, dspec
+        out = []
+        for parts in (prim, ghost):
+            if not parts:
+                out += [None, None]
+                continue
+            spec = np.zeros(self.n_freq, complex)
+            dspec = np.zeros((P, self.n_freq), complex) if jac else None
+            for c0 in range(0, self.n_freq, CHUNK):
+                sl = slice(c0, min(c0 + CHUNK, self.n_freq))
+                kx, ky = self.kx[sl], self.ky[sl]
+                for part, wt in zip(parts, self.weights, strict=True):
+                    if part is None:
+                        continue
+                    loc, dv = part
+                    # The flip reverses the orientation.
+                    F, dF = polygon_ft_lattice(loc, kx, ky, *self.L, orientation=-1.0,
+                                               grad=jac)
+                    spec[sl] += F * wt[sl]
+                    if jac:
+                        dvc = dv.reshape(-1, P).T.astype(complex)
+                        dspec[:, sl] += (dvc @ dF.reshape(dvc.shape[1], -1)) * wt[sl]
+            out += [spec, dspec]
+        return out
 
     def _fold(self, spec: NDArray[np.complex128]) -> NDArray[np.float64]:
         """Fold spectra (..., n) onto the rfft grid and inverse-transform to pixel samples."""
@@ -225,7 +251,13 @@ class OpticalModel:
         _, _, w, h = self.region
         return img[..., self.pad:self.pad + h, self.pad:self.pad + w]
 
-    def _coherent(self, spec, dspec):
+    def _coherent(self, spec, dspec, ghost_spec=None):
+        """Intensity images of the field ``spec`` (and derivative images ``2 Re(E* dE)``).
+
+        With ``ghost_spec`` (the ghost's field spectrum ``E_G``) two more images follow:
+        the derivatives with respect to the real and imaginary part of the ghost's
+        amplitude, ``2 Re(E* E_G)`` and ``2 Re(E* i E_G)``.
+        """
         Nx, Ny = self.m * self.Mx, self.m * self.My
         delta2 = (self.grid.pixel_mm / self.m) ** 2
 
@@ -240,13 +272,18 @@ class OpticalModel:
 
         E = field(spec)
         specs = [intensity_spectrum(np.abs(E) ** 2)]
+        Ec = np.conj(E)
         if dspec is not None:
-            Ec = np.conj(E)
             for ds in dspec:
                 specs.append(intensity_spectrum(2.0 * np.real(Ec * field(ds))))
+        if ghost_spec is not None:
+            EG = Ec * field(ghost_spec)
+            specs.append(intensity_spectrum(2.0 * np.real(EG)))
+            specs.append(intensity_spectrum(-2.0 * np.imag(EG)))
         return self._fold(np.array(specs))
 
-    def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False):
+    def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False,
+                   ghost: complex = 0.0):
         """Image of the unit-level polygon (a = 1, b = 0) on the region.
 
         Parameters
@@ -255,18 +292,31 @@ class OpticalModel:
             The polygon's lines (world frame, ccw, rad and mm).
         jac : bool
             Also return the derivatives.
+        ghost : float or complex
+            Weight of the ghost (with ``ghost_shift``): its relative irradiance ``g``
+            (incoherent, real), or its field amplitude ``c`` relative to the primary's
+            (coherent; ``I = |E_H + c E_G|^2``).
 
         Returns
         -------
         S : ndarray, shape (height, width)
-        dS : ndarray, shape (2 k, height, width), only with ``jac``
-            Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm).
+        dS : ndarray, shape (2 k [+ 2], height, width), only with ``jac``
+            Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm); for
+            coherent light with a ghost then w.r.t. ``Re c`` and ``Im c``.
         """
         angle = np.asarray(angle, float)
         offset = np.asarray(offset, float)
-        spec, dspec = self._spectra(angle, offset, jac)
+        spec, dspec, gspec, gdspec = self._spectra(angle, offset, jac)
+        if gspec is not None:
+            c = complex(ghost)
+            if not self.coherent and c.imag != 0.0:
+                raise SolverError("an incoherent ghost's weight is a real irradiance ratio")
+            g_spec = gspec
+            spec = spec + (c.real if not self.coherent else c) * gspec
+            if jac:
+                dspec = dspec + (c.real if not self.coherent else c) * gdspec
         if self.coherent:
-            imgs = self._coherent(spec, dspec)
+            imgs = self._coherent(spec, dspec, g_spec if gspec is not None and jac else None)
         else:
             imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
                                                                                  dspec]))
@@ -276,13 +326,14 @@ class OpticalModel:
 def model_image(vertices: ArrayLike, grid: PixelGrid, transfer: Transfer, cutoff: float,
                 a: float = 1.0, b: float = 0.0, coherent: bool = False, fill: float = 1.0,
                 pad_px: int | None = None,
-                strips: Sequence[tuple[ArrayLike, Transfer]] | None = None
+                strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
+                ghost_shift: ArrayLike | None = None, ghost: complex = 0.0
                 ) -> NDArray[np.float64]:
     """Noise-free image ``b + a * S`` of a convex ccw polygon (world mm) on the whole grid.
 
-    See :class:`OpticalModel` for the parameters.
+    See :class:`OpticalModel` for the parameters (``ghost``: :meth:`OpticalModel.unit_image`).
     """
     angle, offset = lines_of_polygon(vertices)
     model = OpticalModel(grid, (0, 0, grid.width, grid.height), transfer, cutoff, coherent,
-                         fill, pad_px, strips)
-    return b + a * model.unit_image(angle, offset)
+                         fill, pad_px, strips, ghost_shift)
+    return b + a * model.unit_image(angle, offset, ghost=ghost)

@@ -163,3 +163,98 @@ def _ft(vertices, fx, fy, orientation, grad):
         dF *= phase * orientation
         return F, dF
     return F, None
+
+
+def _lattice_exp(u: float, k: NDArray[np.int_], L: float):
+    """``exp(2 pi i u k / L)`` for the integers ``k``, via a table over their range."""
+    k0 = int(k.min())
+    table = np.exp(2j * np.pi * u * np.arange(k0, int(k.max()) + 1) / L)
+    return table, k - k0
+
+
+def polygon_ft_lattice(
+    vertices: ArrayLike, kx: NDArray[np.int_], ky: NDArray[np.int_], Lx: float, Ly: float,
+    orientation: float = 1.0, grad: bool = True,
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128] | None]:
+    """:func:`polygon_ft_grad` at lattice frequencies ``(kx / Lx, ky / Ly)``, faster.
+
+    Every complex exponential ``exp(-2 pi i f . u)`` of a vertex-dependent point ``u`` factors
+    into ``exp(-2 pi i kx u_x / Lx) exp(-2 pi i ky u_y / Ly)``: two look-ups in 1-D tables
+    and a product instead of a sine and a cosine per frequency (the sines of the edge
+    half-angles ``alpha / 2`` likewise). The small-argument series of ``sinc`` and ``q`` are
+    used below ``|alpha| = 0.2``, where the quotients would lose
+    digits. ``f = 0`` gives the area. Agreement with :func:`polygon_ft_grad`: round-off
+    (tests/test_imagefit_polygon_ft.py).
+
+    Parameters
+    ----------
+    vertices : array_like, shape (k, 2)
+    kx, ky : ndarray of int, shape (n,)
+    Lx, Ly : float
+        Periods, mm (``f = k / L`` cycles/mm).
+    orientation : float
+        As in :func:`polygon_ft`.
+    grad : bool
+        Also the vertex derivatives.
+
+    Returns
+    -------
+    F : ndarray of complex, shape (n,)
+    dF : ndarray of complex, shape (k, 2, n) or None
+    """
+    v = _check(vertices)
+    kx, ky = np.asarray(kx), np.asarray(ky)
+    fx, fy = kx / Lx, ky / Ly
+    c = v.mean(axis=0)
+    w = v - c
+    B = np.roll(w, -1, axis=0)
+    d = B - w
+    mid = 0.5 * (w + B)
+    k = v.shape[0]
+    acc = np.zeros(fx.shape, complex)
+    dF = np.zeros((k, 2) + fx.shape, complex) if grad else None
+
+    def expo(u, half=False):  # exp(-2 pi i f . u), or exp(-pi i f . u)
+        tx, ix = _lattice_exp(-(0.5 if half else 1.0) * u[0], kx, Lx)
+        ty, iy = _lattice_exp(-(0.5 if half else 1.0) * u[1], ky, Ly)
+        return tx[ix] * ty[iy]
+
+    # U_j = exp(-i pi f . w_j): exp(i alpha_e / 2) = U_e conj(U_e+1), exp(-i phi_e) = U_e U_e+1.
+    U = [expo(w[j], half=True) for j in range(k)]
+    for e in range(k):
+        e1 = (e + 1) % k
+        fm = fx * d[e, 1] - fy * d[e, 0]  # f . m_e
+        x = np.pi * (fx * d[e, 0] + fy * d[e, 1])  # alpha / 2
+        eh = U[e] * np.conj(U[e1])  # exp(i alpha / 2)
+        em = U[e] * U[e1]  # exp(-i phi)
+        s_x = eh.imag
+        small = np.flatnonzero(np.abs(x) < 0.1)  # |alpha| < 0.2: series for sinc and q
+        xs = x.copy()
+        xs[small] = 1.0
+        sinc = s_x / xs
+        xm = x[small]
+        x2 = xm * xm
+        sinc[small] = 1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0))
+        acc += fm * (sinc * em - 1.0)
+        if grad:
+            qa = (s_x - x * eh.real) / (2.0 * xs * xs)
+            a = 2.0 * xm
+            a2 = a * a
+            qa[small] = a * (1.0 / 12.0 - a2 / 480.0 + a2 * a2 / 53760.0
+                             - a2 * a2 * a2 / 11612160.0)
+            h = 0.5 * sinc * em
+            iq = 1j * qa * em
+            ga = h + iq
+            gb = h - iq
+            dF[e, 0] += ga * d[e, 1]
+            dF[e, 1] -= ga * d[e, 0]
+            dF[e1, 0] += gb * d[e, 1]
+            dF[e1, 1] -= gb * d[e, 0]
+    f2 = fx * fx + fy * fy
+    zero = f2 == 0.0
+    phase = expo(c) * orientation
+    area = 0.5 * float(np.sum(w[:, 0] * B[:, 1] - B[:, 0] * w[:, 1]))
+    F = np.where(zero, area, 1j / (2.0 * np.pi * np.where(zero, 1.0, f2)) * acc) * phase
+    if grad:
+        dF *= phase
+    return F, dF
