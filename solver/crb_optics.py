@@ -8,6 +8,11 @@ vector (and optionally the apex position) are central differences of that mean, 
 but the Fisher information needs only the mean and its derivatives, so the same
 :func:`solver.crb.fisher_bound` (with ``blur=None``: the optics are already in the image)
 gives the bound.
+
+The first ghost return of the uncoated entrance face (:mod:`solver.imagefit.ghost`) is in the
+image as in the fit: ``H  (H + s)`` at the relative level ``g`` (coherent: the field
+intensity added, as the renders do), with ``s`` and ``g`` of each differenced pose. One
+:class:`~solver.imagefit.model.OpticalModel` on the whole grid serves all seven images.
 """
 
 from __future__ import annotations
@@ -18,7 +23,9 @@ from numpy.typing import ArrayLike, NDArray
 from solver.crb import CRB_STEP, ImageJacobian, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
-from solver.imagefit.model import model_image
+from solver.imagefit.ghost import first_ghost
+from solver.imagefit.lines import lines_of_polygon
+from solver.imagefit.model import OpticalModel
 from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
 
@@ -32,6 +39,7 @@ def optics_image_jacobian(
     translation: bool = False,
     step: float = CRB_STEP,
     pad_px: int | None = None,
+    ghost: bool = True,
 ) -> ImageJacobian:
     """Unit image of a pose through ``system`` and its central-difference derivatives.
 
@@ -53,6 +61,8 @@ def optics_image_jacobian(
     pad_px : int, optional
         Padding of the model's periodic window, pixels (default
         :data:`solver.imagefit.model.PAD_PX`).
+    ghost : bool
+        Include the first ghost return (the renderer's images have it).
 
     Returns
     -------
@@ -60,11 +70,17 @@ def optics_image_jacobian(
         ``coverage`` holds the unit image (the mean of a pixel at unit light, 0..~1).
     """
     cube = cube or CubeCorner()
-    transfer = optics_transfer(system)
+    model = OpticalModel(grid, (0, 0, grid.width, grid.height), optics_transfer(system),
+                         system.cutoff, system.coherent, system.fill_factor, pad_px)
 
     def unit(Rk: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-        vertices = returned_polygon(Rk, cube, t).vertices
-        return model_image(vertices, grid, transfer, system.cutoff, coherent=system.coherent,
-                           fill=system.fill_factor, pad_px=pad_px)
+        angle, offset = lines_of_polygon(returned_polygon(Rk, cube, t).vertices)
+        weight = 0.0
+        model.ghost_shift = None
+        if ghost:
+            gh = first_ghost(Rk, cube)
+            model.ghost_shift = gh.shift
+            weight = (0.0, gh.level) if system.coherent else gh.level
+        return model.unit_image(angle, offset, ghost=weight)
 
     return jacobian_of(unit, R, cube.l, t_xy, translation, step)

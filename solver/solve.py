@@ -28,6 +28,7 @@ from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
+from solver.imagefit.lines import intersect, polygon_tags
 from solver.invert import (
     AMBIGUOUS_TILT,
     MISFIT,
@@ -265,18 +266,46 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
+    """A pose ``(R, t_xy)`` from rough lines, or None.
+
+    A hexagon whose shortest opposite edges are spurious (a parallelogram's cut corners) does
+    not invert; then the four other lines are tried.
+    """
+    sets = [(ang, off)]
+    if len(ang) == 6:
+        order = np.argsort(np.mod(ang, 2 * np.pi))
+        a, o = ang[order], off[order]
+        # Edge i ends at vertex i (line i meets line i + 1) and starts at vertex i - 1.
+        v, _ = intersect(a, o, polygon_tags(6), 6)
+        length = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
+        pair = int(np.argmin(length[:3] + length[3:]))
+        keep = np.array([i for i in range(6) if i % 3 != pair])
+        sets.append((a[keep], o[keep]))
+    for a, o in sets:
+        r = solve_features(a[None], o[None], cube=cube)
+        if bool(r.ok[0]):
+            return r.R[0], r.t_xy[0]
+    return None
+
+
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         quantization_step: float, dark: ArrayLike | None = None,
                         cube: CubeCorner | None = None, ghost: bool = True
                         ) -> PolygonMeasurement:
     """The whole-polygon measurement through ``system`` (in focus), with the first ghost.
 
-    The ghost's shift and level (:func:`solver.imagefit.ghost.first_ghost`) come from the
-    pose of the initial lines; the fit is repeated once when the fitted lines' pose moves the
-    shift by more than :data:`GHOST_SHIFT_TOL_PX`.
+    The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
+    forward model's polygon of that pose has another number of edges than the initial
+    measurement (a threshold hull cuts the acute corners of a parallelogram into short
+    spurious edges), its lines replace the initial ones. The ghost's shift and level
+    (:func:`solver.imagefit.ghost.first_ghost`) come from that pose; the fit is repeated once
+    when the fitted lines' pose moves the shift by more than :data:`GHOST_SHIFT_TOL_PX`.
     """
+    from solver.forward import returned_polygon
     from solver.imagefit.fit import initial_lines, measure_polygon_optics
     from solver.imagefit.ghost import first_ghost
+    from solver.imagefit.lines import lines_of_polygon
 
     pixels = np.asarray(img, dtype=np.float64)
     if dark is not None:
@@ -290,20 +319,24 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
             ghost_shift=None if gh is None else gh.shift,
             ghost_level=0.0 if gh is None else gh.level)
 
-    if not ghost:
-        return fit(None)
     start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
                           else system.cutoff)
-    ang, off = np.asarray(start[0], float), np.asarray(start[1], float)
-    pose = solve_features(ang[None], off[None], cube=cube)
-    if not bool(pose.ok[0]):
+    pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube)
+    if pose is None:
         return fit(start)
-    gh = first_ghost(pose.R[0], cube)
+    R0, t0 = pose
+    poly = returned_polygon(R0, cube, t0)
+    if poly.n_edges != len(start[0]):
+        start = (*lines_of_polygon(poly.vertices), *start[2:])
+    gh = first_ghost(R0, cube) if ghost else None
     m = fit(start, gh)
+    if not ghost:
+        return m
     pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
     if bool(pose.ok[0]):
         gh2 = first_ghost(pose.R[0], cube)
-        if np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm:
+        moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
+        if moved and getattr(m, "ghost", None) is not None:
             m = fit(m, gh2)
     return m
 

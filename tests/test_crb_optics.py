@@ -90,17 +90,22 @@ BOUND_ALLOWANCE = 0.05
 @pytest.mark.slow
 @pytest.mark.parametrize("illumination", ["incoherent", "coherent"])
 def test_solver_through_the_optics_reaches_the_bound(illumination):
-    # The images are the solver's own optical model (solver.imagefit.model_image) with noise:
-    # this checks the fit's statistics (efficiency, levels as nuisance) against the bound, not
-    # the model itself (tests/test_imagefit_fit.py compares it with an independent route).
+    # The images are the solver's own optical model (solver.imagefit.model_image) with noise,
+    # the first ghost included (as in the renders): this checks the fit's statistics
+    # (efficiency, levels and the coherent ghost's amplitude as nuisance) against the bound,
+    # not the model itself (tests/test_imagefit_fit.py compares it with an independent route).
     n = 30
     cube = CubeCorner(l=2.0)
     system = _system(0.0087, illumination)
     _, grid, R = ideal_image(POSE, cube, pixel_mm=0.02, margin_px=12)
     from solver.forward import returned_polygon
 
+    from solver.imagefit.ghost import first_ghost
+
+    gh = first_ghost(R, cube)
     unit = model_image(returned_polygon(R, cube).vertices, grid, optics_transfer(system),
-                       system.cutoff, coherent=system.coherent)
+                       system.cutoff, coherent=system.coherent, ghost_shift=gh.shift,
+                       ghost=(0.0, gh.level) if system.coherent else gh.level)
     bound = fisher_bound(image_jacobian(R, grid, cube, optics=system), BRIGHT_E, read_e=READ_E)
     options = SolveOptions(pixel_mm=grid.pixel_mm, center_x=grid.center_x,
                            center_y=grid.center_y, cube=cube, optics=system)

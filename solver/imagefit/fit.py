@@ -25,6 +25,8 @@ lines as independent), and :attr:`OpticsPolygonMeasurement.line_cov_full` keeps 
 
 from __future__ import annotations
 
+#: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,7 +41,7 @@ from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
 from solver.measure.measurement import image_on_grid
 from solver.pixel_grid import PixelGrid
 
-#: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
+_DEBUG = bool(os.environ.get("IMAGEFIT_DEBUG"))
 AIRY_SIGMA = 0.42
 #: Default half-width of the fitted band around the polygon's boundary, pixels (plus five
 #: PSF sigmas): the geometric edge model's band (solver.measure) is 4 px plus three sigmas.
@@ -62,9 +64,9 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     iterations : int
     region : tuple of int
         ``(u0, v0, width, height)`` of the fitted pixels.
-    ghost : complex or None
-        The ghost's weight in the model: ``g`` (incoherent) or the fitted field amplitude
-        ``c`` (coherent); None without a ghost.
+    ghost : float, (float, float) or None
+        The ghost's weight in the model: ``g`` (incoherent) or the fitted ``(u, v)``
+        (coherent, :meth:`OpticalModel.unit_image`); None without a ghost.
     """
 
     line_cov_full: NDArray[np.float64]
@@ -72,7 +74,7 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     dof: int
     iterations: int
     region: tuple[int, int, int, int]
-    ghost: complex | None = None
+    ghost: float | tuple[float, float] | None = None
 
 
 def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
@@ -190,9 +192,10 @@ def measure_polygon_optics(
     ghost_shift, ghost_level : array_like (2,) and float, optional
         Model the first ghost return ``H  (H + ghost_shift)`` (world mm) at the relative
         irradiance ``ghost_level`` (:func:`solver.imagefit.ghost.first_ghost`). Incoherent:
-        fixed weight ``g``; coherent: the ghost's field ``c E_G`` with the complex ``c``
-        fitted (two more parameters, starting at ``sqrt(g)``): its phase is a path difference
-        that no pose estimate gives precisely enough. No ghost where the region is empty.
+        fixed weight ``g``. Coherent: two more parameters, ``u`` and ``v`` of
+        ``|E_H + u E_G|^2 + v |E_G|^2`` (:meth:`OpticalModel.unit_image`; start ``u = 0``,
+        ``v = g``): the ghost's field ``c E_G`` interferes with a phase, a path difference that
+        no pose estimate gives precisely enough. No ghost where the region is empty.
     max_iter : int
         Levenberg-Marquardt iterations at most.
     tol_px : float
@@ -243,6 +246,7 @@ def measure_polygon_optics(
     model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips,
                          ghost_shift)
     inband = np.flatnonzero(_edge_band(grid, region, ang, off, band_px, cutoff_inc))
+    band_uv = np.stack(np.divmod(inband, u1 - u0), -1)  # (row, column) in the region
     y = img[v0:v1, u0:u1].ravel()[inband]  # only the band's pixels enter the fit
     var_q = quantization_step**2 / 12.0
     n_c = 2 if (coherent and ghost_shift is not None) else 0
@@ -252,7 +256,7 @@ def measure_polygon_optics(
     def ghost_weight(th):
         if ghost_shift is None:
             return 0.0
-        return complex(th[2 * k + 2], th[2 * k + 3]) if n_c else float(ghost_level)
+        return (th[ib + 1], th[ib + 2]) if n_c else float(ghost_level)
 
     def evaluate(th, jac):
         out = model.unit_image(th[0:2 * k:2], th[1:2 * k:2], jac=jac, ghost=ghost_weight(th))
@@ -263,7 +267,7 @@ def measure_polygon_optics(
     def weights(S, th):
         level = np.maximum(th[2 * k] * S, 0.0)
         floor = (1e-6 * abs(th[2 * k])) ** 2
-        return 1.0 / (s_b2 + gain * level + var_q + floor)
+        return keep / (s_b2 + gain * level + var_q + floor)
 
     def normal(th, S, dS):
         J = np.empty((P, S.size))
@@ -280,11 +284,13 @@ def measure_polygon_optics(
     th = np.empty(P)
     th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
     if n_c:
-        th[2 * k + 2:] = np.sqrt(ghost_level), 0.0
+        th[ib + 1:] = 0.0, ghost_level  # the ghost's intensity added (no interference)
     size = float(np.max(np.linalg.norm(verts - verts.mean(0), axis=1)))
     lam = 1e-4
     it = 0
     re_noise = noise is None
+    keep = np.ones(y.size)  # 0 for the outliers (light the model does not hold)
+    outliers_done = False
     S, dS = evaluate(th, True)
     Hm, g, chi2, r = normal(th, S, dS)
     while True:
@@ -305,6 +311,8 @@ def measure_polygon_optics(
             chi_old = float(np.sum(w_t * r * r))
             move = max(np.max(np.abs(step[1:2 * k:2])), size * np.max(np.abs(step[0:2 * k:2])))
             small = move < tol_px * p
+            if _DEBUG:
+                print("LM", it, chi_old, chi_t, lam, move / p)
             if chi_t <= chi_old:
                 th, S = trial, S_t
                 lam = max(lam / 10.0, 1e-9)
@@ -323,28 +331,60 @@ def measure_polygon_optics(
                     break
         if not converged:
             raise SolverError(f"the polygon fit did not converge in {max_iter} iterations")
-        if not re_noise:
+        if re_noise:
+            # Noise from the residuals, E[r^2] = s_b^2 + gain * a S (+ quantisation), averaged
+            # over the dark pixels (a S < 2 % of a) and over the bright ones (> 98 %): two
+            # equations for s_b^2 and the gain.
+            level = th[ia] * S
+            r2 = r * r - var_q
+            dark_px = (level < 0.02 * th[ia]) & (keep > 0)
+            bright_px = (level > 0.98 * th[ia]) & (keep > 0)
+            if dark_px.sum() >= 50 and bright_px.sum() >= 50:
+                ld, lb = float(np.mean(level[dark_px])), float(np.mean(level[bright_px]))
+                md, mb = float(np.mean(r2[dark_px])), float(np.mean(r2[bright_px]))
+                gain = max((mb - md) / (lb - ld), 0.0)
+                s_b2 = max(md - gain * ld, 0.0)
+            re_noise = False
+        elif not outliers_done:
+            outliers_done = True
+            bad = _outliers(r, weights(S, th), th[ia], keep, band_uv, (v1 - v0, u1 - u0))
+            if not bad.any():
+                break
+            keep[bad] = 0.0
+        else:
             break
-        # Noise from the residuals, E[r^2] = s_b^2 + gain * a S (+ quantisation), averaged
-        # over the dark pixels (a S < 2 % of a) and over the bright ones (> 98 %): two
-        # equations for s_b^2 and the gain.
-        level = th[2 * k] * S
-        r2 = r * r - var_q
-        dark_px = level < 0.02 * th[2 * k]
-        bright_px = level > 0.98 * th[2 * k]
-        if dark_px.sum() >= 50 and bright_px.sum() >= 50:
-            ld, lb = float(np.mean(level[dark_px])), float(np.mean(level[bright_px]))
-            md, mb = float(np.mean(r2[dark_px])), float(np.mean(r2[bright_px]))
-            gain = max((mb - md) / (lb - ld), 0.0)
-            s_b2 = max(md - gain * ld, 0.0)
-        re_noise = False
         Hm, g, chi2, r = normal(th, S, dS)
         max_iter = it + 5
     cov = np.linalg.inv(Hm)
-    ghost = (complex(th[ib + 1], th[ib + 2]) if n_c else complex(ghost_level)) \
-        if ghost_shift is not None else None
-    return _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost,
-                   n_c)
+    ghost = None
+    if ghost_shift is not None:
+        ghost = (float(th[ib + 1]), float(th[ib + 2])) if n_c else float(ghost_level)
+    return _result(th, cov, chi2, inband[keep > 0], it, region, S[keep > 0], r[keep > 0], grid,
+                   s_b2, gain, var_q, k, ghost, n_c)
+
+
+#: A pixel is an outlier when its residual exceeds this many sigmas and OUTLIER_LEVEL of the
+#: level: light the model does not hold (e.g. a bright spot of a higher-order path at an
+#: acute corner of the polygon, ~1.8 times the level over a few pixels at (100, 35, -20) deg).
+OUTLIER_SIGMA = 8.0
+OUTLIER_LEVEL = 0.02
+#: Pixels within this distance of an outlier are left out with it (its blur).
+OUTLIER_RADIUS_PX = 4
+
+
+def _outliers(r, w, a, keep, band_uv, shape):
+    """Band pixels to leave out: the outliers and their neighbourhood (bool, band size)."""
+    from scipy import ndimage
+
+    big = (r * r * w > OUTLIER_SIGMA**2) & (np.abs(r) > OUTLIER_LEVEL * abs(a)) & (keep > 0)
+    if not big.any():
+        return big
+    mask = np.zeros(shape, bool)
+    mask[band_uv[big, 0], band_uv[big, 1]] = True
+    rr = OUTLIER_RADIUS_PX
+    yy, xx = np.mgrid[-rr:rr + 1, -rr:rr + 1]
+    mask = ndimage.binary_dilation(mask, structure=xx * xx + yy * yy <= rr * rr)
+    return mask[band_uv[:, 0], band_uv[:, 1]]
 
 
 def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,

@@ -43,8 +43,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from solver.errors import SolverError
-from solver.imagefit.lines import (clipped_tags, ghost_part, intersect, lines_of_polygon,
-                                   polygon_tags)
+from solver.imagefit.lines import (
+    clipped_tags,
+    ghost_part,
+    intersect,
+    lines_of_polygon,
+    polygon_tags,
+)
 from solver.imagefit.polygon_ft import polygon_ft_lattice
 from solver.pixel_grid import PixelGrid
 
@@ -251,12 +256,13 @@ class OpticalModel:
         _, _, w, h = self.region
         return img[..., self.pad:self.pad + h, self.pad:self.pad + w]
 
-    def _coherent(self, spec, dspec, ghost_spec=None):
-        """Intensity images of the field ``spec`` (and derivative images ``2 Re(E* dE)``).
+    def _coherent(self, spec, dspec, ghost_spec=None, v=0.0, jac=False):
+        """Intensity images of the field ``spec``: ``|E|^2 (+ v |E_G|^2)`` and derivatives.
 
-        With ``ghost_spec`` (the ghost's field spectrum ``E_G``) two more images follow:
-        the derivatives with respect to the real and imaginary part of the ghost's
-        amplitude, ``2 Re(E* E_G)`` and ``2 Re(E* i E_G)``.
+        ``dspec``: the line derivatives ``2 Re(E* dE)``. With ``ghost_spec`` (the ghost's
+        field ``E_G``) and ``jac``, two more images follow: the derivatives with respect to the
+        ghost's coherent amplitude ``u`` (``2 Re(E* E_G)``) and its incoherent part ``v``
+        (``|E_G|^2``).
         """
         Nx, Ny = self.m * self.Mx, self.m * self.My
         delta2 = (self.grid.pixel_mm / self.m) ** 2
@@ -271,19 +277,22 @@ class OpticalModel:
             return sp * self.int_weight
 
         E = field(spec)
-        specs = [intensity_spectrum(np.abs(E) ** 2)]
+        EG2 = None
+        if ghost_spec is not None:
+            EG = field(ghost_spec)
+            EG2 = np.abs(EG) ** 2
+        specs = [intensity_spectrum(np.abs(E) ** 2 + (v * EG2 if v else 0.0))]
         Ec = np.conj(E)
         if dspec is not None:
             for ds in dspec:
                 specs.append(intensity_spectrum(2.0 * np.real(Ec * field(ds))))
-        if ghost_spec is not None:
-            EG = Ec * field(ghost_spec)
-            specs.append(intensity_spectrum(2.0 * np.real(EG)))
-            specs.append(intensity_spectrum(-2.0 * np.imag(EG)))
+        if ghost_spec is not None and jac:
+            specs.append(intensity_spectrum(2.0 * np.real(Ec * EG)))
+            specs.append(intensity_spectrum(EG2))
         return self._fold(np.array(specs))
 
     def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False,
-                   ghost: complex = 0.0):
+                   ghost: float | tuple[float, float] = 0.0):
         """Image of the unit-level polygon (a = 1, b = 0) on the region.
 
         Parameters
@@ -292,31 +301,36 @@ class OpticalModel:
             The polygon's lines (world frame, ccw, rad and mm).
         jac : bool
             Also return the derivatives.
-        ghost : float or complex
-            Weight of the ghost (with ``ghost_shift``): its relative irradiance ``g``
-            (incoherent, real), or its field amplitude ``c`` relative to the primary's
-            (coherent; ``I = |E_H + c E_G|^2``).
+        ghost : float or (float, float)
+            Weight of the ghost (with ``ghost_shift``). Incoherent: its relative irradiance
+            ``g``. Coherent: ``(u, v)`` in ``I = |E_H + u E_G|^2 + v |E_G|^2``: a real
+            field amplitude ``u`` that interferes and an intensity ``v`` that adds (a ghost
+            field ``c E_G`` is ``u = Re c``, ``v = (Im c)^2`` when the fields are real, as in
+            focus; the renders that add the ghost's intensity are ``u = 0``, ``v = g``).
 
         Returns
         -------
         S : ndarray, shape (height, width)
         dS : ndarray, shape (2 k [+ 2], height, width), only with ``jac``
             Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm); for
-            coherent light with a ghost then w.r.t. ``Re c`` and ``Im c``.
+            coherent light with a ghost then w.r.t. ``u`` and ``v``. The line derivatives
+            leave out the ``v |E_G|^2`` term's (``v <= g ~ 0.2 %``: the fit's Jacobian is
+            then approximate, which changes its steps, not the residuals it minimises).
         """
         angle = np.asarray(angle, float)
         offset = np.asarray(offset, float)
         spec, dspec, gspec, gdspec = self._spectra(angle, offset, jac)
+        u, v = 0.0, 0.0
         if gspec is not None:
-            c = complex(ghost)
-            if not self.coherent and c.imag != 0.0:
-                raise SolverError("an incoherent ghost's weight is a real irradiance ratio")
-            g_spec = gspec
-            spec = spec + (c.real if not self.coherent else c) * gspec
+            if self.coherent:
+                u, v = (float(x) for x in (ghost if np.ndim(ghost) else (ghost, 0.0)))
+            else:
+                u = float(ghost)
+            spec = spec + u * gspec
             if jac:
-                dspec = dspec + (c.real if not self.coherent else c) * gdspec
+                dspec = dspec + u * gdspec
         if self.coherent:
-            imgs = self._coherent(spec, dspec, g_spec if gspec is not None and jac else None)
+            imgs = self._coherent(spec, dspec, gspec, v, jac)
         else:
             imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
                                                                                  dspec]))
@@ -327,7 +341,8 @@ def model_image(vertices: ArrayLike, grid: PixelGrid, transfer: Transfer, cutoff
                 a: float = 1.0, b: float = 0.0, coherent: bool = False, fill: float = 1.0,
                 pad_px: int | None = None,
                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
-                ghost_shift: ArrayLike | None = None, ghost: complex = 0.0
+                ghost_shift: ArrayLike | None = None,
+                ghost: float | tuple[float, float] = 0.0
                 ) -> NDArray[np.float64]:
     """Noise-free image ``b + a * S`` of a convex ccw polygon (world mm) on the whole grid.
 

@@ -209,7 +209,6 @@ def polygon_ft_lattice(
     w = v - c
     B = np.roll(w, -1, axis=0)
     d = B - w
-    mid = 0.5 * (w + B)
     k = v.shape[0]
     acc = np.zeros(fx.shape, complex)
     dF = np.zeros((k, 2) + fx.shape, complex) if grad else None
