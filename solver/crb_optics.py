@@ -1,7 +1,8 @@
 """The image Jacobian of :mod:`solver.crb` through diffraction-limited optics.
 
-The unit image is :func:`solver.imagefit.model.model_image` of the forward model's polygon
-through an :class:`solver.optics.OpticalSystem` (in focus; pixel fill factor included): the
+The unit image is the :class:`solver.imagefit.model.OpticalModel` image of the forward model's
+polygon through an :class:`solver.optics.OpticalSystem` (pixel fill factor included; the
+tilted face's defocus with ``system.defocus`` for incoherent light): the
 noise-free mean the solver's whole-polygon fit assumes. Its derivatives along the rotation
 vector (and optionally the apex position) are central differences of that mean, as in
 :func:`solver.crb.image_jacobian`. For coherent light the image is not linear in the coverage,
@@ -23,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from solver.crb import CRB_STEP, ImageJacobian, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon
+from solver.imagefit.defocus import face_defocus
 from solver.imagefit.ghost import first_ghost
 from solver.imagefit.lines import lines_of_polygon
 from solver.imagefit.model import OpticalModel
@@ -51,7 +53,8 @@ def optics_image_jacobian(
     cube : CubeCorner or None
         None: the default cube.
     system : OpticalSystem
-        The optics, taken in focus (its ``defocus`` is not modelled, as in the solver).
+        The optics. With ``defocus`` (incoherent light) the image has the tilted face's depth
+        as the solver models it (:mod:`solver.imagefit.defocus`); coherent light in focus.
     t_xy : array_like, shape (2,), optional
         Apex position, mm (default 0).
     translation : bool
@@ -70,8 +73,13 @@ def optics_image_jacobian(
         ``coverage`` holds the unit image (the mean of a pixel at unit light, 0..~1).
     """
     cube = cube or CubeCorner()
+    depth = None
+    if system.defocus and not system.coherent:
+        angle0, offset0 = lines_of_polygon(returned_polygon(R, cube, t_xy).vertices)
+        depth = face_defocus(angle0, offset0, R, cube, system, t_xy)
     model = OpticalModel(grid, (0, 0, grid.width, grid.height), optics_transfer(system),
-                         system.cutoff, system.coherent, system.fill_factor, pad_px)
+                         system.cutoff, system.coherent, system.fill_factor, pad_px,
+                         defocus=depth)
 
     def unit(Rk: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
         angle, offset = lines_of_polygon(returned_polygon(Rk, cube, t).vertices)

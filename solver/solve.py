@@ -293,7 +293,11 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         quantization_step: float, dark: ArrayLike | None = None,
                         cube: CubeCorner | None = None, ghost: bool = True
                         ) -> PolygonMeasurement:
-    """The whole-polygon measurement through ``system`` (in focus), with the first ghost.
+    """The whole-polygon measurement through ``system``, with the first ghost.
+
+    With ``system.defocus`` (incoherent light) the model has the tilted face's depth
+    (:mod:`solver.imagefit.defocus`) of the initial pose; coherent light is modelled in
+    focus (docs/imagefit.md: what that costs).
 
     The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
     forward model's polygon of that pose has another number of edges than the initial
@@ -312,12 +316,14 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         pixels = pixels - np.asarray(dark, dtype=np.float64)
     cube = cube or CubeCorner()
 
+    depth = None
+
     def fit(start, gh=None):
         return measure_polygon_optics(
             pixels, grid, optics_transfer(system), system.cutoff, coherent=system.coherent,
             fill=system.fill_factor, quantization_step=quantization_step, initial=start,
             ghost_shift=None if gh is None else gh.shift,
-            ghost_level=0.0 if gh is None else gh.level)
+            ghost_level=0.0 if gh is None else gh.level, defocus=depth)
 
     start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
                           else system.cutoff)
@@ -328,6 +334,12 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     poly = returned_polygon(R0, cube, t0)
     if poly.n_edges != len(start[0]):
         start = (*lines_of_polygon(poly.vertices), *start[2:])
+    if system.defocus and not system.coherent:
+        from solver.imagefit.defocus import face_defocus
+
+        order = np.argsort(np.mod(start[0], 2 * np.pi))
+        depth = face_defocus(np.asarray(start[0])[order], np.asarray(start[1])[order], R0,
+                             cube, system, (*t0, 0.0))
     gh = first_ghost(R0, cube) if ghost else None
     m = fit(start, gh)
     if not ghost:

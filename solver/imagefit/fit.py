@@ -151,6 +151,7 @@ def measure_polygon_optics(
     band_px: float | None = DEFAULT_BAND_PX,
     ghost_shift: ArrayLike | None = None,
     ghost_level: float = 0.0,
+    defocus=None,
 ) -> OpticsPolygonMeasurement:
     """Measure the returned-light polygon by fitting the whole polygon through the optics.
 
@@ -196,6 +197,9 @@ def measure_polygon_optics(
         ``|E_H + u E_G|^2 + v |E_G|^2`` (:meth:`OpticalModel.unit_image`; start ``u = 0``,
         ``v = g``): the ghost's field ``c E_G`` interferes with a phase, a path difference that
         no pose estimate gives precisely enough. No ghost where the region is empty.
+    defocus : solver.imagefit.defocus.FaceDefocus, optional
+        The tilted face's depth (incoherent light; :class:`OpticalModel`). Its
+        ``line_depths`` follow the lines in ascending angle order.
     max_iter : int
         Levenberg-Marquardt iterations at most.
     tol_px : float
@@ -244,7 +248,7 @@ def measure_polygon_optics(
     if ghost_shift is not None and (ghost_level <= 0 or ghost_part(ang, off, ghost_shift) is None):
         ghost_shift = None  # no ghost light, or the region is empty
     model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips,
-                         ghost_shift)
+                         ghost_shift, defocus)
     inband = np.flatnonzero(_edge_band(grid, region, ang, off, band_px, cutoff_inc))
     band_uv = np.stack(np.divmod(inband, u1 - u0), -1)  # (row, column) in the region
     y = img[v0:v1, u0:u1].ravel()[inband]  # only the band's pixels enter the fit

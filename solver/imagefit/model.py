@@ -134,13 +134,17 @@ class OpticalModel:
     ghost_shift : array_like, shape (2,), optional
         Model the ghost return ``H  (H + ghost_shift)`` (world mm,
         :mod:`solver.imagefit.ghost`) too; its weight is :meth:`unit_image`'s ``ghost``.
+    defocus : solver.imagefit.defocus.FaceDefocus, optional
+        The tilted face's depth (incoherent light, no ``strips``): the image is blended from
+        the polygon's images at the depth nodes (:mod:`solver.imagefit.defocus`); ``transfer``
+        is then unused.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
                  cutoff: float, coherent: bool = False, fill: float = 1.0,
                  pad_px: int | None = None,
                  strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
-                 ghost_shift: ArrayLike | None = None) -> None:
+                 ghost_shift: ArrayLike | None = None, defocus=None) -> None:
         if not (np.isfinite(cutoff) and cutoff > 0):
             raise SolverError(f"cutoff must be a positive frequency, got {cutoff}")
         if not (0 < fill <= 1):
@@ -158,7 +162,13 @@ class OpticalModel:
         self.origin = grid.pixel_to_world(origin_uv)
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
         self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
+        self.defocus = defocus
+        if defocus is not None and (coherent or strips):
+            raise SolverError("the face's defocus is modelled for incoherent light only, "
+                              "without strips")
         tfs = [tf for _, tf in self.strips] if self.strips else [transfer]
+        if defocus is not None:
+            tfs = [lambda fx, fy: np.ones(np.shape(fx))]
         Lx, Ly = self.Mx * p, self.My * p
         side = np.sqrt(fill) * p
         if coherent:
@@ -183,6 +193,14 @@ class OpticalModel:
             self.plan = _fold_plan(kx, ky, self.Mx, self.My)
         self.n_freq = self.fx.size
         self.L = (Lx, Ly)
+        if defocus is not None:
+            xs, ys = grid.pixel_centers()
+            z = defocus.depth(xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None])
+            nodes, self.blend = defocus.blend(z)
+            self.node_weights = [np.asarray(defocus.transfer(zm)(self.fx, -self.fy), complex)
+                                 for zm in nodes]
+            self.line_weights = [np.asarray(defocus.transfer(zl)(self.fx, -self.fy), complex)
+                                 for zl in defocus.line_depths]
 
     # ------------------------------------------------------------------------------------
 
@@ -331,6 +349,14 @@ class OpticalModel:
                 dspec = dspec + u * gdspec
         if self.coherent:
             imgs = self._coherent(spec, dspec, gspec, v, jac)
+        elif self.defocus is not None:
+            nodes = self._fold(np.stack([spec * wm for wm in self.node_weights]))
+            S = np.einsum("mij,mij->ij", self.blend, nodes)
+            if not jac:
+                return S
+            for i, wl in enumerate(self.line_weights):
+                dspec[2 * i:2 * i + 2] *= wl
+            return S, self._fold(dspec)
         else:
             imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
                                                                                  dspec]))
