@@ -1,0 +1,66 @@
+"""Start and robustness of the optical fit: parallelogram starts and outlier pixels."""
+
+import numpy as np
+
+from solver.conventions import rotation_matrix
+from solver.cube_corner import CubeCorner
+from solver.forward import returned_polygon
+from solver.imagefit.fit import measure_polygon_optics
+from solver.imagefit.lines import lines_of_polygon
+from solver.imagefit.model import model_image
+from solver.metrics import geodesic_error
+from solver.optics import OpticalSystem, optics_transfer
+from solver.pixel_grid import PixelGrid
+from solver.solve import _start_pose
+
+
+def test_a_parallelogram_with_cut_corners_gives_its_pose():
+    # A threshold hull of a parallelogram cuts its acute corners into two short edges (12.6 px
+    # of 943 px at (100, 35, -20) deg for l = 12.1 mm): those six lines do not invert, the
+    # four others do.
+    cube = CubeCorner()
+    R = rotation_matrix(*np.deg2rad((100.0, 35.0, -20.0)))
+    v = returned_polygon(R, cube).vertices
+    assert len(v) == 4
+    ang, off = lines_of_polygon(v)
+    nrm = np.stack([np.cos(ang), np.sin(ang)], -1)
+    # Cut the two vertices with the sharper angle by 0.25 mm.
+    turn = np.mod(np.diff(np.concatenate([ang, ang[:1]])), 2 * np.pi)
+    sharp = int(np.argmax(turn))  # vertex between line sharp and sharp + 1
+    extra_a, extra_o = [], []
+    for j in (sharp, (sharp + 2) % 4):
+        bis = nrm[j] + nrm[(j + 1) % 4]
+        bis /= np.linalg.norm(bis)
+        extra_a.append(np.arctan2(bis[1], bis[0]))
+        extra_o.append(float(bis @ v[j]) - 0.25)
+    a6 = np.concatenate([ang, extra_a])
+    o6 = np.concatenate([off, extra_o])
+    pose = _start_pose(a6, o6, cube)
+    assert pose is not None
+    # Exact lines: the pose is exact to the inversion's tolerance.
+    assert float(geodesic_error(R, pose[0])) < 1e-8
+    assert returned_polygon(pose[0], cube, pose[1]).n_edges == 4
+
+
+def test_outlier_pixels_are_left_out():
+    # Light the model does not hold (a bright spot at a vertex, as the renderer's higher-order
+    # paths make at acute corners) would bend the lines; the fit leaves it out and refits.
+    cube = CubeCorner(l=2.0)
+    R = rotation_matrix(*np.deg2rad((30.0, 8.0, 10.0)))
+    v = returned_polygon(R, cube).vertices
+    c = v.mean(0)
+    grid = PixelGrid(176, 168, 0.02, float(c[0]), float(c[1]))
+    system = OpticalSystem(defocus=False)
+    tf = optics_transfer(system)
+    img = 100.0 + 1000.0 * model_image(v, grid, tf, system.cutoff, pad_px=64)
+    clean = measure_polygon_optics(img, grid, tf, system.cutoff, pad_px=64, noise=(1.0, 0.0))
+    uv = grid.world_to_pixel(v[:1])[0]
+    u, w = int(uv[0]), int(uv[1])
+    spot = img.copy()
+    spot[w - 2:w + 1, u - 2:u + 1] += 800.0  # 0.8 of the level over 3 x 3 pixels
+    m = measure_polygon_optics(spot, grid, tf, system.cutoff, pad_px=64, noise=(1.0, 0.0))
+    d = np.abs(np.concatenate([m.line_offsets - clean.line_offsets,
+                               (m.line_angles - clean.line_angles) * 1.5]))
+    # The spot's blurred light beyond the 4 px exclusion radius: its PSF tail at 4 px is
+    # ~1e-3 of its peak (Airy tail 4 / (pi v^3)), so the lines move by < 1e-3 px.
+    assert np.max(d) / grid.pixel_mm < 1e-3, np.max(d) / grid.pixel_mm
