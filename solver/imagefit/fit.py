@@ -103,6 +103,33 @@ def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
     a = float(np.median(img[mask == 1])) - b
     s = float(1.4826 * np.median(np.abs(img[mask == 0] - b)))
     angle, offset = lines_of_polygon(xy)
+    # The simplified polygon's vertices are contour pixels (its edges' directions are off by
+    # up to a few degrees): refit each line to the contour points along its middle, twice
+    # (wide, then narrow about the refitted lines' own vertices).
+    pts = grid.pixel_to_world(big[:, 0, :].astype(float) + 0.5)
+    k = len(angle)
+    for width_px, lo in ((8.0, 0.25), (2.0, 0.15)):
+        try:
+            verts, _ = intersect(angle, offset, np.stack([np.arange(k), (np.arange(k) + 1) % k],
+                                                         -1), k)
+        except SolverError:
+            break
+        for i in range(k):
+            p0, p1 = verts[i - 1], verts[i]
+            d = p1 - p0
+            length = float(np.hypot(*d))
+            if length < 4.0 * grid.pixel_mm:
+                continue
+            along = (pts - p0) @ d / length**2
+            dist = np.abs((pts - p0) @ np.array([d[1], -d[0]]) / length)
+            sel = (along > lo) & (along < 1.0 - lo) & (dist < width_px * grid.pixel_mm)
+            if sel.sum() >= 5:
+                q = pts[sel] - pts[sel].mean(0)
+                nrm = np.linalg.svd(q, full_matrices=False)[2][1]
+                if nrm @ np.array([np.cos(angle[i]), np.sin(angle[i])]) < 0:
+                    nrm = -nrm
+                angle[i] = np.mod(np.arctan2(nrm[1], nrm[0]), 2 * np.pi)
+                offset[i] = float(nrm @ pts[sel].mean(0))
     return angle, offset, a, b, s, s
 
 
@@ -121,6 +148,14 @@ def initial_lines(img: NDArray[np.float64], grid: PixelGrid, cutoff_inc: float) 
         return hull
     if m.n_edges != len(hull[0]):  # the edge measurement lost (or split) an edge
         return hull
+    # An edge model far from the image (a defocused edge) can settle on a wrong line: keep the
+    # hull's refitted lines where the two disagree by more than a degree or two pixels.
+    ha, ho = np.mod(hull[0], 2 * np.pi), hull[1]
+    for a_m, o_m in zip(np.mod(m.line_angles, 2 * np.pi), m.line_offsets, strict=True):
+        j = int(np.argmin(np.abs(np.angle(np.exp(1j * (ha - a_m))))))
+        if (abs(np.angle(np.exp(1j * (ha[j] - a_m)))) > np.deg2rad(1.0)
+                or abs(ho[j] - o_m) > 2.0 * grid.pixel_mm):
+            return hull
     return m.line_angles, m.line_offsets, m.bright - m.dark, m.dark, m.noise_dark, m.noise_bright
 
 
@@ -289,10 +324,11 @@ def measure_polygon_optics(
     th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
     if n_c:
         th[ib + 1:] = 0.0, ghost_level  # the ghost's intensity added (no interference)
-    size = float(np.max(np.linalg.norm(verts - verts.mean(0), axis=1)))
+    verts_th = verts
     lam = 1e-4
     it = 0
     re_noise = noise is None
+    first_stage = True
     keep = np.ones(y.size)  # 0 for the outliers (light the model does not hold)
     outliers_done = False
     S, dS = evaluate(th, True)
@@ -313,12 +349,20 @@ def measure_polygon_optics(
             r_t = y - trial[ib] - trial[ia] * S_t
             chi_t = float(np.sum(w_t * r_t * r_t))
             chi_old = float(np.sum(w_t * r * r))
-            move = max(np.max(np.abs(step[1:2 * k:2])), size * np.max(np.abs(step[0:2 * k:2])))
+            # How far the polygon moves: its vertices' displacement (a short edge's angle
+            # may swing while its vertices hardly move), and the offsets.
+            try:
+                v_t, _ = intersect(trial[0:2 * k:2], trial[1:2 * k:2], tags, k)
+                move = max(float(np.max(np.abs(v_t - verts_th))),
+                           float(np.max(np.abs(step[1:2 * k:2]))))
+            except SolverError:
+                move = np.inf
             small = move < tol_px * p
             if _DEBUG:
                 print("LM", it, chi_old, chi_t, lam, move / p)
             if chi_t <= chi_old:
                 th, S = trial, S_t
+                verts_th = v_t
                 lam = max(lam / 10.0, 1e-9)
                 if not small:
                     S, dS = evaluate(th, True)
@@ -333,8 +377,13 @@ def measure_polygon_optics(
                 if small:
                     converged = True
                     break
-        if not converged:
+        if not converged and first_stage:
             raise SolverError(f"the polygon fit did not converge in {max_iter} iterations")
+        # The later stages (new noise weights, outliers left out) start at a converged point:
+        # five more iterations refine it; where they do not reach the tolerance (slow, linear
+        # convergence with the defocus model's approximate line derivatives) the last accepted
+        # point stands.
+        first_stage = False
         if re_noise:
             # Noise from the residuals, E[r^2] = s_b^2 + gain * a S (+ quantisation), averaged
             # over the dark pixels (a S < 2 % of a) and over the bright ones (> 98 %): two
