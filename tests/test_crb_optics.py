@@ -99,7 +99,6 @@ def test_solver_through_the_optics_reaches_the_bound(illumination):
     system = _system(0.0087, illumination)
     _, grid, R = ideal_image(POSE, cube, pixel_mm=0.02, margin_px=12)
     from solver.forward import returned_polygon
-
     from solver.imagefit.ghost import first_ghost
 
     gh = first_ghost(R, cube)
