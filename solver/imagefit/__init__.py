@@ -6,6 +6,8 @@
   clipping to depth strips).
 - :mod:`solver.imagefit.model`: the pixel-integrated image through an OTF (incoherent) or an
   amplitude transfer (coherent).
+- :mod:`solver.imagefit.ghost`: the first ghost return of the uncoated entrance face.
+- :mod:`solver.imagefit.defocus`: the tilted face's depth in the model (incoherent light).
 - :mod:`solver.imagefit.fit`: :func:`measure_polygon_optics`, the Levenberg-Marquardt fit of
   all lines and levels, returning a :class:`solver.measure.PolygonMeasurement`.
 
