@@ -30,6 +30,7 @@ from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
+from solver.imagefit.lines import intersect, polygon_tags
 from solver.invert import (
     AMBIGUOUS_TILT,
     EXCESS_RESIDUAL,
@@ -48,6 +49,9 @@ METHODS = ("lsq", "paper", "edge-lines")
 #: Sources of the edge-line method's three lines: the dark bands of a chamfered corner, or the
 #: seed's construction CC', DD', EE' on the polygon.
 LINE_SOURCES = ("bands", "polygon")
+#: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
+#: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
+GHOST_SHIFT_TOL_PX = 0.05
 
 
 @dataclass(frozen=True)
@@ -345,7 +349,8 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
                      options.center_y)
     if options.optics is not None:
-        return measure_with_optics(img, grid, options.optics, quantization_step, dark)
+        return measure_with_optics(img, grid, options.optics, quantization_step, dark,
+                                   options.cube)
     if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
         from solver.edge_lines.band_solve import measure_bands_array
 
@@ -355,18 +360,91 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
+    """A pose ``(R, t_xy)`` from rough lines, or None.
+
+    A hexagon whose shortest opposite edges are spurious (a parallelogram's cut corners) does
+    not invert; then the four other lines are tried.
+    """
+    sets = [(ang, off)]
+    if len(ang) == 6:
+        order = np.argsort(np.mod(ang, 2 * np.pi))
+        a, o = ang[order], off[order]
+        # Edge i ends at vertex i (line i meets line i + 1) and starts at vertex i - 1.
+        v, _ = intersect(a, o, polygon_tags(6), 6)
+        length = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
+        pair = int(np.argmin(length[:3] + length[3:]))
+        keep = np.array([i for i in range(6) if i % 3 != pair])
+        sets.append((a[keep], o[keep]))
+    for a, o in sets:
+        r = solve_features(a[None], o[None], cube=cube)
+        if bool(r.ok[0]):
+            return r.R[0], r.t_xy[0]
+    return None
+
+
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
-                        quantization_step: float, dark: ArrayLike | None = None
+                        quantization_step: float, dark: ArrayLike | None = None,
+                        cube: CubeCorner | None = None, ghost: bool = True
                         ) -> PolygonMeasurement:
-    """The whole-polygon measurement through ``system`` (in focus)."""
-    from solver.imagefit.fit import measure_polygon_optics
+    """The whole-polygon measurement through ``system``, with the first ghost.
+
+    With ``system.defocus`` (incoherent light) the model has the tilted face's depth
+    (:mod:`solver.imagefit.defocus`) of the initial pose; coherent light is modelled in
+    focus (docs/imagefit.md: what that costs).
+
+    The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
+    forward model's polygon of that pose has another number of edges than the initial
+    measurement (a threshold hull cuts the acute corners of a parallelogram into short
+    spurious edges), its lines replace the initial ones. The ghost's shift and level
+    (:func:`solver.imagefit.ghost.first_ghost`) come from that pose; the fit is repeated once
+    when the fitted lines' pose moves the shift by more than :data:`GHOST_SHIFT_TOL_PX`.
+    """
+    from solver.forward import returned_polygon
+    from solver.imagefit.fit import initial_lines, measure_polygon_optics
+    from solver.imagefit.ghost import first_ghost
+    from solver.imagefit.lines import lines_of_polygon
 
     pixels = np.asarray(img, dtype=np.float64)
     if dark is not None:
         pixels = pixels - np.asarray(dark, dtype=np.float64)
-    return measure_polygon_optics(pixels, grid, optics_transfer(system), system.cutoff,
-                                  coherent=system.coherent, fill=system.fill_factor,
-                                  quantization_step=quantization_step)
+    cube = cube or CubeCorner()
+
+    depth = None
+
+    def fit(start, gh=None):
+        return measure_polygon_optics(
+            pixels, grid, optics_transfer(system), system.cutoff, coherent=system.coherent,
+            fill=system.fill_factor, quantization_step=quantization_step, initial=start,
+            ghost_shift=None if gh is None else gh.shift,
+            ghost_level=0.0 if gh is None else gh.level, defocus=depth)
+
+    start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
+                          else system.cutoff)
+    pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube)
+    if pose is None:
+        return fit(start)
+    R0, t0 = pose
+    poly = returned_polygon(R0, cube, t0)
+    if poly.n_edges != len(start[0]):
+        start = (*lines_of_polygon(poly.vertices), *start[2:])
+    if system.defocus and not system.coherent:
+        from solver.imagefit.defocus import face_defocus
+
+        order = np.argsort(np.mod(start[0], 2 * np.pi))
+        depth = face_defocus(np.asarray(start[0])[order], np.asarray(start[1])[order], R0,
+                             cube, system, (*t0, 0.0))
+    gh = first_ghost(R0, cube) if ghost else None
+    m = fit(start, gh)
+    if not ghost:
+        return m
+    pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
+    if bool(pose.ok[0]):
+        gh2 = first_ghost(pose.R[0], cube)
+        moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
+        if moved and getattr(m, "ghost", None) is not None:
+            m = fit(m, gh2)
+    return m
 
 
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",

@@ -43,8 +43,14 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from solver.errors import SolverError
-from solver.imagefit.lines import clipped_tags, intersect, lines_of_polygon, polygon_tags
-from solver.imagefit.polygon_ft import polygon_ft_grad
+from solver.imagefit.lines import (
+    clipped_tags,
+    ghost_part,
+    intersect,
+    lines_of_polygon,
+    polygon_tags,
+)
+from solver.imagefit.polygon_ft import polygon_ft_lattice
 from solver.pixel_grid import PixelGrid
 
 Transfer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.complex128]]
@@ -125,12 +131,20 @@ class OpticalModel:
         Pixels of padding around the region (default :data:`PAD_PX`).
     strips : sequence of (vertices, transfer), optional
         Space-variant transfer: convex ccw strips (world mm) tiling the polygon.
+    ghost_shift : array_like, shape (2,), optional
+        Model the ghost return ``H  (H + ghost_shift)`` (world mm,
+        :mod:`solver.imagefit.ghost`) too; its weight is :meth:`unit_image`'s ``ghost``.
+    defocus : solver.imagefit.defocus.FaceDefocus, optional
+        The tilted face's depth (incoherent light, no ``strips``): the image is blended from
+        the polygon's images at the depth nodes (:mod:`solver.imagefit.defocus`); ``transfer``
+        is then unused.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
                  cutoff: float, coherent: bool = False, fill: float = 1.0,
                  pad_px: int | None = None,
-                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None) -> None:
+                 strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
+                 ghost_shift: ArrayLike | None = None, defocus=None) -> None:
         if not (np.isfinite(cutoff) and cutoff > 0):
             raise SolverError(f"cutoff must be a positive frequency, got {cutoff}")
         if not (0 < fill <= 1):
@@ -147,13 +161,21 @@ class OpticalModel:
         origin_uv = np.array([u0 - pad + 0.5, v0 - pad + 0.5])
         self.origin = grid.pixel_to_world(origin_uv)
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
+        self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
+        self.defocus = defocus
+        if defocus is not None and (coherent or strips):
+            raise SolverError("the face's defocus is modelled for incoherent light only, "
+                              "without strips")
         tfs = [tf for _, tf in self.strips] if self.strips else [transfer]
+        if defocus is not None:
+            tfs = [lambda fx, fy: np.ones(np.shape(fx))]
         Lx, Ly = self.Mx * p, self.My * p
         side = np.sqrt(fill) * p
         if coherent:
             self.m = int(np.floor(4.0 * cutoff * p)) + 1
             kx, ky = _half_disk(Lx, Ly, cutoff, full=True)
             self.fx, self.fy = kx / Lx, ky / Ly
+            self.kx, self.ky = kx, ky
             Nx, Ny = self.m * self.Mx, self.m * self.My
             self.field_index = np.mod(ky, Ny) * Nx + np.mod(kx, Nx)
             self.weights = [np.asarray(tf(self.fx, -self.fy), complex) for tf in tfs]
@@ -165,50 +187,77 @@ class OpticalModel:
         else:
             kx, ky = _half_disk(Lx, Ly, cutoff)
             self.fx, self.fy = kx / Lx, ky / Ly
+            self.kx, self.ky = kx, ky
             pix = np.sinc(self.fx * side) * np.sinc(self.fy * side)
             self.weights = [np.asarray(tf(self.fx, -self.fy), complex) * pix for tf in tfs]
             self.plan = _fold_plan(kx, ky, self.Mx, self.My)
         self.n_freq = self.fx.size
+        self.L = (Lx, Ly)
+        if defocus is not None:
+            xs, ys = grid.pixel_centers()
+            z = defocus.depth(xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None])
+            nodes, self.blend = defocus.blend(z)
+            self.node_weights = [np.asarray(defocus.transfer(zm)(self.fx, -self.fy), complex)
+                                 for zm in nodes]
+            self.line_weights = [np.asarray(defocus.transfer(zl)(self.fx, -self.fy), complex)
+                                 for zl in defocus.line_depths]
 
     # ------------------------------------------------------------------------------------
 
     def _parts(self, angle: NDArray, offset: NDArray):
-        """Local-frame vertices and their line derivatives of each part (strip) of the polygon."""
+        """Local-frame vertices and line derivatives of each part of the polygon and ghost.
+
+        Returns two lists (primary, ghost), one entry per strip (or one for the whole
+        polygon), None where the part is empty; the ghost list is empty without a ghost.
+        """
         k = len(angle)
         flip = np.array([1.0, -1.0])
-        parts = []
-        if self.strips is None:
-            groups = [(angle, offset, polygon_tags(k))]
-        else:
-            groups = [clipped_tags(angle, offset, sv) for sv, _ in self.strips]
-        for all_a, all_o, tags in groups:
-            if len(tags) < 3:
-                parts.append(None)
-                continue
-            v, dv = intersect(all_a, all_o, tags, k)
-            loc = (v - self.origin) * flip
-            parts.append((loc, dv * flip[None, :, None]))
-        return parts
+        strips = [None] if self.strips is None else [sv for sv, _ in self.strips]
+
+        def local(part):
+            if part is None:
+                return None
+            v, dv = part
+            return (v - self.origin) * flip, dv * flip[None, :, None]
+
+        prim = []
+        for sv in strips:
+            if sv is None:
+                all_a, all_o, tags = angle, offset, polygon_tags(k)
+            else:
+                all_a, all_o, tags = clipped_tags(angle, offset, sv)
+            prim.append(local(intersect(all_a, all_o, tags, k) if len(tags) >= 3 else None))
+        ghost = [] if self.ghost_shift is None else [
+            local(ghost_part(angle, offset, self.ghost_shift, sv)) for sv in strips]
+        return prim, ghost
 
     def _spectra(self, angle, offset, jac: bool):
-        """Spectrum (weighted by the transfers) and its derivatives at the frequency points."""
-        parts = self._parts(angle, offset)
+        """Spectra (weighted by the transfers) and derivatives: primary, then ghost (or None)."""
+        prim, ghost = self._parts(angle, offset)
         P = 2 * len(angle)
-        spec = np.zeros(self.n_freq, complex)
-        dspec = np.zeros((P, self.n_freq), complex) if jac else None
-        for c0 in range(0, self.n_freq, CHUNK):
-            sl = slice(c0, min(c0 + CHUNK, self.n_freq))
-            fx, fy = self.fx[sl], self.fy[sl]
-            for part, wt in zip(parts, self.weights, strict=True):
-                if part is None:
-                    continue
-                loc, dv = part
-                F, dF = polygon_ft_grad(loc, fx, fy, orientation=-1.0)  # the flip reverses it
-                spec[sl] += F * wt[sl]
-                if jac:
-                    dvc = dv.reshape(-1, P).T.astype(complex)
-                    dspec[:, sl] += (dvc @ dF.reshape(dvc.shape[1], -1)) * wt[sl]
-        return spec, dspec
+        out = []
+        for parts in (prim, ghost):
+            if not parts:
+                out += [None, None]
+                continue
+            spec = np.zeros(self.n_freq, complex)
+            dspec = np.zeros((P, self.n_freq), complex) if jac else None
+            for c0 in range(0, self.n_freq, CHUNK):
+                sl = slice(c0, min(c0 + CHUNK, self.n_freq))
+                kx, ky = self.kx[sl], self.ky[sl]
+                for part, wt in zip(parts, self.weights, strict=True):
+                    if part is None:
+                        continue
+                    loc, dv = part
+                    # The flip reverses the orientation.
+                    F, dF = polygon_ft_lattice(loc, kx, ky, *self.L, orientation=-1.0,
+                                               grad=jac)
+                    spec[sl] += F * wt[sl]
+                    if jac:
+                        dvc = dv.reshape(-1, P).T.astype(complex)
+                        dspec[:, sl] += (dvc @ dF.reshape(dvc.shape[1], -1)) * wt[sl]
+            out += [spec, dspec]
+        return out
 
     def _fold(self, spec: NDArray[np.complex128]) -> NDArray[np.float64]:
         """Fold spectra (..., n) onto the rfft grid and inverse-transform to pixel samples."""
@@ -225,7 +274,14 @@ class OpticalModel:
         _, _, w, h = self.region
         return img[..., self.pad:self.pad + h, self.pad:self.pad + w]
 
-    def _coherent(self, spec, dspec):
+    def _coherent(self, spec, dspec, ghost_spec=None, v=0.0, jac=False):
+        """Intensity images of the field ``spec``: ``|E|^2 (+ v |E_G|^2)`` and derivatives.
+
+        ``dspec``: the line derivatives ``2 Re(E* dE)``. With ``ghost_spec`` (the ghost's
+        field ``E_G``) and ``jac``, two more images follow: the derivatives with respect to the
+        ghost's coherent amplitude ``u`` (``2 Re(E* E_G)``) and its incoherent part ``v``
+        (``|E_G|^2``).
+        """
         Nx, Ny = self.m * self.Mx, self.m * self.My
         delta2 = (self.grid.pixel_mm / self.m) ** 2
 
@@ -239,14 +295,22 @@ class OpticalModel:
             return sp * self.int_weight
 
         E = field(spec)
-        specs = [intensity_spectrum(np.abs(E) ** 2)]
+        EG2 = None
+        if ghost_spec is not None:
+            EG = field(ghost_spec)
+            EG2 = np.abs(EG) ** 2
+        specs = [intensity_spectrum(np.abs(E) ** 2 + (v * EG2 if v else 0.0))]
+        Ec = np.conj(E)
         if dspec is not None:
-            Ec = np.conj(E)
             for ds in dspec:
                 specs.append(intensity_spectrum(2.0 * np.real(Ec * field(ds))))
+        if ghost_spec is not None and jac:
+            specs.append(intensity_spectrum(2.0 * np.real(Ec * EG)))
+            specs.append(intensity_spectrum(EG2))
         return self._fold(np.array(specs))
 
-    def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False):
+    def unit_image(self, angle: ArrayLike, offset: ArrayLike, jac: bool = False,
+                   ghost: float | tuple[float, float] = 0.0):
         """Image of the unit-level polygon (a = 1, b = 0) on the region.
 
         Parameters
@@ -255,18 +319,44 @@ class OpticalModel:
             The polygon's lines (world frame, ccw, rad and mm).
         jac : bool
             Also return the derivatives.
+        ghost : float or (float, float)
+            Weight of the ghost (with ``ghost_shift``). Incoherent: its relative irradiance
+            ``g``. Coherent: ``(u, v)`` in ``I = |E_H + u E_G|^2 + v |E_G|^2``: a real
+            field amplitude ``u`` that interferes and an intensity ``v`` that adds (a ghost
+            field ``c E_G`` is ``u = Re c``, ``v = (Im c)^2`` when the fields are real, as in
+            focus; the renders that add the ghost's intensity are ``u = 0``, ``v = g``).
 
         Returns
         -------
         S : ndarray, shape (height, width)
-        dS : ndarray, shape (2 k, height, width), only with ``jac``
-            Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm).
+        dS : ndarray, shape (2 k [+ 2], height, width), only with ``jac``
+            Derivatives w.r.t. ``(angle_0, offset_0, angle_1, ...)`` (per rad, per mm); for
+            coherent light with a ghost then w.r.t. ``u`` and ``v``. The line derivatives
+            leave out the ``v |E_G|^2`` term's (``v <= g ~ 0.2 %``: the fit's Jacobian is
+            then approximate, which changes its steps, not the residuals it minimises).
         """
         angle = np.asarray(angle, float)
         offset = np.asarray(offset, float)
-        spec, dspec = self._spectra(angle, offset, jac)
+        spec, dspec, gspec, gdspec = self._spectra(angle, offset, jac)
+        u, v = 0.0, 0.0
+        if gspec is not None:
+            if self.coherent:
+                u, v = (float(x) for x in (ghost if np.ndim(ghost) else (ghost, 0.0)))
+            else:
+                u = float(ghost)
+            spec = spec + u * gspec
+            if jac:
+                dspec = dspec + u * gdspec
         if self.coherent:
-            imgs = self._coherent(spec, dspec)
+            imgs = self._coherent(spec, dspec, gspec, v, jac)
+        elif self.defocus is not None:
+            nodes = self._fold(np.stack([spec * wm for wm in self.node_weights]))
+            S = np.einsum("mij,mij->ij", self.blend, nodes)
+            if not jac:
+                return S
+            for i, wl in enumerate(self.line_weights):
+                dspec[2 * i:2 * i + 2] *= wl
+            return S, self._fold(dspec)
         else:
             imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
                                                                                  dspec]))
@@ -276,13 +366,15 @@ class OpticalModel:
 def model_image(vertices: ArrayLike, grid: PixelGrid, transfer: Transfer, cutoff: float,
                 a: float = 1.0, b: float = 0.0, coherent: bool = False, fill: float = 1.0,
                 pad_px: int | None = None,
-                strips: Sequence[tuple[ArrayLike, Transfer]] | None = None
+                strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
+                ghost_shift: ArrayLike | None = None,
+                ghost: float | tuple[float, float] = 0.0
                 ) -> NDArray[np.float64]:
     """Noise-free image ``b + a * S`` of a convex ccw polygon (world mm) on the whole grid.
 
-    See :class:`OpticalModel` for the parameters.
+    See :class:`OpticalModel` for the parameters (``ghost``: :meth:`OpticalModel.unit_image`).
     """
     angle, offset = lines_of_polygon(vertices)
     model = OpticalModel(grid, (0, 0, grid.width, grid.height), transfer, cutoff, coherent,
-                         fill, pad_px, strips)
-    return b + a * model.unit_image(angle, offset)
+                         fill, pad_px, strips, ghost_shift)
+    return b + a * model.unit_image(angle, offset, ghost=ghost)
