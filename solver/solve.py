@@ -70,6 +70,9 @@ class SolveOptions:
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
         Path of a dark frame to subtract.
+    sector_levels : bool
+        Edge model with one bright level per sector (:mod:`solver.measure.sectors`), for
+        sector levels that differ (analyzers, TIR loss); geometric edge model only.
     """
 
     pixel_mm: float
@@ -81,6 +84,7 @@ class SolveOptions:
     blur_sigma_px: float = 0.0
     dark_frame: str | None = None
     optics: OpticalSystem | None = None
+    sector_levels: bool = False
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -258,6 +262,12 @@ def measure_array(image: ArrayLike, options: SolveOptions,
                      options.center_y)
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark)
+    if options.sector_levels:
+        from solver.measure.sectors import measure_polygon_sectors
+
+        t = None if options.free_translation else (0.0, 0.0)
+        return measure_polygon_sectors(img, grid, options.cube, dark, options.blur_sigma_px,
+                                       quantization_step, t)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 

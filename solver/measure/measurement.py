@@ -19,6 +19,7 @@ from solver.measure.edges import (
     line_uv,
 )
 from solver.measure.polygon import find_polygon, levels
+from solver.measure.sectors import SectorLevels
 from solver.pixel_grid import PixelGrid
 
 #: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
@@ -153,6 +154,7 @@ def measure_polygon(
     blur_sigma_px: float = 0.0,
     quantization_step: float = 0.0,
     iterations: int = 4,
+    sector_model: SectorLevels | None = None,
 ) -> PolygonMeasurement:
     """Measure the returned-light polygon of one image.
 
@@ -170,6 +172,9 @@ def measure_polygon(
         Step of the pixel values (1 for integer images), adds ``step^2 / 12`` to the variance.
     iterations : int
         Gauss-Newton iterations of each edge fit.
+    sector_model : solver.measure.sectors.SectorLevels, optional
+        One bright level per sector (or per edge) instead of one for the polygon: its
+        threshold, area levels and edge fit replace the single-level ones.
 
     Raises
     ------
@@ -192,7 +197,8 @@ def measure_polygon(
     if peak > 1e30:  # keep float32 work arrays finite; the measurement is scale-free
         img = img / peak
     img32 = img.astype(np.float32, copy=False)
-    thr, spread, mask = levels(img32)
+    fraction = 0.5 if sector_model is None else sector_model.threshold_fraction
+    thr, spread, mask = levels(img32, fraction)
 
     # Levels and noise from the areas well inside / outside the bright region.
     # The masks reach past the edge bands and the blur's tails (LEVEL_BLUR_SIGMAS sigmas):
@@ -214,6 +220,8 @@ def measure_polygon(
     ma, sa = cv2.meanStdDev(img32, mask=inner)
     b, a = float(mb[0, 0]), float(ma[0, 0])
     s_b, s_a = float(sb[0, 0]), float(sa[0, 0])
+    if sector_model is not None:
+        a, b, s_a, s_b = sector_model.area_levels(img32, inner, outer)
     contrast = a - b
     noise = max(s_a, s_b, 1e-12 * abs(contrast))
     if not contrast > MIN_CONTRAST_SNR * noise:
@@ -244,7 +252,8 @@ def measure_polygon(
         if uu.shape[0] < MIN_EDGE_PX:
             continue  # too short to measure: only bounds the other edges' bands
         vals = img[vv, uu].astype(np.float64)
-        fits[i] = fit_edge(uu, vv, vals, horizontal, lines[i], a, b, s_a, s_b, var_floor,
+        fitter = fit_edge if sector_model is None else sector_model.fit
+        fits[i] = fitter(uu, vv, vals, horizontal, lines[i], a, b, s_a, s_b, var_floor,
                             blur_sigma_px, iterations)
     # Keep the measured edges whose opposite edge is measured too.
     ang_uv = np.array([np.arctan2(nr[1], nr[0]) for nr, _ in lines])

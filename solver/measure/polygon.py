@@ -9,13 +9,15 @@ from numpy.typing import NDArray
 from solver.errors import SolverError
 
 
-def levels(img: NDArray[np.float32]) -> tuple[float, float, NDArray[np.uint8]]:
-    """Threshold (image units) and the binary mask of the bright area."""
+def levels(img: NDArray[np.float32], fraction: float = 0.5
+           ) -> tuple[float, float, NDArray[np.uint8]]:
+    """Threshold (image units, ``fraction`` of the way from the low to the high percentile)
+    and the binary mask of the bright area."""
     sub = img[:: max(1, img.shape[0] // 256), :: max(1, img.shape[1] // 256)]
     lo, hi = np.percentile(sub, [1.0, 99.5])
     if not hi > lo:
         raise SolverError("no returned-light polygon: the image is uniform (blank or saturated)")
-    thr = 0.5 * (lo + hi)
+    thr = lo + fraction * (hi - lo)
     mask = (img > thr).astype(np.uint8)
     return float(thr), float(hi - lo), mask
 
