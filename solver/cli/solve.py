@@ -61,6 +61,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
+    p.add_argument("--sector-levels", action="store_true",
+                   help="edge model with one bright level per sector (polarised images behind "
+                   "an analyzer, TIR loss at large tilt)")
     p.add_argument("--free-translation", action="store_true",
                    help="fit the apex position too (then the tilt sign is ambiguous: the "
                    "solution with the smaller apex offset is reported)")
@@ -128,7 +131,8 @@ def options_for(args: argparse.Namespace, image: str):
         optics = OpticalSystem(**optics)
     cube = CubeCorner(l=values["l"], n=values["n"])
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
-                        args.method, args.free_translation, args.blur, args.dark, optics)
+                        args.method, args.free_translation, args.blur, args.dark, optics,
+                        args.sector_levels)
 
 
 def run(args: argparse.Namespace) -> int:

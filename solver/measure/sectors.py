@@ -41,8 +41,9 @@ BOUNDARY_GUARD_PX = 1.0
 #: A piece of an edge's band needs this many pixels inside the polygon to fit its level.
 MIN_PIECE_INSIDE_PX = 8
 #: Threshold between the dark level and the bright percentile that finds the bright region:
-#: low, so that sectors down to ~ a fifth of the brightest one stay in the region.
-SECTOR_THRESHOLD_FRACTION = 0.15
+#: low, so that sectors down to a few percent of the brightest one stay in the region (the
+#: ghosts of further round trips are ~0.2 %, the dark noise ~1e-3 of a full pixel).
+SECTOR_THRESHOLD_FRACTION = 0.03
 #: MAD -> standard deviation of a Gaussian.
 _MAD_TO_SIGMA = 1.4826
 
@@ -138,12 +139,24 @@ def fit_edge_sectors(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor,
     plus ``boundaries`` (see :class:`SectorLevels`). The result's covariance has the levels
     marginalised out.
     """
-    nn, o, _, _, _, _, _ = fit_edge(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor,
-                                    sigma, iterations)
     cu = (uu + 0.5).ravel()
     cv = (vv + 0.5).ravel()
     y = np.asarray(vals, float).ravel()
     keep, piece = _pieces(cu, cv, boundaries, BOUNDARY_GUARD_PX + 3.0 * sigma)
+    # Start: each piece's level from its pixels well inside the rough line (the hull's, good
+    # to ~1 px), the values normalised by it, then the single-level fit (area method and
+    # Gauss-Newton) of the normalised band: one level for all would move the start by up to
+    # the level ratio times the band's width.
+    deep = (line0[1] - (line0[0][0] * cu + line0[0][1] * cv)) > 2.0 + 3.0 * sigma
+    lv0 = np.full(piece.max() + 1, a)
+    for k in range(piece.max() + 1):
+        sel = keep & deep & (piece == k)
+        if np.count_nonzero(sel) >= MIN_PIECE_INSIDE_PX:
+            lv0[k] = np.median(y[sel])
+    c0 = np.where(keep, lv0[piece] - b, a - b)
+    y_norm = np.where(keep, (y - b) / c0 * (a - b) + b, y).reshape(np.shape(vals))
+    nn, o, _, _, _, _, _ = fit_edge(uu, vv, y_norm, horizontal, line0, a, b, s_a, s_b,
+                                    var_floor, sigma, iterations)
     s0 = o - (nn[0] * cu + nn[1] * cv)  # positive inside
     inside = s0 > 1.0 + 3.0 * sigma
     counts = np.bincount(piece[keep & inside], minlength=piece.max() + 1)
@@ -234,7 +247,10 @@ def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=No
     m = measure_polygon(image, grid, dark_frame, blur_sigma_px, quantization_step,
                         sector_model=SectorLevels())
     for _ in range(passes):
-        r = invert_lines(features_of([m]), cube, t_xy, scale_mm=grid.pixel_mm)
+        # No misfit check: the first pass's edges, split between sectors, fit worse than the
+        # model says, but its pose is still close enough to place the boundaries.
+        r = invert_lines(features_of([m]), cube, t_xy, scale_mm=grid.pixel_mm,
+                         misfit_check=False)
         if not bool(r.ok[0]):
             break
         t = r.t_xy[0] if t_xy is None else t_xy
