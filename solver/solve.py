@@ -95,6 +95,9 @@ class SolveOptions:
             raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+        if self.sector_levels and self.optics is not None:
+            raise SolverError("sector levels work with the geometric edge model only, not with "
+                              "the optics' whole-polygon fit")
 
 
 def error_record(name: str, method: str, message: str) -> dict:
