@@ -54,6 +54,27 @@ def _render(case: str, theta: float, args, cache: str | None):
     return img, n
 
 
+def edge_spread(args) -> int:
+    """Per tilt, the largest distance (pixels) between an edge's line at the wavelengths one
+    standard deviation either side of the 30 nm (FWHM) LED's centre, N-BK7: the spread of
+    the edge over the spectrum."""
+    from cornersim.render.glass import get_glass
+    from solver.conventions import rotation_matrix
+    from solver.forward import returned_polygon_batch
+
+    glass = get_glass("N-BK7")
+    sig = 30.0 / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+    n_lo, n_hi = (float(glass.index(632.8 + d)) for d in (-sig, sig))
+    for theta in (float(t) for t in args.tilts.split(",")):
+        R = rotation_matrix(*np.deg2rad([args.phi, theta, args.gamma]))
+        a = returned_polygon_batch(R, args.l, n_lo)
+        b = returned_polygon_batch(R, args.l, n_hi)
+        d = np.abs(a.line_offset[0] - b.line_offset[0]) / 0.02
+        print(json.dumps({"l_mm": args.l, "theta_deg": theta, "dn": n_lo - n_hi,
+                          "edge_spread_px": float(np.nanmax(d))}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the study and print one JSON object per image and solver."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -64,7 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tilts", default="10,20,30")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--cache", default=None)
+    ap.add_argument("--edge-spread", action="store_true",
+                    help="print the edge spread of the 30 nm LED instead (no renders)")
     args = ap.parse_args(argv)
+    if args.edge_spread:
+        return edge_spread(args)
 
     from solver.conventions import rotation_matrix
     from solver.crb import crb_image
