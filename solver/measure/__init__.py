@@ -20,7 +20,8 @@ Lengths are mm in the world frame (image right +x, up +y) unless they say pixels
 
 Modules: :mod:`~solver.measure.profile` (edge profile model), :mod:`~solver.measure.polygon`
 (finding the polygon), :mod:`~solver.measure.edges` (fitting one edge),
-:mod:`~solver.measure.measurement` (:func:`measure_polygon` and its result).
+:mod:`~solver.measure.measurement` (:func:`measure_polygon` and its result),
+:mod:`~solver.measure.sectors` (the edge model with one level per sector, opt-in).
 """
 
 from solver.measure.edges import (
