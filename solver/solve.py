@@ -73,6 +73,10 @@ class SolveOptions:
     sector_levels : bool
         Edge model with one bright level per sector (:mod:`solver.measure.sectors`), for
         sector levels that differ (analyzers, TIR loss); geometric edge model only.
+    spectrum_nodes : tuple (indices, weights) or None
+        With ``sector_levels``: the glass index at each wavelength node of a broad source and
+        the nodes' weights (a label's ``spectrum.n_at_nodes`` and ``spectrum.weights``); each
+        edge's profile is then the weighted mean of its steps at those indices.
     """
 
     pixel_mm: float
@@ -85,6 +89,7 @@ class SolveOptions:
     dark_frame: str | None = None
     optics: OpticalSystem | None = None
     sector_levels: bool = False
+    spectrum_nodes: tuple | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -95,6 +100,8 @@ class SolveOptions:
             raise SolverError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+        if self.spectrum_nodes is not None and not self.sector_levels:
+            raise SolverError("spectrum nodes need the sector-level edge model (sector_levels)")
         if self.sector_levels and self.optics is not None:
             raise SolverError("sector levels work with the geometric edge model only, not with "
                               "the optics' whole-polygon fit")
@@ -270,7 +277,7 @@ def measure_array(image: ArrayLike, options: SolveOptions,
 
         t = None if options.free_translation else (0.0, 0.0)
         return measure_polygon_sectors(img, grid, options.cube, dark, options.blur_sigma_px,
-                                       quantization_step, t)
+                                       quantization_step, t, spectrum=options.spectrum_nodes)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 

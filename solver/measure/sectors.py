@@ -62,11 +62,17 @@ class SectorLevels:
     single : bool
         The single-level edge fit (one ``a`` for all edges) with this model's threshold and
         area levels: the baseline that isolates the level model (studies, tests).
+    spread : tuple (normals, shifts, weights) or None
+        The edge spread over a spectrum: ``normals`` (m, 2) the model lines' outward normals
+        in pixel coordinates, ``shifts`` (m, k) how far each line lies outward of its line at
+        the solver's index at each of k wavelength nodes (pixels), ``weights`` (k,) the
+        nodes' weights. The edge profile is then ``sum_i w_i F(s + shift_i) / sum_i w_i``.
     """
 
     boundaries: NDArray[np.float64] | None = None
     threshold_fraction: float = SECTOR_THRESHOLD_FRACTION
     single: bool = False
+    spread: tuple | None = None
 
     def area_levels(self, img: NDArray, inner: NDArray, outer: NDArray
                     ) -> tuple[float, float, float, float]:
@@ -80,8 +86,12 @@ class SectorLevels:
         if self.single:
             return fit_edge(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor, sigma,
                             iterations)
+        shifts = None
+        if self.spread is not None:
+            normals, table, weights = self.spread
+            shifts = (table[int(np.argmax(normals @ np.asarray(line0[0])))], weights)
         return fit_edge_sectors(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor,
-                                sigma, iterations, self.boundaries)
+                                sigma, iterations, self.boundaries, shifts)
 
 
 def _robust_sigma(img: NDArray, mask: NDArray) -> float:
@@ -131,13 +141,29 @@ def _pieces(cu: NDArray, cv: NDArray, boundaries: NDArray | None, guard: float
     return keep, piece.reshape(cu.shape)
 
 
+def _profile(s, wx, wy, sigma, shifts):
+    """:func:`edge_profile`, or its weighted mean over the spectrum's shifted edges."""
+    if shifts is None:
+        return edge_profile(s, wx, wy, sigma)
+    shift, weight = shifts
+    F = np.zeros_like(s)
+    dF = np.zeros_like(s)
+    for d, w in zip(shift, weight, strict=True):
+        Fi, dFi = edge_profile(s + d, wx, wy, sigma)
+        F += w * Fi
+        dF += w * dFi
+    total = float(np.sum(weight))
+    return F / total, dF / total
+
+
 def fit_edge_sectors(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor, sigma,
-                     iterations, boundaries=None):
+                     iterations, boundaries=None, shifts=None):
     """Fit one edge with one bright level per sector piece of its band.
 
     Same arguments and result as :func:`solver.measure.edges.fit_edge` (which gives the start),
-    plus ``boundaries`` (see :class:`SectorLevels`). The result's covariance has the levels
-    marginalised out.
+    plus ``boundaries`` (see :class:`SectorLevels`) and ``shifts``: ``(shift (k,), weight
+    (k,))`` of the edge over a spectrum (pixels outward; see ``SectorLevels.spread``). The
+    result's covariance has the levels marginalised out.
     """
     cu = (uu + 0.5).ravel()
     cv = (vv + 0.5).ravel()
@@ -180,7 +206,7 @@ def fit_edge_sectors(uu, vv, vals, horizontal, line0, a, b, s_a, s_b, var_floor,
         nv = np.array([np.cos(alpha), np.sin(alpha)])
         tv = np.array([-np.sin(alpha), np.cos(alpha)])
         s = delta - P @ nv
-        F, dF = edge_profile(s, abs(nv[0]), abs(nv[1]), sigma)
+        F, dF = _profile(s, abs(nv[0]), abs(nv[1]), sigma, shifts)
         c = lv[piece] - b
         r = y - (b + c * F)
         w = 1.0 / (np.maximum(s_b * s_b + dvar * np.clip(F, 0.0, 1.0), 0.0) + var_floor)
@@ -220,7 +246,8 @@ SECTOR_PASSES = 2
 
 def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=None,
                             blur_sigma_px: float = 0.0, quantization_step: float = 0.0,
-                            t_xy=(0.0, 0.0), passes: int = SECTOR_PASSES):
+                            t_xy=(0.0, 0.0), passes: int = SECTOR_PASSES,
+                            spectrum: tuple | None = None):
     """Measure with one level per sector: a first pass with one free level per edge, its
     pose (weighted least squares, :func:`solver.invert.invert_lines`), then ``passes`` passes
     with that pose's sector boundaries.
@@ -234,6 +261,9 @@ def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=No
         Apex position (mm) or None to fit it.
     passes : int
         Passes with sector boundaries.
+    spectrum : tuple (indices, weights) or None
+        Glass index at each wavelength node and the nodes' weights: each edge's profile is
+        then the weighted mean of its steps at those indices (:func:`spectrum_spread`).
 
     Returns
     -------
@@ -254,7 +284,28 @@ def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=No
         if not bool(r.ok[0]):
             break
         t = r.t_xy[0] if t_xy is None else t_xy
-        model = SectorLevels(boundaries_uv(r.R[0], cube, grid, t))
+        spread = None if spectrum is None else spectrum_spread(r.R[0], cube, grid, *spectrum,
+                                                               t)
+        model = SectorLevels(boundaries_uv(r.R[0], cube, grid, t), spread=spread)
         m = measure_polygon(image, grid, dark_frame, blur_sigma_px, quantization_step,
                             sector_model=model)
     return m
+
+
+def spectrum_spread(R: NDArray, cube, grid: PixelGrid, indices, weights,
+                    t_xy: NDArray | None = None) -> tuple:
+    """``SectorLevels.spread`` of pose ``R``: the model lines at ``cube.n`` and how far each
+    lies outward at each node's index, pixels."""
+    from solver.forward import returned_polygon_batch
+
+    ref = returned_polygon_batch(R, cube.l, cube.n, t_xy)
+    ang = ref.line_angle[0]
+    normals = np.stack([np.cos(ang), -np.sin(ang)], -1)  # world (x, y) -> pixel (u, v)
+    table = np.zeros((len(ang), len(indices)))
+    for i, n in enumerate(indices):
+        b = returned_polygon_batch(R, cube.l, float(n), t_xy)
+        d = np.abs(np.angle(np.exp(1j * (ang[:, None] - b.line_angle[0][None]))))
+        j = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+        table[:, i] = (b.line_offset[0][j] - ref.line_offset[0]) / grid.pixel_mm
+    ok = np.isfinite(ang) & np.all(np.isfinite(table), axis=1)
+    return normals[ok], table[ok], np.asarray(weights, float)
