@@ -142,3 +142,47 @@ def test_cli_sector_levels(tmp_path, capsys):
 def test_sector_levels_refuse_the_optics_fit():
     with pytest.raises(SolverError, match="geometric edge model"):
         SolveOptions(pixel_mm=0.02, sector_levels=True, optics=OpticalSystem(defocus=False))
+
+
+def _two_node_image(angles_deg, cube, indices, weights):
+    """Exact-coverage image of a broad source: the weighted mean of the polygons at the
+    nodes' indices (the renderer's spectrum rule), on a grid around the polygon."""
+    from solver.conventions import rotation_matrix
+    from solver.forward import returned_polygon
+    from solver.pixel_grid import PixelGrid
+    from solver.raster import coverage
+
+    R = rotation_matrix(*np.deg2rad(angles_deg))
+    v = returned_polygon(R, cube).vertices
+    lo, hi = v.min(0) - 0.5, v.max(0) + 0.5
+    centre = np.round((lo + hi) / 2.0 / 0.02) * 0.02
+    W, H = (int(x) for x in np.ceil((hi - lo) / 0.02))
+    grid = PixelGrid(W, H, 0.02, float(centre[0]), float(centre[1]))
+    img = sum(w * coverage(returned_polygon(R, CubeCorner(l=cube.l, n=n)).vertices, W, H,
+                           0.02, centre) for n, w in zip(indices, weights, strict=True))
+    return img / float(np.sum(weights)), grid, R
+
+
+@pytest.mark.slow
+def test_spectrum_nodes_remove_the_bandwidth_bias():
+    """A 30 nm LED at 632.8 nm on N-BK7 (its 2-node rule: 620.06 and 645.54 nm, equal
+    weights), l = 12.1 mm at 20 deg tilt: the dispersive edges' two steps lie 0.16 px apart,
+    and a one-step fit of them is biased."""
+    from solver.crb import crb_image
+
+    indices, weights = (1.5155373258, 1.5146640687), (0.5, 0.5)
+    cube = CubeCorner(l=12.1, n=1.5150891983)  # the centre wavelength's index
+    img, grid, R = _two_node_image((30.0, 20.0, 10.0), cube, indices, weights)
+    e = BRIGHT_E * 0.9 * img
+    bound = crb_image(R, grid, BRIGHT_E * 0.9, cube, read_noise_e=READ_E).geodesic_rms * ARCSEC
+
+    def err(**kw):
+        opts = SolveOptions(grid.pixel_mm, grid.center_x, grid.center_y, cube, **kw)
+        rec = solve_measurement(measure_array(e, opts), opts, "test")
+        return float(geodesic_error(R, np.array(rec["rotation"]))) * ARCSEC
+
+    # Measured 0.166 arcsec = 1.18 bounds (noise-free): half a bound is "measurably biased".
+    assert err(sector_levels=True) > 0.5 * bound
+    # The model is then exact (noise-free): what is left is the convergence (measured
+    # 5e-10 arcsec); 0.05 bound.
+    assert err(sector_levels=True, spectrum_nodes=(indices, weights)) < 0.05 * bound
