@@ -11,6 +11,8 @@ spectra) scaled to the default sensor's 10000 e- at irradiance 1, solved by
   noise (:class:`solver.measure.sectors.SectorLevels` with ``single=True``), the baseline
   that isolates the level model,
 * ``sector``: ``SolveOptions(sector_levels=True)``,
+* ``spectrum`` (spectrum cases only): ``sector`` plus ``spectrum_nodes`` (the renderer's
+  nodes' indices and weights, as a label's ``spectrum`` entry gives them),
 
 each with ``lsq`` and the seed's method (``paper``). The error of a noise-free image is the
 bias; the bound is the Cramér–Rao bound of the geodesic error (:func:`solver.crb.crb_image`,
@@ -52,6 +54,20 @@ def _render(case: str, theta: float, args, cache: str | None):
     if path:
         np.savez(path, img=img, n=n)
     return img, n
+
+
+def _nodes(case: str, theta: float, args) -> tuple | None:
+    """``(indices, weights)`` of the render's spectrum rule (None without a spectrum)."""
+    from cornersim.render import RenderParams
+    from cornersim.render.spectral import check_spectrum, node_params, rules
+
+    if "spectrum" not in CASES[case]:
+        return None
+    p = RenderParams(phi_deg=args.phi, theta_deg=theta, gamma_deg=args.gamma, l=args.l,
+                     width=args.size, height=args.size, **CASES[case])
+    lams, weights = rules(check_spectrum(p), p.spectrum_nodes)[0]
+    return (tuple(float(node_params(p, lam).index()) for lam in lams),
+            tuple(float(w) for w in weights))
 
 
 def edge_spread(args) -> int:
@@ -114,10 +130,12 @@ def main(argv: list[str] | None = None) -> int:
             crb = crb_image(R, grid, 10000.0 * level, cube, read_noise_e=2.5,
                             quant_step_e=1 / 0.38).geodesic_rms * ARCSEC
             row = {"case": case, "theta_deg": theta, "n": n, "crb_arcsec": crb}
-            for solver in ("default", "single", "sector"):
+            nodes = _nodes(case, theta, args)
+            for solver in ("default", "single", "sector") + (("spectrum",) if nodes else ()):
                 for method in ("lsq", "paper"):
                     opts = SolveOptions(pixel_mm=0.02, cube=cube, method=method,
-                                        sector_levels=solver == "sector")
+                                        sector_levels=solver in ("sector", "spectrum"),
+                                        spectrum_nodes=nodes if solver == "spectrum" else None)
                     try:
                         if solver == "single":
                             m = measure_polygon(e, grid, sector_model=SectorLevels(single=True))
