@@ -30,6 +30,8 @@ CUBE = CubeCorner(l=L_MM)
 
 
 def _options(grid, **kw) -> SolveOptions:
+    # The images have the apex on the axis; both models get the same inversion.
+    kw.setdefault("free_translation", False)
     return SolveOptions(pixel_mm=grid.pixel_mm, center_x=grid.center_x, center_y=grid.center_y,
                         cube=CUBE, **kw)
 
@@ -39,8 +41,8 @@ def _error(R, m, grid) -> float:
     return float(geodesic_error(R, np.array(rec["rotation"]))) * ARCSEC
 
 
-def _sector_error(R, e, grid) -> float:
-    return _error(R, measure_array(e, _options(grid, sector_levels=True)), grid)
+def _sector_error(R, e, grid, **kw) -> float:
+    return _error(R, measure_array(e, _options(grid, sector_levels=True, **kw)), grid)
 
 
 def _single_error(R, e, grid) -> float:
@@ -75,6 +77,8 @@ def test_sector_levels_solve_what_the_single_level_model_cannot(case, angles):
         solve_measurement(measure_polygon(e, grid), _options(grid), "test")
     bound = sector_bound_arcsec(R, CUBE, grid, levels)
     assert _sector_error(R, e, grid) < 0.05 * bound  # as above: the exact model, noise-free
+    # With a free apex the passes' poses come from the free inversion: the same.
+    assert _sector_error(R, e, grid, free_translation=True) < 0.05 * bound
 
 
 @pytest.mark.slow
@@ -177,7 +181,8 @@ def test_spectrum_nodes_remove_the_bandwidth_bias():
     bound = crb_image(R, grid, BRIGHT_E * 0.9, cube, read_noise_e=READ_E).geodesic_rms * ARCSEC
 
     def err(**kw):
-        opts = SolveOptions(grid.pixel_mm, grid.center_x, grid.center_y, cube, **kw)
+        opts = SolveOptions(grid.pixel_mm, grid.center_x, grid.center_y, cube,
+                            free_translation=False, **kw)
         rec = solve_measurement(measure_array(e, opts), opts, "test")
         return float(geodesic_error(R, np.array(rec["rotation"]))) * ARCSEC
 

@@ -247,7 +247,7 @@ SECTOR_PASSES = 2
 def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=None,
                             blur_sigma_px: float = 0.0, quantization_step: float = 0.0,
                             t_xy=(0.0, 0.0), passes: int = SECTOR_PASSES,
-                            spectrum: tuple | None = None):
+                            spectrum: tuple | None = None, invert_kwargs: dict | None = None):
     """Measure with one level per sector: a first pass with one free level per edge, its
     pose (weighted least squares, :func:`solver.invert.invert_lines`), then ``passes`` passes
     with that pose's sector boundaries.
@@ -264,6 +264,8 @@ def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=No
     spectrum : tuple (indices, weights) or None
         Glass index at each wavelength node and the nodes' weights: each edge's profile is
         then the weighted mean of its steps at those indices (:func:`spectrum_spread`).
+    invert_kwargs : dict, optional
+        More arguments of the inversions between passes (:func:`solver.invert.invert_lines`).
 
     Returns
     -------
@@ -280,7 +282,7 @@ def measure_polygon_sectors(image: NDArray, grid: PixelGrid, cube, dark_frame=No
         # No misfit check: the first pass's edges, split between sectors, fit worse than the
         # model says, but its pose is still close enough to place the boundaries.
         r = invert_lines(features_of([m]), cube, t_xy, scale_mm=grid.pixel_mm,
-                         misfit_check=False)
+                         misfit_check=False, **(invert_kwargs or {}))
         if not bool(r.ok[0]):
             break
         t = r.t_xy[0] if t_xy is None else t_xy
