@@ -91,6 +91,13 @@ class SolveOptions:
         polygon's construction; None: bands when ``cube.chamfer_mm > 0``, else polygon. With
         a chamfer every method finds the bands first and leaves them out of the polygon's
         edge fits (box-pixel model only).
+    sector_levels : bool
+        Edge model with one bright level per sector (:mod:`solver.measure.sectors`), for
+        sector levels that differ (analyzers, TIR loss); geometric edge model only.
+    spectrum_nodes : tuple (indices, weights) or None
+        With ``sector_levels``: the glass index at each wavelength node of a broad source and
+        the nodes' weights (a label's ``spectrum.n_at_nodes`` and ``spectrum.weights``); each
+        edge's profile is then the weighted mean of its steps at those indices.
     """
 
     pixel_mm: float
@@ -109,6 +116,8 @@ class SolveOptions:
     def band_lines(self) -> bool:
         """Whether ``edge-lines`` takes its lines from the dark bands."""
         return self.lines == "bands" or (self.lines is None and self.cube.chamfer_mm > 0)
+    sector_levels: bool = False
+    spectrum_nodes: tuple | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pixel_mm) and self.pixel_mm > 0):
@@ -125,6 +134,11 @@ class SolveOptions:
         if not (np.isfinite(self.apex_max_mm) and self.apex_max_mm >= 0):
             raise SolverError(f"apex offset bound must be a length >= 0 mm, got "
                               f"{self.apex_max_mm}")
+        if self.spectrum_nodes is not None and not self.sector_levels:
+            raise SolverError("spectrum nodes need the sector-level edge model (sector_levels)")
+        if self.sector_levels and self.optics is not None:
+            raise SolverError("sector levels work with the geometric edge model only, not with "
+                              "the optics' whole-polygon fit")
 
 
 def error_record(name: str, method: str, message: str) -> dict:
@@ -351,6 +365,12 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark,
                                    options.cube)
+    if options.sector_levels:
+        from solver.measure.sectors import measure_polygon_sectors
+
+        t = None if options.free_translation else (0.0, 0.0)
+        return measure_polygon_sectors(img, grid, options.cube, dark, options.blur_sigma_px,
+                                       quantization_step, t, spectrum=options.spectrum_nodes)
     if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
         from solver.edge_lines.band_solve import measure_bands_array
 

@@ -88,6 +88,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
+    p.add_argument("--sector-levels", action="store_true",
+                   help="edge model with one bright level per sector (polarised images behind "
+                   "an analyzer, TIR loss at large tilt)")
     apex = p.add_mutually_exclusive_group()
     apex.add_argument("--free-translation", action="store_true",
                       help="fit the apex position too (the default; kept for compatibility)")
@@ -164,7 +167,7 @@ def options_for(args: argparse.Namespace, image: str):
     cube = cube_of(values, label_path)
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
                         args.method, not args.apex_on_axis, args.blur, args.dark, optics,
-                        args.apex_max, args.lines)
+                        args.apex_max, args.lines, args.sector_levels)
 
 
 def run(args: argparse.Namespace) -> int:

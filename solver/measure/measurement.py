@@ -20,6 +20,7 @@ from solver.measure.edges import (
     line_uv,
 )
 from solver.measure.polygon import find_polygon, levels
+from solver.measure.sectors import SectorLevels
 from solver.pixel_grid import PixelGrid
 
 #: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
@@ -168,6 +169,7 @@ def measure_polygon(
     iterations: int = 4,
     fill: NDArray[np.bool_] | None = None,
     exclude: NDArray[np.bool_] | None = None,
+    sector_model: SectorLevels | None = None,
 ) -> PolygonMeasurement:
     """Measure the returned-light polygon of one image.
 
@@ -192,6 +194,9 @@ def measure_polygon(
     exclude : ndarray of bool, shape (H, W), optional
         Pixels left out of the dark level and the edge fits (every column or row of an edge's
         band that meets one is dropped): the same dark bands.
+    sector_model : solver.measure.sectors.SectorLevels, optional
+        One bright level per sector (or per edge) instead of one for the polygon: its
+        threshold, area levels and edge fit replace the single-level ones.
 
     Raises
     ------
@@ -214,7 +219,7 @@ def measure_polygon(
     if peak > 1e30:  # keep float32 work arrays finite; the measurement is scale-free
         img = img / peak
     img32 = img.astype(np.float32, copy=False)
-    mask, inner, outer, a, b, s_a, s_b = _locate(img32, blur_sigma_px)
+    mask, inner, outer, a, b, s_a, s_b = _locate(img32, blur_sigma_px, sector_model)
     contrast = a - b
     hi_val = float(img32.max())
     # Saturation: a noisy image (dark-area noise) whose bright area piles up at the maximum.
@@ -250,7 +255,8 @@ def measure_polygon(
         if uu.shape[0] < MIN_EDGE_PX:
             continue  # too short to measure: only bounds the other edges' bands
         vals = img[vv, uu].astype(np.float64)
-        fits[i] = fit_edge(uu, vv, vals, horizontal, lines[i], a, b, s_a, s_b, var_floor,
+        fitter = fit_edge if sector_model is None else sector_model.fit
+        fits[i] = fitter(uu, vv, vals, horizontal, lines[i], a, b, s_a, s_b, var_floor,
                             blur_sigma_px, iterations)
     # Keep the measured edges whose opposite edge is measured too.
     ang_uv = np.array([np.arctan2(nr[1], nr[0]) for nr, _ in lines])
@@ -318,7 +324,7 @@ def measure_polygon(
     return PolygonMeasurement(edges, vertices, centroid, a, b, s_a, s_b)
 
 
-def _locate(img32: NDArray, blur_sigma_px: float):
+def _locate(img32: NDArray, blur_sigma_px: float, sector_model: SectorLevels | None = None):
     """The bright region's mask and the level areas (:func:`_level_areas`) of an image.
 
     The region is thresholded on the raw image when its contrast is at least
@@ -336,8 +342,11 @@ def _locate(img32: NDArray, blur_sigma_px: float):
         src = img32 if box == 1 else cv2.blur(img32, (box, box),
                                                borderType=cv2.BORDER_REPLICATE)
         try:
-            _, _, mask = levels(src)
+            fraction = 0.5 if sector_model is None else sector_model.threshold_fraction
+            _, _, mask = levels(src, fraction)
             inner, outer, a, b, s_a, s_b = _level_areas(img32, mask, blur_sigma_px)
+            if sector_model is not None:
+                a, b, s_a, s_b = sector_model.area_levels(img32, inner, outer)
         except SolverError as exc:
             last = exc
             continue

@@ -13,15 +13,16 @@ from solver.errors import SolverError
 TOP_RANK = 32
 
 
-def levels(img: NDArray[np.float32]) -> tuple[float, float, NDArray[np.uint8]]:
+def levels(img: NDArray[np.float32], fraction: float = 0.5
+           ) -> tuple[float, float, NDArray[np.uint8]]:
     """Threshold (image units), bright-minus-dark spread and the binary mask of the bright area.
 
     The dark level is the 1st percentile of a subsample (~256 x 256) of the image, the bright
     level its 99.5th percentile. A polygon under ~0.5 % of the frame is missed by that
     percentile (it is then the dark level's noise): where the image's maximum lies more than
     twice as far above the dark level, the bright level is the :data:`TOP_RANK`-th largest
-    value of the whole image instead (if that too lies over twice as far). The threshold is
-    halfway.
+    value of the whole image instead (if that too lies over twice as far). The threshold lies
+    ``fraction`` of the way from the dark to the bright level (halfway by default).
     """
     sub = img[:: max(1, img.shape[0] // 256), :: max(1, img.shape[1] // 256)]
     lo, hi = (float(v) for v in np.percentile(sub, [1.0, 99.5]))
@@ -31,9 +32,9 @@ def levels(img: NDArray[np.float32]) -> tuple[float, float, NDArray[np.uint8]]:
         top = float(np.partition(flat, flat.size - k)[flat.size - k])
         if top - lo > 2.0 * (hi - lo):
             hi = top
-    thr = 0.5 * (lo + hi)
     if not hi > lo:
         raise SolverError("no returned-light polygon: the image is uniform (blank or saturated)")
+    thr = lo + fraction * (hi - lo)
     mask = (img > thr).astype(np.uint8)
     return float(thr), float(hi - lo), mask
 
