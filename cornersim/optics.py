@@ -83,7 +83,7 @@ def supersampling_factor(system: OpticalSystem, pixel_mm: float,
         raise CornersimError(f"pixel pitch must be > 0 mm, got {pixel_mm!r}")
     if not (math.isfinite(margin) and margin >= 1.0):
         raise CornersimError(f"supersampling margin must be >= 1, got {margin!r}")
-    need = margin * 4.0 * system.na * pixel_mm / system.wavelength_mm
+    need = margin * 4.0 * system.na * pixel_mm / system.band_wavelength_mm
     return max(1, math.ceil(need - 1e-9))
 
 
@@ -107,7 +107,7 @@ def padding_mm(system: OpticalSystem, wrap_tol: float = 1e-3, depth_mm: float = 
     """
     if not (0.0 < wrap_tol < 1.0):
         raise CornersimError(f"wrap tolerance must be in (0, 1), got {wrap_tol!r}")
-    lam = system.wavelength_mm
+    lam = max(mono.wavelength_mm for _, mono in system.monochromatic())  # the widest PSF
     return lam / (math.pi**2 * system.na * wrap_tol) + 2.0 * abs(depth_mm) * system.na
 
 
@@ -126,9 +126,10 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
         raise CornersimError(f"supersampling factor must be an integer >= 1, got {k!r}")
     if not (math.isfinite(pixel_mm) and pixel_mm > 0):
         raise CornersimError(f"pixel pitch must be > 0 mm, got {pixel_mm!r}")
-    if pixel_mm / k > system.wavelength_mm / (4.0 * system.na) * (1.0 + 1e-12):
+    lam = system.band_wavelength_mm
+    if pixel_mm / k > lam / (4.0 * system.na) * (1.0 + 1e-12):
         raise CornersimError(f"sub-pitch {pixel_mm / k:.4g} mm exceeds lambda/(4 NA) = "
-                             f"{system.wavelength_mm / (4 * system.na):.4g} mm: raise k")
+                             f"{lam / (4 * system.na):.4g} mm: raise k")
     if not (0.0 < fill_factor <= 1.0):
         raise CornersimError(f"fill factor must be in (0, 1], got {fill_factor!r}")
     arr = np.asarray(field)
@@ -307,6 +308,8 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     precision : str
         ``'single'`` (float32/complex64 FFTs: round-off ~3e-7 of the image's peak, far below
         any sensor's noise; the pipeline's choice) or ``'double'`` (round-off ~1e-13).
+        A system with a ``spectrum`` (incoherent) gives ``sum_i w_i`` of the image through
+        each node's monochromatic system, with one padding (the longest node's).
 
     Returns
     -------
@@ -318,6 +321,17 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     if precision not in PRECISIONS:
         raise CornersimError(f"precision must be one of {', '.join(PRECISIONS)}, "
                              f"got {precision!r}")
+    if system.spectrum is not None:
+        if pad_mm is None:
+            zd = 0.0 if depth_mm is None or not system.defocus else float(
+                np.max(np.abs(np.asarray(depth_mm, dtype=np.float64))))
+            pad_mm = padding_mm(system, depth_mm=zd)
+        total = None
+        for w, mono in system.monochromatic():
+            term = w * form_image(field, mono, pixel_mm, k, depth_mm, fill_factor, pad_mm,
+                                  keep_padding, subpixel_means, depth_tol, precision)
+            total = term if total is None else total + term
+        return total
     single = precision == "single"
     arr, dep, (zlo, zhi) = _check(field, depth_mm, system, pixel_mm, k, fill_factor, single)
     rtype = np.float32 if single else np.float64

@@ -255,6 +255,62 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
     return np.maximum(image, 0.0).astype(np.float32)
 
 
+def spectral_optics(params: Any, optics: Any = None) -> Any:
+    """The optics of a render over a source spectrum: ``optics`` with its ``spectrum`` set to
+    the render's quadrature nodes and detected weights
+    (:func:`cornersim.render.spectral.detected_weights`); unchanged without a spectrum or optics.
+
+    Raises
+    ------
+    CornersimError
+        Coherent optics with a spectrum (one line: a laser is one wavelength).
+    """
+    if optics is None or params.spectrum is None:
+        return optics
+    import dataclasses
+
+    from cornersim.errors import CornersimError
+    from cornersim.render.spectral import check_spectrum, detected_weights, rules
+
+    if optics.coherent:
+        raise CornersimError("coherent optics image one wavelength: use --spectrum laser:NM "
+                             "with --wavelength, or incoherent light for a spectrum")
+    nodes, weights = rules(check_spectrum(params), params.spectrum_nodes)[0]
+    w = detected_weights(nodes, weights, params.qe)
+    return dataclasses.replace(optics, spectrum=(tuple(float(v) for v in nodes),
+                                                 tuple(float(v) for v in w)))
+
+
+def spectral_image(fine: Any, optics: Any, params: Any, k: int
+                   ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+    """The image at the camera's pixels of a render over a source spectrum, per wavelength.
+
+    Each quadrature node's fine render (:func:`cornersim.render.spectral.node_params`: its own
+    glass and metal index) is imaged by :func:`optics_stage` through the node's monochromatic
+    system (its own wavelength: cutoff, edge spread and defocus phase) and the images are summed
+    with the detected weights (:func:`cornersim.render.spectral.render_spectrum`, which also
+    states the quadrature error of the imaged result). Incoherent light only.
+
+    Returns
+    -------
+    image : ndarray of float32, shape (H, W)
+    label : dict
+        The render's label with its ``"spectrum"`` entry.
+    """
+    import dataclasses
+
+    from cornersim.render.spectral import node_params, render_spectrum
+
+    def one(node: Any) -> tuple[NDArray[np.float32], str]:
+        image, label = render_stage(node)
+        lam = float(node.wavelength_nm)
+        mono = dataclasses.replace(optics, wavelength_nm=lam, spectrum=None)
+        return optics_stage(image, mono, node_params(params, lam), k), label["variant"]
+
+    image, variant, entry = render_spectrum(fine, one)
+    return image, {"variant": variant, "spectrum": entry}
+
+
 def _class_sum(classes: Mapping[str, NDArray[np.float32]]) -> NDArray[np.float32]:
     """The path classes' irradiance summed, in their fixed order."""
     from cornersim.render.paths import PATH_CLASSES
@@ -392,21 +448,30 @@ def run_sample(spec: SampleSpec) -> SampleResult:
     R = pose_stage(spec.render)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    render_params, k = optics_grid(spec.render, spec.optics)
-    if spec.optics is not None and spec.optics.coherent:
+    optics = spectral_optics(spec.render, spec.optics)
+    render_params, k = optics_grid(spec.render, optics)
+    spectral = optics is not None and optics.spectrum is not None
+    if optics is not None and optics.coherent:
         irradiance, label = render_paths_stage(render_params)
+    elif spectral:
+        irradiance, label = spectral_image(render_params, optics, spec.render, k)
     else:
         irradiance, label = render_stage(render_params)
     t1 = time.perf_counter()
-    irradiance = optics_stage(irradiance, spec.optics, spec.render, k)
-    if spec.optics is not None:
+    if not spectral:
+        irradiance = optics_stage(irradiance, optics, spec.render, k)
+    if optics is not None:
         import dataclasses
 
         from cornersim.render import make_label
 
-        camera = dataclasses.replace(spec.render, acceptance_deg=spec.optics.acceptance_deg)
+        camera = dataclasses.replace(spec.render, acceptance_deg=optics.acceptance_deg,
+                                     wavelength_nm=spec.render.spectrum_center_nm())
+        entry = label.get("spectrum")
         label = make_label(camera, label["variant"])
-    label["optics"] = optics_label(spec.optics, k, spec.render)
+        if entry is not None:
+            label["spectrum"] = entry
+    label["optics"] = optics_label(optics, k, spec.render)
     t2 = time.perf_counter()
     timing["render"], timing["optics"] = t1 - t0, t2 - t1
     result = SampleResult(R=R, irradiance=irradiance, label=label, timing_s=timing)

@@ -93,7 +93,8 @@ def label_values(label: dict[str, Any], path: Any = "<label>") -> dict[str, Any]
     optics = label.get("optics")
     if isinstance(optics, dict):
         if optics.get("model") == "diffraction":
-            fields = ("na", "wavelength_nm", "illumination", "defocus", "focus_mm", "fill_factor")
+            fields = ("na", "wavelength_nm", "illumination", "defocus", "focus_mm", "fill_factor",
+                      "spectrum")
             out["optics"] = {k: optics[k] for k in fields if k in optics}
         elif optics.get("model") == "ideal":
             out["optics"] = None

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 
 from solver.errors import SolverError
 
@@ -62,6 +63,13 @@ class OpticalSystem:
     fill_factor : float
         Active area fraction of a camera pixel, (0, 1]: a centred square of side
         ``p sqrt(fill_factor)``.
+    spectrum : tuple or None
+        Incoherent light of a source spectrum: ``((nodes_nm...), (weights...))``, the wavelength
+        quadrature's nodes (nm, > 0) and detected weights (>= 0, summing to 1). The transfer is
+        then ``sum_i w_i OTF(lambda_i)`` (:func:`solver.optics.optics_transfer`), the band edge
+        :attr:`pupil_cutoff` is the shortest node's, and ``wavelength_nm`` stays the centre.
+        A mapping ``{"nodes_nm": [...], "weights": [...]}`` (the label's form) or lists are
+        accepted and stored as tuples. Refused for coherent light (a laser is one line).
     """
 
     na: float = DEFAULT_NA
@@ -72,6 +80,7 @@ class OpticalSystem:
     slice_phase_rad: float = 0.05
     focus_mm: float = 0.0
     fill_factor: float = 1.0
+    spectrum: tuple | None = None
 
     def __post_init__(self) -> None:
         if not (_real(self.na) and 0.0 < self.na < 1.0):
@@ -92,6 +101,24 @@ class OpticalSystem:
         ff = self.fill_factor
         if not (_real(ff) and 0.0 < ff <= 1.0):
             raise OpticsError(f"fill factor must be in (0, 1], got {ff!r}")
+        if self.spectrum is not None:
+            object.__setattr__(self, "spectrum", _check_spectrum(self.spectrum, self.coherent))
+
+    def monochromatic(self) -> tuple[tuple[float, OpticalSystem], ...]:
+        """``((weight, system), ...)``: one monochromatic system per spectrum node (without a
+        spectrum: ``((1.0, self),)``)."""
+        if self.spectrum is None:
+            return ((1.0, self),)
+        return tuple((w, replace(self, wavelength_nm=lam, spectrum=None))
+                     for lam, w in zip(*self.spectrum, strict=True))
+
+    @property
+    def band_wavelength_mm(self) -> float:
+        """The shortest wavelength imaged, mm (it sets the band): the spectrum's shortest node,
+        else :attr:`wavelength_mm`."""
+        if self.spectrum is None:
+            return self.wavelength_mm
+        return min(self.spectrum[0]) * 1e-6
 
     @property
     def acceptance_deg(self) -> float:
@@ -103,7 +130,9 @@ class OpticalSystem:
         return {"na": float(self.na), "wavelength_nm": float(self.wavelength_nm),
                 "illumination": self.illumination, "defocus": bool(self.defocus),
                 "paraxial": bool(self.paraxial), "slice_phase_rad": float(self.slice_phase_rad),
-                "focus_mm": float(self.focus_mm), "fill_factor": float(self.fill_factor)}
+                "focus_mm": float(self.focus_mm), "fill_factor": float(self.fill_factor),
+                **({} if self.spectrum is None else {"spectrum": {
+                    "nodes_nm": list(self.spectrum[0]), "weights": list(self.spectrum[1])}})}
 
     @property
     def coherent(self) -> bool:
@@ -122,8 +151,9 @@ class OpticalSystem:
 
     @property
     def pupil_cutoff(self) -> float:
-        """Frequency of the pupil edge ``NA / lambda``, cycles/mm (the coherent cutoff)."""
-        return self.na / self.wavelength_mm
+        """Frequency of the pupil edge ``NA / lambda``, cycles/mm (the coherent cutoff); with a
+        spectrum the shortest node's (:attr:`band_wavelength_mm`), the edge of the band."""
+        return self.na / self.band_wavelength_mm
 
     @property
     def cutoff(self) -> float:
@@ -153,13 +183,40 @@ class OpticalSystem:
 
     @property
     def edge_phase_per_mm(self) -> float:
-        """Defocus phase at the pupil edge per mm of defocus, rad/mm."""
+        """Defocus phase at the pupil edge per mm of defocus, rad/mm (with a spectrum the
+        shortest node's, the largest: it sizes quadratures and depth slices)."""
+        k = 2.0 * math.pi / self.band_wavelength_mm
         if self.paraxial:
-            return 0.5 * self.wavenumber * self.na**2
-        return self.wavenumber * (1.0 - math.sqrt(1.0 - self.na**2))
+            return 0.5 * k * self.na**2
+        return k * (1.0 - math.sqrt(1.0 - self.na**2))
 
     @property
     def depth_step_mm(self) -> float:
         """Depth-slice thickness, mm: points within half of it of the slice centre get a
         pupil-edge phase error of at most :attr:`slice_phase_rad`."""
         return 2.0 * self.slice_phase_rad / self.edge_phase_per_mm
+
+
+def _check_spectrum(spectrum: object, coherent: bool) -> tuple:
+    """The spectrum as ``((nodes_nm...), (weights...))`` of floats; OpticsError otherwise."""
+    if coherent:
+        raise OpticsError("a spectrum needs incoherent illumination: coherent light is one "
+                          "wavelength (a laser is one line)")
+    if isinstance(spectrum, Mapping):
+        spectrum = (spectrum.get("nodes_nm"), spectrum.get("weights"))
+    try:
+        nodes, weights = spectrum
+        nodes = tuple(float(v) for v in nodes)
+        weights = tuple(float(v) for v in weights)
+    except (TypeError, ValueError):
+        raise OpticsError(f"spectrum must be (nodes_nm, weights), got {spectrum!r}") from None
+    if not nodes or len(nodes) != len(weights):
+        raise OpticsError(f"spectrum needs as many weights as nodes (>= 1), got "
+                          f"{len(nodes)} nodes and {len(weights)} weights")
+    if not all(math.isfinite(v) and v > 0.0 for v in nodes):
+        raise OpticsError(f"spectrum nodes must be finite wavelengths > 0 nm, got {nodes!r}")
+    if not all(math.isfinite(w) and w >= 0.0 for w in weights):
+        raise OpticsError(f"spectrum weights must be finite and >= 0, got {weights!r}")
+    if abs(math.fsum(weights) - 1.0) > 1e-9:
+        raise OpticsError(f"spectrum weights must sum to 1, got {math.fsum(weights)!r}")
+    return nodes, weights

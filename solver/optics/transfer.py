@@ -13,6 +13,12 @@ the piston the pupil phase is
 
 which differ by ``k z rho^4 NA^4 / 8`` (7e-6 rad per mm at NA 0.0087, 632.8 nm). The incoherent
 OTF is even in ``z``; the sign matters only for coherent light on complex fields.
+
+A system with a ``spectrum`` (incoherent light only) transfers ``sum_i w_i OTF(f; lambda_i)``:
+:func:`otf_incoherent_focus`, :func:`otf_slice` and :func:`otf_grid` sum their monochromatic
+values over :meth:`OpticalSystem.monochromatic`, each node with its own wavelength (its own
+cutoff and defocus phase). :func:`defocus_phase` and :func:`otf_autocorrelation_fft` are
+monochromatic and refuse a spectrum.
 """
 
 from __future__ import annotations
@@ -26,6 +32,20 @@ from scipy.interpolate import CubicSpline
 from scipy.special import roots_legendre
 
 from solver.optics.system import OpticalSystem, OpticsError
+
+
+def _spectral(fn, f, system: OpticalSystem, *args):
+    """``sum_i w_i fn(f, system_i, *args)`` over the spectrum's monochromatic systems."""
+    total = None
+    for w, mono in system.monochromatic():
+        term = w * fn(f, mono, *args)
+        total = term if total is None else total + term
+    return total
+
+
+def _monochromatic_only(system: OpticalSystem, what: str) -> None:
+    if system.spectrum is not None:
+        raise OpticsError(f"{what} is monochromatic: give a system without a spectrum")
 
 #: Gauss-Legendre nodes across the chord (the phase difference barely varies along it).
 _N_CHORD = 12
@@ -47,8 +67,9 @@ def defocus_phase(rho: ArrayLike, z: float, system: OpticalSystem) -> NDArray[np
     z : float
         Defocus, mm; > 0 farther from the lens than the focus plane.
     system : OpticalSystem
-        Supplies NA, wavelength and the ``paraxial`` flag.
+        Supplies NA, wavelength and the ``paraxial`` flag (no spectrum).
     """
+    _monochromatic_only(system, "the defocus phase")
     r2 = np.asarray(rho, dtype=np.float64) ** 2
     if system.paraxial:
         return -system.wavenumber * z * 0.5 * r2 * system.na**2
@@ -80,6 +101,8 @@ def otf_incoherent_focus(f: ArrayLike, system: OpticalSystem) -> NDArray[np.floa
 
     ``(2/pi) (acos v - v sqrt(1 - v^2))`` with ``v = f / (2 NA / lambda)``, 0 for ``v >= 1``.
     """
+    if system.spectrum is not None:
+        return _spectral(otf_incoherent_focus, f, system)
     v = np.minimum(np.abs(np.asarray(f, dtype=np.float64)) / (2.0 * system.pupil_cutoff), 1.0)
     return (2.0 / math.pi) * (np.arccos(v) - v * np.sqrt(1.0 - v * v))
 
@@ -105,6 +128,8 @@ def otf_slice(f: ArrayLike, system: OpticalSystem, z: float = 0.0) -> NDArray[np
     Gauss-Legendre (error < 1e-12 at any defocus, the node count grows with the edge phase).
     ``z == 0`` returns :func:`otf_incoherent_focus` exactly.
     """
+    if system.spectrum is not None:
+        return _spectral(otf_slice, f, system, z)
     f = np.abs(np.asarray(f, dtype=np.float64))
     if z == 0.0:
         return otf_incoherent_focus(f, system)
@@ -139,6 +164,12 @@ def otf_grid(fx: ArrayLike, fy: ArrayLike, system: OpticalSystem,
     it vanishes like ``w^3`` at the cutoff) and interpolated by a cubic spline (error ~1e-9).
     ``z == 0`` evaluates the analytic in-focus OTF directly.
     """
+    if system.spectrum is not None:
+        total = None
+        for w, mono in system.monochromatic():
+            term = w * otf_grid(fx, fy, mono, z)
+            total = term if total is None else total + term
+        return total
     fr = np.hypot(np.asarray(fx, dtype=np.float64), np.asarray(fy, dtype=np.float64))
     if z == 0.0:
         return otf_incoherent_focus(fr, system)
@@ -168,6 +199,7 @@ def otf_autocorrelation_fft(system: OpticalSystem, z: float = 0.0, radius_sample
     otf : ndarray of complex
         ``otf[iy, ix]`` at ``(f[ix], f[iy])``; real up to round-off for this symmetric pupil.
     """
+    _monochromatic_only(system, "the sampled pupil")
     r = int(radius_samples)
     if r < 8:
         raise OpticsError(f"pupil radius must be >= 8 samples, got {radius_samples!r}")
@@ -188,7 +220,8 @@ def otf_autocorrelation_fft(system: OpticalSystem, z: float = 0.0, radius_sample
 def optics_transfer(system: OpticalSystem, z: float = 0.0):
     """The transfer callable ``(fx, fy) -> array`` (cycles/mm) of a system at defocus ``z``:
     the OTF for incoherent light (:func:`otf_grid`), the amplitude transfer function for
-    coherent light (:func:`coherent_atf`)."""
+    coherent light (:func:`coherent_atf`). With a spectrum: the weighted sum of the nodes'
+    monochromatic OTFs (each :func:`otf_grid` at its own wavelength)."""
     if system.coherent:
         return lambda fx, fy: coherent_atf(np.hypot(fx, fy), system, z)
     return lambda fx, fy: otf_grid(fx, fy, system, z)
