@@ -121,3 +121,25 @@ def test_coherent_optics_with_a_spectrum_is_a_one_line_error():
     with pytest.raises(CornersimError) as exc:
         run_sample(SampleSpec(render=params, optics=OpticalSystem(illumination="coherent")))
     assert "one wavelength" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_edge_spread_per_wavelength():
+    from solver.optics import EdgeSpread, esf_exact, lsf_exact
+
+    x = np.linspace(-0.3, 0.3, 121)
+    for z in (0.0, 2.0):
+        monos = [(w, OpticalSystem(na=0.0087, wavelength_nm=lam))
+                 for lam, w in zip(NODES, WEIGHTS, strict=True)]
+        want = sum(w * esf_exact(x, m, z) for w, m in monos)
+        # The same sums in the same order: exact.
+        np.testing.assert_array_equal(esf_exact(x, SPECTRAL, z), want)
+        np.testing.assert_array_equal(lsf_exact(x, SPECTRAL, z),
+                                      sum(w * lsf_exact(x, m, z) for w, m in monos))
+        table = EdgeSpread(SPECTRAL, z)
+        # Hermite interpolation at lambda_min / (64 NA): ~4e-8 (solver.optics.edge docs).
+        assert np.max(np.abs(table.value(x) - want)) < 2e-7
+    # The 1/x tail is linear in lambda: the spectrum's mean wavelength, 630 nm here.
+    assert table.tail_constant == pytest.approx(630e-6 / (math.pi**3 * 0.0087), rel=1e-14)
+    # And the edge differs from the centre wavelength's by more than the table's error.
+    centre = esf_exact(x, OpticalSystem(na=0.0087, wavelength_nm=630.0))
+    assert np.max(np.abs(esf_exact(x, SPECTRAL) - centre)) > 1e-4

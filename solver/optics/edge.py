@@ -62,9 +62,13 @@ def _field(x: NDArray[np.float64], system: OpticalSystem, z: float,
            ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """``E(x) = 1/2 + (1/pi) int T sin(2 pi f x)/f df`` and ``E'(x) = 2 int T cos(2 pi f x) df``.
 
-    For incoherent light ``E`` is the ESF itself (T = OTF, real).
+    For incoherent light ``E`` is the ESF itself (T = OTF, real). With a spectrum both are
+    the weighted sums over the nodes' monochromatic systems (linear in ``T``; weights sum 1).
     """
     x = np.asarray(x, dtype=np.float64)
+    if system.spectrum is not None:
+        parts = [(w, _field(x, mono, z)) for w, mono in system.monochromatic()]
+        return (sum(w * e for w, (e, _) in parts), sum(w * de for w, (_, de) in parts))
     flat = x.ravel()
     f, wts, tr = _nodes(system, z, float(np.max(np.abs(flat), initial=0.0)))
     tw = tr * wts
@@ -131,7 +135,7 @@ class EdgeSpread:
             raise OpticsError(f"defocus must be a finite number of mm, got {z!r}")
         lam_na = system.wavelength_mm / system.na
         x_max = 100.0 * lam_na + 2.0 * abs(z) * system.na if x_max is None else float(x_max)
-        step = lam_na / 64.0 if step is None else float(step)
+        step = system.band_wavelength_mm / system.na / 64.0 if step is None else float(step)
         if not (math.isfinite(x_max) and x_max > 0 and math.isfinite(step) and 0 < step):
             raise OpticsError(f"table half-width and step must be > 0 mm, got {x_max}, {step}")
         n = int(math.ceil(x_max / step))
@@ -153,7 +157,11 @@ class EdgeSpread:
             val, der = ee.real, dd.real
         self._spline = CubicHermiteSpline(xs, val, der)
         self._anti = self._spline.antiderivative()
-        self._tail_c = system.wavelength_mm / (math.pi**3 * system.na)
+        # lambda / (pi^3 NA), linear in lambda: the spectrum's mean wavelength.
+        self._tail_c = sum(w * mono.wavelength_mm for w, mono in system.monochromatic()
+                           ) / (math.pi**3 * system.na)
+        if not system.coherent:
+            return
         fc = system.pupil_cutoff
         self._atf_edge = complex(coherent_atf(fc, system, self.z))
         # dATF/df at the cutoff: i dW/drho / fc times the ATF there.
