@@ -273,8 +273,8 @@ def spectral_optics(params: Any, optics: Any = None) -> Any:
     from cornersim.render.spectral import check_spectrum, detected_weights, rules
 
     if optics.coherent:
-        raise CornersimError("coherent optics image one wavelength: use --spectrum laser:NM "
-                             "with --wavelength, or incoherent light for a spectrum")
+        raise CornersimError("coherent optics image one wavelength: give --wavelength "
+                             "instead of --spectrum (a laser is one line)")
     nodes, weights = rules(check_spectrum(params), params.spectrum_nodes)[0]
     w = detected_weights(nodes, weights, params.qe)
     return dataclasses.replace(optics, spectrum=(tuple(float(v) for v in nodes),
