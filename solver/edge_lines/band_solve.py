@@ -16,12 +16,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.bands import BandMeasurement, measure_bands
+from solver.edge_lines.polygon import nearest_centroid_root
 from solver.edge_lines.solve import roots_batch
 from solver.errors import SolverError
-from solver.forward import returned_polygon_batch
 from solver.forward_lines import dark_lines
 from solver.pixel_grid import PixelGrid
 
@@ -63,13 +62,7 @@ def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorn
     Rs = [r.R for r in roots if len(r.R)]
     if not Rs:
         raise SolverError("no orientation in the domain has these dark bands")
-    R_all = np.concatenate(Rs)
-    poly = returned_polygon_batch(R_all, cube.l, cube.n, np.asarray(t_xy, float))
-    miss = np.linalg.norm(poly.centroid - np.asarray(centroid, float), axis=-1)
-    miss = np.where(np.isfinite(miss), miss, np.inf)
-    R = R_all[int(np.argmin(miss))]
-    phi, theta, gamma = angles_from_rotation(R)
-    return float(phi), float(theta), float(gamma), R
+    return nearest_centroid_root(np.concatenate(Rs), centroid, cube, t_xy)
 
 
 def solve_bands(bm: BandMeasurement, cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0)

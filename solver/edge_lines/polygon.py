@@ -114,11 +114,17 @@ def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroi
     roots = roots_batch(alpha[None], cube.n)[0]
     if len(roots.R) == 0:
         raise SolverError("no orientation in the domain has these edge lines")
-    poly = returned_polygon_batch(roots.R, cube.l, cube.n, np.asarray(t_xy, float))
+    return nearest_centroid_root(roots.R, centroid, cube, t_xy)
+
+
+def nearest_centroid_root(R_all: NDArray, centroid: ArrayLike, cube: CubeCorner,
+                          t_xy: ArrayLike) -> tuple[float, float, float, NDArray[np.float64]]:
+    """Of candidate rotations ``R_all`` (K, 3, 3), the one whose returned polygon's centroid
+    lies nearest the measured ``centroid`` (mm), as ``(phi, theta, gamma, R)`` (radians)."""
+    poly = returned_polygon_batch(R_all, cube.l, cube.n, np.asarray(t_xy, float))
     miss = np.linalg.norm(poly.centroid - np.asarray(centroid, float), axis=-1)
     miss = np.where(np.isfinite(miss), miss, np.inf)
-    best = int(np.argmin(miss))
-    R = roots.R[best]
+    R = R_all[int(np.argmin(miss))]
     phi, theta, gamma = angles_from_rotation(R)
     return float(phi), float(theta), float(gamma), R
 
