@@ -236,7 +236,7 @@ def read_predictions(path: str | Path, labels: list[dict[str, Any]]) -> list[dic
 
 
 def score_predictions(root: str | Path, predictions: str | Path, out: str | Path | None = None,
-                      bound: bool = True) -> dict[str, Any]:
+                      bound: bool = True, apex_on_axis: bool = False) -> dict[str, Any]:
     """Check the dataset, read the predictions, score them and write the report folder.
 
     Parameters
@@ -250,17 +250,23 @@ def score_predictions(root: str | Path, predictions: str | Path, out: str | Path
         that holds another report).
     bound : bool
         Compute each sample's Cramér–Rao bound.
+    apex_on_axis : bool
+        The predictions took the apex as known on the axis: score them against the bound
+        with the apex known. Default: the bound with the apex position fitted (a nuisance),
+        as the project's solver does by default.
 
     Returns
     -------
     dict
-        The summary, as :func:`cornersim.report.evaluate` returns it, with ``predictions``.
+        The summary, as :func:`cornersim.report.evaluate` returns it (its ``bound_apex``
+        ``"free"`` or ``"known"``), with ``predictions``.
 
     Raises
     ------
     CornersimError
         For a damaged dataset or a bad predictions file: nothing is written then.
     """
+    from cornersim.bounds import FREE_APEX, KNOWN_APEX
     from cornersim.dataset.integrity import check_dataset
     from cornersim.report import evaluate
 
@@ -271,6 +277,6 @@ def score_predictions(root: str | Path, predictions: str | Path, out: str | Path
         root, check, records, out, predictions.stem,
         f"Score of {predictions.name} on {root.name}",
         f"{len(records)} predictions from `{predictions}` scored against their labels "
-        "(docs/conventions.md).", bound)
+        "(docs/conventions.md).", bound, KNOWN_APEX if apex_on_axis else FREE_APEX)
     summary["predictions"] = str(predictions)
     return summary

@@ -146,8 +146,9 @@ def _span(values: list[Any], spec: str = "g", unit: str = "") -> str:
 
 
 def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[str, Any]],
-            hashed: int | None) -> list[tuple[str, str]]:
-    """The dataset's facts the errors depend on, as (name, value) pairs for the report."""
+            hashed: int | None, apex: str = "known") -> list[tuple[str, str]]:
+    """The dataset's facts the errors depend on, as (name, value) pairs for the report
+    (``apex``: the bound's kind, :func:`cornersim.bounds.bound_apex`)."""
     params = [lb["sensor"]["parameters"] for lb in labels]
     poses = (info.get("config") or {}).get("poses") or {}
     cap = ""
@@ -175,7 +176,9 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
          f"{min(bright):.4g} .. {max(bright):.4g} e- (median {np.median(bright):.4g})"),
         ("tilt theta", f"{_span([round(r['theta_true_deg'], 3) for r in rows])} deg" + cap),
         ("bound", f"Cramér–Rao, per sample (solver.crb: exact pixel coverage{through}, the "
-                  "sensor's noise, levels as nuisance, apex known)"),
+                  "sensor's noise, levels as nuisance, "
+                  + ("apex position fitted (a nuisance too)" if apex == "free" else "apex known")
+                  + ")"),
         ("integrity", "counts, files, tables, angles vs R checked; "
                       + (f"{hashed} SHA-256 verified" if hashed is not None
                          else "no sha256sums.txt (made before hashes were recorded)")),
@@ -330,7 +333,8 @@ def write_report(out: Path, created: bool, title: str, intro: str,
 
 
 def evaluate(root: Path, check: Any, records: list[dict[str, Any]], out: str | Path | None,
-             name: str, title: str, intro: str, bound: bool = True) -> dict[str, Any]:
+             name: str, title: str, intro: str, bound: bool = True,
+             apex: str = "free") -> dict[str, Any]:
     """Score ``records`` against a checked dataset and write the report folder.
 
     Parameters
@@ -347,19 +351,25 @@ def evaluate(root: Path, check: Any, records: list[dict[str, Any]], out: str | P
         Default folder stem, the report's title and its first paragraph.
     bound : bool
         Compute the per-sample Cramér–Rao bound (False: leave it out; faster).
+    apex : str
+        The bound's kind, matching how the samples were solved
+        (:func:`cornersim.bounds.bound_apex`): ``"free"`` (the apex position fitted, the
+        solver's default) or ``"known"``.
 
     Returns
     -------
     dict
-        :func:`summarize`'s summary with ``context`` (the facts) and ``report_dir``.
+        :func:`summarize`'s summary with ``bound_apex`` (``apex``), ``context`` (the facts)
+        and ``report_dir``.
     """
     from cornersim.bounds import label_bound
 
-    bounds = [label_bound(lb, lv, bound) for lb, lv in zip(check.labels, check.levels,
-                                                            strict=True)]
+    bounds = [label_bound(lb, lv, bound, apex) for lb, lv in zip(check.labels, check.levels,
+                                                                  strict=True)]
     rows = score_rows(check.labels, records, bounds)
     summary = summarize(rows)
-    facts = context(check.info, check.labels, rows, check.hashed)
+    summary["bound_apex"] = apex
+    facts = context(check.info, check.labels, rows, check.hashed, apex)
     folder, created = report_dir(root, out, name)
     from cornersim.dataset import layout
 

@@ -62,13 +62,14 @@ def corrected_X(psi: ArrayLike, theta: ArrayLike, cube: CubeCorner) -> NDArray[n
     """Corrected seed function ``X(psi, theta) = (d - l cos(psi) tan(theta_n)) p(psi, theta)``.
 
     The image distance (mm) from the centroid to the edge whose entrance-plane normal makes the
-    angle ``psi`` with the tilt plane. ``theta_n = arcsin(sin(theta) / n)``.
+    angle ``psi`` with the tilt plane. ``theta_n = arcsin(sin(theta) / n)``. A non-transmitting
+    border of the entrance face (``cube.entrance_chamfer_mm``, ``u``) narrows the face: ``d``
+    is then ``l / sqrt 2 - u``.
     """
     theta = np.asarray(theta, float)
     theta_n = np.arcsin(np.sin(theta) / cube.n)
-    return (cube.inradius - cube.l * np.cos(psi) * np.tan(theta_n)) * projection_factor(
-        psi, theta
-    )
+    d = cube.inradius - cube.entrance_chamfer_mm
+    return (d - cube.l * np.cos(psi) * np.tan(theta_n)) * projection_factor(psi, theta)
 
 
 def seed_features(batch: PolygonBatch) -> dict[str, NDArray[np.float64]]:

@@ -284,7 +284,8 @@ def _paper(m: PolygonMeasurement, cube: CubeCorner):
 
 def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> float:
     """RMS offset distance between the measured lines and the nearest model lines, mm."""
-    b = returned_polygon_batch(R, cube.l, cube.n)
+    border = cube if cube.entrance_chamfer_mm > 0 else None  # the slabs narrowed by it
+    b = returned_polygon_batch(R, cube.l, cube.n, cube=border)
     if not b.valid[0]:
         return float("nan")
     d = np.abs(np.angle(np.exp(1j * (m.line_angles[:, None] - b.line_angle[0][None]))))

@@ -124,17 +124,20 @@ def test_validate_reports_context_and_bound(dataset, tmp_path):
     assert errors["sample_index"].tolist() == labels["sample_index"].tolist()
     joined = labels.merge(errors, on="sample_index", validate="one_to_one")
     assert len(joined) == 3 and errors["geodesic_arcsec"].dtype == np.float64
-    # The bound of sample 0 from first principles: the label's sensor noise by hand.
+    # The bound of sample 0 from first principles: the label's sensor noise by hand, the apex
+    # a nuisance (the default lsq solve fits it).
     label = json.loads((dataset / "labels/000000.json").read_text())
     p = label["sensor"]["parameters"]
     bright = lit_level(read_exr(dataset / "linear/000000.exr")) \
         * label["sensor"]["electrons_at_unit_irradiance"]
     cx, cy = label["image_center_mm"]
     jac = image_jacobian(np.array(label["R"]), PixelGrid(128, 128, 0.06, cx, cy),
-                         CubeCorner(3.0, label["n"]))
+                         CubeCorner(3.0, label["n"]), t_xy=label["t_mm"][:2], translation=True)
     crb = fisher_bound(jac, bright, read_e=float(np.hypot(p["dark_noise_e"], p["dsnu_e"])),
                        dark_e=p["dark_current_e_per_s"] * p["exposure_time_s"],
-                       prnu=p["prnu_percent"] / 100, quant_e=1 / p["system_gain_dn_per_e"])
+                       prnu=p["prnu_percent"] / 100, quant_e=1 / p["system_gain_dn_per_e"],
+                       free_translation=True)
+    assert "apex position fitted" in (out / "report.md").read_text()
     row = errors.iloc[0]
     assert row["bright_e"] == pytest.approx(bright, rel=1e-12)
     assert row["crb_geodesic_arcsec"] == pytest.approx(
@@ -146,6 +149,58 @@ def test_validate_reports_context_and_bound(dataset, tmp_path):
                         if line.startswith("| geodesic"))
     ratio = float(summary_line.rstrip(" |").split("|")[-1])
     assert 0.39 < ratio < 10.0
+
+
+def test_validate_bound_matches_how_the_samples_were_solved(dataset, tmp_path):
+    """The default lsq solve fits the apex: its errors are divided by the free-apex bound;
+    ``--apex-on-axis`` (and the methods that take the apex on the axis) by the known-apex one.
+
+    In-process (:func:`cornersim.validate.validate`, what the CLI calls) for the summary's
+    keys; each per-sample bound against :func:`solver.crb.crb_image` computed here, both
+    kinds. With the apex a nuisance the Fisher information of the angles can only drop (the
+    Schur complement of the extra rows), and on these 60-px polygons it drops clearly: the
+    centroid no longer fixes the tilt (docs/solver.md: 12-22 % on such images). Each run's
+    ratio is its RMS error over its own bound's RMS.
+    """
+    from cornersim.bounds import lit_level, noise_terms
+    from cornersim.io import read_exr
+    from cornersim.sensor import SensorParams
+    from cornersim.validate import validate
+    from solver.crb import fisher_bound, image_jacobian
+    from solver.cube_corner import CubeCorner
+    from solver.pixel_grid import PixelGrid
+
+    free = validate(dataset, "lsq", tmp_path / "free")
+    known = validate(dataset, "lsq", tmp_path / "known", apex_on_axis=True)
+    paper = validate(dataset, "paper", tmp_path / "paper")
+    assert (free["bound_apex"], known["bound_apex"], paper["bound_apex"]) == (
+        "free", "known", "known")
+    assert "apex known" in (tmp_path / "known" / "report.md").read_text()
+    assert "--apex-on-axis" in (tmp_path / "known" / "report.md").read_text()
+    rows = {k: pd.read_parquet(tmp_path / k / "errors.parquet") for k in ("free", "known",
+                                                                           "paper")}
+    ratios = []
+    for i in range(3):
+        label = json.loads((dataset / f"labels/{i:06d}.json").read_text())
+        bright = lit_level(read_exr(dataset / f"linear/{i:06d}.exr")) \
+            * label["sensor"]["electrons_at_unit_irradiance"]
+        cx, cy = label["image_center_mm"]
+        jac = image_jacobian(np.array(label["R"]), PixelGrid(128, 128, 0.06, cx, cy),
+                             CubeCorner(3.0, label["n"]), translation=True)
+        noise = noise_terms(SensorParams(**label["sensor"]["parameters"]))
+        arcsec = {f: np.rad2deg(fisher_bound(jac, bright, **noise, free_translation=f)
+                                .geodesic_rms) * 3600 for f in (True, False)}
+        assert rows["free"]["crb_geodesic_arcsec"][i] == pytest.approx(arcsec[True], rel=1e-9)
+        for k in ("known", "paper"):
+            assert rows[k]["crb_geodesic_arcsec"][i] == pytest.approx(arcsec[False], rel=1e-9)
+        ratios.append(arcsec[True] / arcsec[False])
+    # A nuisance never tightens a bound; here it loosens it by more than the 1e-9 above.
+    assert all(1.05 < r < 3.0 for r in ratios), ratios
+    for s in (free, known, paper):
+        g, b = s["geodesic"], s["bound"]["geodesic"]
+        assert b["ratio"] == pytest.approx(g["rms"] / b["rms"], rel=1e-12)
+    # Divided by the known-apex bound, the same free-apex errors would read this much higher.
+    assert free["bound"]["geodesic"]["rms"] / known["bound"]["geodesic"]["rms"] > 1.05
 
 
 def test_validate_default_keeps_the_dataset_folder(copy):

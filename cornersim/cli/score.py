@@ -18,6 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "bad predictions file, 1 when samples fail, else 0.")
     p.add_argument("dir", metavar="DIR", help="dataset folder made by cornersim generate")
     p.add_argument("predictions", metavar="PREDICTIONS", help="the predictions file")
+    p.add_argument("--apex-on-axis", action="store_true",
+                   help="the predictions took the apex as known on the optical axis: score "
+                   "them against the bound with the apex known (default: the apex position "
+                   "fitted, as the project's solver does)")
     add_report_options(p, "a new DIR/reports/<PREDICTIONS stem>-<k>")
     p.set_defaults(func=run)
 
@@ -27,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from cornersim.predictions import score_predictions
     from cornersim.report import print_report
 
-    summary = score_predictions(args.dir, args.predictions, args.out, args.bound)
+    summary = score_predictions(args.dir, args.predictions, args.out, args.bound,
+                                args.apex_on_axis)
     print_report(f"cornersim score: {args.predictions} on {args.dir}", summary)
     return exit_status(summary, args.allow_failures)

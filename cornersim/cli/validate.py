@@ -31,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=("lsq", "paper", "edge-lines"), default="lsq",
                    help="lsq (default), the seed paper's method (paper) or its edge lines "
                    "(edge-lines)")
+    p.add_argument("--apex-on-axis", action="store_true",
+                   help="lsq: take the apex as known on the optical axis instead of fitting it "
+                   "(the bound then has the apex known too; paper and edge-lines always do)")
     add_report_options(p, "DIR itself: DIR/report.md, DIR/errors.csv, ...")
     p.set_defaults(func=run)
 
@@ -40,6 +43,6 @@ def run(args: argparse.Namespace) -> int:
     from cornersim.report import print_report
     from cornersim.validate import validate
 
-    summary = validate(args.dir, args.method, args.out, args.bound)
+    summary = validate(args.dir, args.method, args.out, args.bound, args.apex_on_axis)
     print_report(f"cornersim validate: {args.dir} ({args.method})", summary)
     return exit_status(summary, args.allow_failures)

@@ -15,6 +15,14 @@ triangle, of (e_2, e_0, e_1). Either is a cyclic shift, i.e. the 120-degree symm
 lines go to :func:`solver.edge_lines.solve.roots_batch` in this order. Of the roots, the one
 whose polygon centroid (apex on the optical axis, ``t = 0``) is nearest the measured centroid
 is the estimate: slopes alone leave the half-turn about the axis open.
+
+A non-transmitting border of the entrance face (its chamfer, ``CubeCorner.entrance_chamfer_mm``)
+shrinks the entrance triangle about its centre, not about ``B``, so CC' of the bordered
+hexagon is not the edge's line. :func:`solve_polygon_lines` first moves each measured edge
+back out by the border's image, ``u c / sqrt(cos^2 a + c^2 sin^2 a)`` (``c = cos theta``,
+``a`` the edge's body azimuth, :mod:`solver.invert.line_model`), with ``theta`` and ``phi``
+from the centroid (apex on the axis, as this method assumes) and ``a`` from the edge's own
+direction: no root and no roll needed, so no wrong root can steer the correction.
 """
 
 from __future__ import annotations
@@ -30,6 +38,8 @@ from solver.edge_lines.model import wrap_line_angle
 from solver.edge_lines.solve import roots_batch
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
+from solver.invert.line_model import theta_from_centroid_radius
+from solver.invert.matching import body_azimuth
 
 if TYPE_CHECKING:
     from solver.measure import PolygonMeasurement
@@ -37,6 +47,7 @@ if TYPE_CHECKING:
 #: Pairs of edges whose intersections give C, D, E and C', D', E'.
 FIRST_GROUP = ((0, 2), (2, 4), (4, 0))
 SECOND_GROUP = ((3, 5), (5, 1), (1, 3))
+
 
 
 def _intersect(angle: NDArray, offset: NDArray, i: int, j: int) -> NDArray[np.float64]:
@@ -108,13 +119,31 @@ def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroi
     SolverError
         No hexagon, or no root in the domain.
     """
-    alpha = edge_line_angles(line_angles, line_offsets)
+    angles = np.asarray(line_angles, float)
+    offsets = np.asarray(line_offsets, float)
+    if cube.entrance_chamfer_mm > 0:
+        offsets = offsets + border_shift(angles, centroid, cube, t_xy)
+    alpha = edge_line_angles(angles, offsets)
     if not np.all(np.isfinite(alpha)):
         raise SolverError("the seed's construction failed: parallel edges in a group")
     roots = roots_batch(alpha[None], cube.n)[0]
     if len(roots.R) == 0:
         raise SolverError("no orientation in the domain has these edge lines")
     return nearest_centroid_root(roots.R, centroid, cube, t_xy)
+
+
+def border_shift(line_angles: NDArray, centroid: ArrayLike, cube: CubeCorner,
+                 t_xy: ArrayLike = (0.0, 0.0)) -> NDArray[np.float64]:
+    """How far (mm, along each line's outward normal) the entrance face's border moved the
+    edges ``line_angles`` (radians) inward: ``u`` times each edge's projection factor, with
+    the tilt from the ``centroid`` (mm) and the apex at ``t_xy``.
+    """
+    rel = np.asarray(centroid, float) - np.asarray(t_xy, float)
+    theta = float(theta_from_centroid_radius(np.hypot(rel[0], rel[1]), cube.l, cube.n))
+    phi = float(np.arctan2(rel[1], rel[0]))
+    c = np.cos(theta)
+    a = body_azimuth(np.asarray(line_angles, float), phi, c)
+    return cube.entrance_chamfer_mm * c / np.sqrt(np.cos(a) ** 2 + (c * np.sin(a)) ** 2)
 
 
 def nearest_centroid_root(R_all: NDArray, centroid: ArrayLike, cube: CubeCorner,

@@ -45,6 +45,7 @@ def invert_fast(features: LineFeatures, cube: CubeCorner, t_xy, tol: float, misf
     regular); the other rows' entries are to be replaced by the general path's.
     """
     l, n = float(cube.l), float(cube.n)  # noqa: E741
+    u = float(cube.entrance_chamfer_mm)  # the slabs' border
     N = features.angle.shape[0]
     t = np.broadcast_to(np.asarray(t_xy, float), (N, 2))
     tT = None if not np.any(t) else np.ascontiguousarray(t.T)
@@ -134,14 +135,14 @@ def invert_fast(features: LineFeatures, cube: CubeCorner, t_xy, tol: float, misf
     np.abs(kf, out=kf)
     dev_ok = kf < (_FAST_DEV * 3.0 / np.pi) * c0
     # The candidates psi0 and psi0 + 60 deg by the distances d of the lines from the centroid:
-    # d = (l / sqrt 2 + lT parity cos a) proj, proj = c / sqrt(cos^2 a + c^2 sin^2 a) = c bn;
+    # d = (l / sqrt 2 - u + lT parity cos a) proj, proj = c / sqrt(cos^2 a + c^2 sin^2 a) = c bn;
     # the parity (-1)^k of the sector is sin(3 b), b = a - psi0 (nearly +-1).
     lT0 = refraction_lever(theta0, l, n)
     bn *= c0  # proj
     D = L.cm * cx
     D += L.sm * cy
     np.subtract(L.o, D, out=D)
-    D -= (l * SQRT_HALF) * bn  # d - h proj with h = slab_half_width(l, lT0, parity cos a)
+    D -= (l * SQRT_HALF - u) * bn  # d - h proj with h = slab_half_width(l, lT0, parity cos a, u)
     E = sb * sb
     E *= -4.0
     E += 3.0
@@ -164,7 +165,7 @@ def invert_fast(features: LineFeatures, cube: CubeCorner, t_xy, tol: float, misf
     g0 = psi0 + np.where(k1, np.pi / 3.0, 0.0) + np.arctan2(sphi, cphi)
 
     # Two Gauss-Newton steps sharing one Jacobian (as _gauss_newton2).
-    ea, eo, cost0, _, (J1, J2, Jr) = fast_eval(L, x0, y0, g0, l, n, tT, True)
+    ea, eo, cost0, _, (J1, J2, Jr) = fast_eval(L, x0, y0, g0, l, n, tT, True, u)
     H = {}
     for p in range(3):
         for q in range(p, 3):
@@ -187,7 +188,7 @@ def invert_fast(features: LineFeatures, cube: CubeCorner, t_xy, tol: float, misf
 
     d0, d1, d2 = sym3_apply(inv, *gradient(ea, eo))
     x1, y1, g1 = x0 + d0, y0 + d1, g0 + d2
-    ea, eo, cost1, c1, _ = fast_eval(L, x1, y1, g1, l, n, tT, False)
+    ea, eo, cost1, c1, _ = fast_eval(L, x1, y1, g1, l, n, tT, False, u)
     gv = gradient(ea, eo)
     d0, d1, d2 = sym3_apply(inv, *gv)
     x, y, g = x1 + d0, y1 + d1, g1 + d2
@@ -219,5 +220,5 @@ def invert_fast(features: LineFeatures, cube: CubeCorner, t_xy, tol: float, misf
     res = finalise(
         np.stack([x, y, g], -1), t, cov_p, cost, red(eo, 0), cnt.astype(int), np.full(N, OK),
         l, n, misfit_check, scale_mm, line_index=np.where(v, _J7[ki], -1).T,
-        iterations=np.full(N, 2))
+        iterations=np.full(N, 2), border=u)
     return res, acc

@@ -65,10 +65,11 @@ class FastLines:
     __slots__ = ("cm", "sm", "o", "g11", "g12", "g22", "cb", "sb", "par")
 
 
-def fast_eval(L, x, y, g, l, n, t, jac):  # noqa: E741
+def fast_eval(L, x, y, g, l, n, t, jac, border=0.0):  # noqa: E741
     """Residuals ``(e_a, e_o)`` (6, N), whitened cost (N,), cos(theta) (N,) and, with ``jac``,
     the whitened Jacobian ``(J1, J2)`` (3 columns of (6, N) each) w.r.t. ``(x, y, gamma)`` of
-    the lines ``L`` at poses ``(x, y, gamma)``; ``t`` the apex (2, N), None for the origin."""
+    the lines ``L`` at poses ``(x, y, gamma)``; ``t`` the apex (2, N), None for the origin;
+    ``border`` the entrance face's border, mm (:func:`solver.invert.line_model.slab_half_width`)."""
     mul = np.multiply
     th = np.sqrt(x * x + y * y)
     flat = th <= 0.0
@@ -95,7 +96,7 @@ def fast_eval(L, x, y, g, l, n, t, jac):  # noqa: E741
     np.sqrt(irq, out=irq)
     np.divide(1.0, irq, out=irq)  # 1 / sqrt(cos^2 a + c^2 sin^2 a)
     pca = L.par * ca
-    h = slab_half_width(l, lT, pca)
+    h = slab_half_width(l, lT, pca, border)
     # Angle residual: measured direction relative to phi against (cos a, c sin a).
     cAm = L.cm * cphi
     cAm += mul(L.sm, sphi)

@@ -50,6 +50,7 @@ def finalise(
     iterations: NDArray[np.int_],
     free_t: bool = False,
     apex_max_mm: float | None = None,
+    border: float = 0.0,
 ) -> InversionResult:
     """Assemble the result of fitted parameters.
 
@@ -83,6 +84,8 @@ def finalise(
         (status OK) where the reported pose's apex offset is within it and the mirror pose's
         is beyond it, both by three standard deviations of the fitted apex; otherwise
         :data:`AMBIGUOUS_TILT`. None: always :data:`AMBIGUOUS_TILT`.
+    border : float
+        Width of the entrance face's non-transmitting border, mm (the aperture test).
 
     Returns
     -------
@@ -93,7 +96,7 @@ def finalise(
     theta = np.hypot(x, y)
     phi = np.arctan2(y, x)
     R = rotation_matrix_batch(phi, theta, g)
-    status = np.where((status == OK) & ~aperture_open(theta, g - phi, l, n), NO_APERTURE,
+    status = np.where((status == OK) & ~aperture_open(theta, g - phi, l, n, border), NO_APERTURE,
                       status)
     dof = np.maximum(2 * used - p, 1)
     cov = _angle_covariance(x, y, theta, cov_p)

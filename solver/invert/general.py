@@ -42,6 +42,7 @@ def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int
     initialisation where usable (the free-apex path starts from the known-apex solution).
     """
     l, n = cube.l, cube.n  # noqa: E741
+    u = cube.entrance_chamfer_mm  # the slabs' border
     N, m = features.angle.shape
     free_t = t_xy is None
     W, valid, feats = usable_features(features)
@@ -57,10 +58,10 @@ def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int
         rest = np.flatnonzero(~ok)
         if rest.size:
             Pr, jr, okr = _initial(feats.rows(rest), None if t is None else t[rest], l, n,
-                                   partial)
+                                   partial, u)
             P[rest], j[rest], ok[rest] = Pr, jr, okr
     else:
-        P, j, ok = _initial(feats, t, l, n, partial)
+        P, j, ok = _initial(feats, t, l, n, partial, u)
     j = np.where(ok[:, None], j, -1)
     p = P.shape[1]
     Pfit = P.copy()
@@ -75,7 +76,8 @@ def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int
         if rows.size == 0:
             break
         tr = None if t is None else t[rows]
-        Pr, cr, Jr, er, it, cv = fit(Pfit[rows], sl.rows(rows), l, n, free_t, tr, max_iter, tol)
+        Pr, cr, Jr, er, it, cv = fit(Pfit[rows], sl.rows(rows), l, n, free_t, tr, max_iter,
+                                     tol, u)
         Pfit[rows], cost[rows] = Pr, cr
         for full, part in zip(J + e, Jr + er, strict=True):
             full[rows] = part
@@ -96,19 +98,22 @@ def invert_general(features: LineFeatures, cube: CubeCorner, t_xy, max_iter: int
         Pfit, Pfit[:, 3:5] if free_t else t, safe_inverse(H), cost, np.sum(e[1] ** 2, 1),
         sl.use.sum(1), status, l, n, misfit_check, scale_mm,
         line_index=np.where(ok[:, None] & valid, j, -1), iterations=iters, free_t=free_t,
-        apex_max_mm=apex_max_mm)
+        apex_max_mm=apex_max_mm, border=u)
 
 
-def _initial(feats: LineFeatures, t, l: float, n: float, partial: bool):  # noqa: E741
+def _initial(feats: LineFeatures, t, l: float, n: float, partial: bool,  # noqa: E741
+             border: float = 0.0):
     """Initial parameters, matches and usable rows (paired lines; then, where ``partial``,
-    the rows with 3 or more lines that are not in opposite pairs)."""
+    the rows with 3 or more lines that are not in opposite pairs); ``border`` the entrance
+    face's border, mm."""
     if t is None:
-        P, j, ok = init_free_t(feats, l, n)
+        P, j, ok = init_free_t(feats, l, n, border)
     else:
-        P, j, ok = init_known_t(feats, t, l, n)
+        P, j, ok = init_known_t(feats, t, l, n, border)
     if partial:
         rest = np.flatnonzero(~ok & (feats.valid.sum(1) >= 3))
         if rest.size:
-            Pr, jr, okr = init_partial(feats.rows(rest), None if t is None else t[rest], l, n)
+            Pr, jr, okr = init_partial(feats.rows(rest), None if t is None else t[rest], l, n,
+                                       border)
             P[rest], j[rest], ok[rest] = Pr, jr, okr
     return P, j, ok

@@ -15,13 +15,14 @@ from solver.invert.line_model import line_model
 from solver.invert.matching import Slots, wrap
 
 
-def evaluate(P, sl: Slots, l, n, free_t, t_fixed, jac=True):  # noqa: E741
-    """Residuals ``(e_a, e_o)`` (N, 6), cost (N,), Jacobians ``(J_a, J_o)`` (N, 6, p), model."""
+def evaluate(P, sl: Slots, l, n, free_t, t_fixed, jac=True, border=0.0):  # noqa: E741
+    """Residuals ``(e_a, e_o)`` (N, 6), cost (N,), Jacobians ``(J_a, J_o)`` (N, 6, p), model
+    (``border``: the entrance face's border, mm, :func:`solver.invert.line_model.line_model`)."""
     x, y, g = P[:, 0], P[:, 1], P[:, 2]
     r = np.hypot(x, y)
     phi = np.arctan2(y, x)
     t = P[:, 3:5] if free_t else t_fixed
-    lm = line_model(phi, r, g - phi, l, n, t, derivatives=jac)
+    lm = line_model(phi, r, g - phi, l, n, t, derivatives=jac, border=border)
     ea = np.where(sl.use, wrap(sl.angle - lm.alpha), 0.0)
     eo = np.where(sl.use, sl.offset - lm.offset, 0.0)
     wa, wb, wo = sl.W
@@ -94,18 +95,18 @@ def safe_inverse(H: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def gauss_newton2(P, sl, l, n, free_t, t, tol):  # noqa: E741
+def gauss_newton2(P, sl, l, n, free_t, t, tol, border=0.0):  # noqa: E741
     """Two Gauss-Newton steps with one Jacobian; flags rows needing the damped fallback.
 
     The second step reuses the first Jacobian (chord method): from an initial error ``e`` the
     first step leaves ``O(e^2)``, the second ``O(e^3)``; a second step below ``tol`` proves
     convergence. The covariance uses the Jacobian at the start, off by ``O(e)`` relative.
     """
-    e0, c0, J0, _ = evaluate(P, sl, l, n, free_t, t)
+    e0, c0, J0, _ = evaluate(P, sl, l, n, free_t, t, border=border)
     H, g = normal_equations(J0, sl.W, e0)
     eye = 1e-300 * np.eye(P.shape[1])
     P1 = P + solve(H + eye, g)
-    e1, c1, _, _ = evaluate(P1, sl, l, n, free_t, t, jac=False)
+    e1, c1, _, _ = evaluate(P1, sl, l, n, free_t, t, jac=False, border=border)
     WJa, WJo = weighted_jacobian(J0, sl.W)
     g1 = np.sum(WJa * e1[0][..., None] + WJo * e1[1][..., None], axis=1)
     step = solve(H + eye, g1)
@@ -119,11 +120,11 @@ def gauss_newton2(P, sl, l, n, free_t, t, tol):  # noqa: E741
     return P2, c2, J0, e2, good
 
 
-def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol):  # noqa: E741
+def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol, border=0.0):  # noqa: E741
     """Vectorised, damped LM (the safe path); returns P, cost, J, e, iterations, converged."""
     N, p = P.shape
     lam = np.full(N, 1e-3)
-    e, cost, J, _ = evaluate(P, sl, l, n, free_t, t)
+    e, cost, J, _ = evaluate(P, sl, l, n, free_t, t, border=border)
     iters = np.zeros(N, dtype=int)
     done = np.zeros(N, dtype=bool)
     eye = np.eye(p)
@@ -137,7 +138,8 @@ def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol):  # noqa: E741
         diag = np.diagonal(H, axis1=1, axis2=2)
         step = solve(H + (lam[act, None] * diag + 1e-300)[:, :, None] * eye, g)
         Pn = P[act] + step
-        en, cn, Jn, _ = evaluate(Pn, sa, l, n, free_t, None if t is None else t[act])
+        en, cn, Jn, _ = evaluate(Pn, sa, l, n, free_t, None if t is None else t[act],
+                                 border=border)
         better = np.isfinite(cn) & (cn <= cost[act] * (1.0 + 1e-12) + 1e-300)
         ia = act[better]
         P[ia], cost[ia] = Pn[better], cn[better]
@@ -151,20 +153,20 @@ def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol):  # noqa: E741
     return P, cost, J, e, iters, converged
 
 
-def fit(P, sl, l, n, free_t, t, max_iter, tol):  # noqa: E741
+def fit(P, sl, l, n, free_t, t, max_iter, tol, border=0.0):  # noqa: E741
     """Gauss-Newton fast path, LM fallback on the rows where it did not settle.
 
     Returns the parameters (N, p), cost (N,), Jacobian and residuals at the solution,
     iterations (N,) and a converged flag (N,).
     """
     N, p = P.shape
-    P2, cost, J, e, good = gauss_newton2(P, sl, l, n, free_t, t, tol)
+    P2, cost, J, e, good = gauss_newton2(P, sl, l, n, free_t, t, tol, border)
     iters = np.full(N, 2)
     bad = np.flatnonzero(~good)
     if bad.size:
         Pb, cb, Jb, eb, it, cv = levenberg_marquardt(
             P[bad].copy(), sl.rows(bad), l, n, free_t, None if t is None else t[bad], max_iter,
-            tol)
+            tol, border)
         P2[bad], cost[bad] = Pb, cb
         for full, part in zip(J + e, Jb + eb, strict=True):
             full[bad] = part

@@ -6,8 +6,10 @@ deg the body normal azimuth of line ``j``, numbering of :mod:`solver.forward`) a
 
 * normal azimuth ``alpha_j = phi + atan2(c sin a_j, cos a_j)``;
 * distance from the centroid ``h_k c / sqrt(cos^2 a_j + c^2 sin^2 a_j)`` with the slab
-  half-width ``h_k = l / sqrt 2 + l tan(theta_n) cos(mu_k + psi)`` (:func:`slab_half_width`;
-  ``mu_k`` the side normal azimuth of the slab the line bounds);
+  half-width ``h_k = l / sqrt 2 - u + l tan(theta_n) cos(mu_k + psi)`` (:func:`slab_half_width`;
+  ``mu_k`` the side normal azimuth of the slab the line bounds, ``u`` the width of a
+  non-transmitting border of the entrance face, ``CubeCorner.entrance_chamfer_mm``, 0 for
+  the ideal corner: it narrows every slab by ``u`` on both sides of its centre ``B``);
 * centroid ``C(theta) (cos phi, sin phi) + t`` with ``C = l (sin theta - tan(theta_n) cos theta)``
   (:func:`centroid_radius`);
 * offset ``o_j = u_j . centroid + distance`` (the line is ``u_j . w = o_j``).
@@ -43,8 +45,10 @@ def refraction_lever(theta: ArrayLike, l: float, n: float) -> NDArray[np.float64
     return l * sn / np.sqrt(1.0 - np.minimum(sn * sn, 1.0))
 
 
-def slab_half_width(l: float, lever: ArrayLike, cos_mu_psi: ArrayLike) -> NDArray[np.float64]:  # noqa: E741
-    """Slab half-width ``h = l / sqrt 2 + l tan(theta_n) cos(mu + psi)`` in the entrance plane.
+def slab_half_width(l: float, lever: ArrayLike, cos_mu_psi: ArrayLike,  # noqa: E741
+                    border: float = 0.0) -> NDArray[np.float64]:
+    """Slab half-width ``h = l / sqrt 2 - u + l tan(theta_n) cos(mu + psi)`` in the entrance
+    plane.
 
     Parameters
     ----------
@@ -54,6 +58,8 @@ def slab_half_width(l: float, lever: ArrayLike, cos_mu_psi: ArrayLike) -> NDArra
         ``l tan(theta_n)`` (:func:`refraction_lever`), mm.
     cos_mu_psi : array_like
         Cosine of the slab's side normal azimuth plus ``psi``.
+    border : float
+        ``u``: width of the entrance face's non-transmitting border (its chamfer), mm.
 
     Returns
     -------
@@ -61,15 +67,17 @@ def slab_half_width(l: float, lever: ArrayLike, cos_mu_psi: ArrayLike) -> NDArra
         Half-width, mm; light returns only where every slab's is positive.
     """
     h = np.multiply(lever, cos_mu_psi)
-    h += l * SQRT_HALF
+    h += l * SQRT_HALF - border
     return h
 
 
-def aperture_open(theta: ArrayLike, psi: ArrayLike, l: float, n: float) -> NDArray[np.bool_]:  # noqa: E741
-    """Where the cube corner returns light: ``theta < 90 deg`` and all three slabs open."""
+def aperture_open(theta: ArrayLike, psi: ArrayLike, l: float, n: float,  # noqa: E741
+                  border: float = 0.0) -> NDArray[np.bool_]:
+    """Where the cube corner returns light: ``theta < 90 deg`` and all three slabs open
+    (``border``: the entrance face's border, mm, as :func:`slab_half_width`)."""
     theta = np.asarray(theta, float)
     hw = slab_half_width(l, refraction_lever(theta, l, n)[..., None],
-                         np.cos(SIDE_NORMAL_AZIMUTHS + np.asarray(psi, float)[..., None]))
+                         np.cos(SIDE_NORMAL_AZIMUTHS + np.asarray(psi, float)[..., None]), border)
     return np.all(hw > 0, axis=-1) & (theta < np.pi / 2)
 
 
@@ -129,6 +137,7 @@ def line_model(
     n: float,
     t_xy: ArrayLike | None = None,
     derivatives: bool = True,
+    border: float = 0.0,
 ) -> LineModel:
     """The six model lines (and optionally their Jacobian) of poses ``(phi, theta, psi)``.
 
@@ -142,6 +151,9 @@ def line_model(
         World xy of the apex, mm (default 0).
     derivatives : bool
         Also return the Jacobian w.r.t. ``(phi, theta, psi)`` (``d_alpha``, ``d_offset``).
+    border : float
+        Width of the entrance face's non-transmitting border, mm (:func:`slab_half_width`; a
+        constant, so the Jacobian's form is unchanged).
     """
     phi = np.asarray(phi, float)[:, None]
     th = np.asarray(theta, float)[:, None]
@@ -162,7 +174,7 @@ def line_model(
     cosA, sinA = ca / rq, csa / rq
     cmp_ = _COS_MU * cpsi - _SIN_MU * spsi  # mu + psi
     lT = l * T
-    h = slab_half_width(l, lT, cmp_)
+    h = slab_half_width(l, lT, cmp_, border)
     dist = h * c / rq
     alpha = phi + A
     ua = cphi * cosA - sphi * sinA

@@ -130,8 +130,11 @@ def _psi_mod_60(a: NDArray, weight: NDArray | None = None, axis: int = 1) -> NDA
     return np.angle(np.sum(z, axis=axis)) / 6.0
 
 
-def init_known_t(feats: LineFeatures, t: NDArray, l: float, n: float):  # noqa: E741
-    """Initial ``(x, y, gamma)`` (N, 3), matches (N, m) and usable rows, apex ``t`` known."""
+def init_known_t(feats: LineFeatures, t: NDArray, l: float, n: float,  # noqa: E741
+                 border: float = 0.0):
+    """Initial ``(x, y, gamma)`` (N, 3), matches (N, m) and usable rows, apex ``t`` known
+    (``border``: the entrance face's border, mm,
+    :func:`solver.invert.line_model.slab_half_width`)."""
     cen, ok = pair_centroid(feats.angle, feats.offset, feats.valid)
     rel = cen - t
     theta = theta_from_centroid_radius(np.hypot(rel[:, 0], rel[:, 1]), l, n)
@@ -150,7 +153,7 @@ def init_known_t(feats: LineFeatures, t: NDArray, l: float, n: float):  # noqa: 
     for k in range(2):
         psi = psi0 + k * np.pi / 3.0
         j = np.where(feats.valid, model_line_of(a - psi[:, None]), 0)
-        h = slab_half_width(l, lT, np.cos(MU[j] + psi[:, None]))
+        h = slab_half_width(l, lT, np.cos(MU[j] + psi[:, None]), border)
         err = np.where(feats.valid, (dmeas - h * proj) ** 2, 0.0).sum(1)
         better = err < best_err
         best_err = np.where(better, err, best_err)
@@ -163,9 +166,10 @@ def init_known_t(feats: LineFeatures, t: NDArray, l: float, n: float):  # noqa: 
     return P, j, ok
 
 
-def init_free_t(feats: LineFeatures, l: float, n: float):  # noqa: E741
+def init_free_t(feats: LineFeatures, l: float, n: float, border: float = 0.0):  # noqa: E741
     """Initial ``(x, y, gamma, tx, ty)`` (N, 5) by a coarse grid over the tilt (the polygon's
-    shape only), matches and usable rows; the slow path (a loop over rows)."""
+    shape only), matches and usable rows; the slow path (a loop over rows). ``border``: as
+    :func:`init_known_t`."""
     cen, ok = pair_centroid(feats.angle, feats.offset, feats.valid)
     N, m = feats.angle.shape
     dmeas = feats.offset - (np.cos(feats.angle) * cen[:, :1] + np.sin(feats.angle) * cen[:, 1:])
@@ -183,7 +187,7 @@ def init_free_t(feats: LineFeatures, l: float, n: float):  # noqa: E741
         psi0 = _psi_mod_60(a)
         for k in range(2):
             psi = psi0 + k * np.pi / 3.0
-            lm = line_model(PH, TH, psi, l, n, None, derivatives=False)
+            lm = line_model(PH, TH, psi, l, n, None, derivatives=False, border=border)
             j = model_line_of(a - psi[:, None])
             dm = np.take_along_axis(lm.distance, j, 1)
             am = np.take_along_axis(lm.alpha, j, 1)
@@ -200,7 +204,8 @@ def init_free_t(feats: LineFeatures, l: float, n: float):  # noqa: E741
     return P, j, ok & ~conflict & np.isfinite(best_err)
 
 
-def init_partial(feats: LineFeatures, t: NDArray | None, l: float, n: float):  # noqa: E741
+def init_partial(feats: LineFeatures, t: NDArray | None, l: float, n: float,  # noqa: E741
+                 border: float = 0.0):
     """Initial pose of rows whose lines need not come in opposite pairs (a polygon cut by the
     frame: 3 or more of its lines), by a coarse grid over the tilt; the slow path (a loop over
     rows).
@@ -208,7 +213,8 @@ def init_partial(feats: LineFeatures, t: NDArray | None, l: float, n: float):  #
     Each grid tilt gives ``psi`` modulo 60 degrees from the edge directions (two candidates),
     the model lines in closed form, each measured line's model line, and the misfit of angles
     (times ``l``) and offsets; with a free apex (``t`` None) the apex offset enters the offsets
-    linearly (``o = o_0 + u . t``) and is solved by least squares per grid point.
+    linearly (``o = o_0 + u . t``) and is solved by least squares per grid point. ``border``:
+    as :func:`init_known_t`.
 
     Returns
     -------
@@ -236,7 +242,7 @@ def init_partial(feats: LineFeatures, t: NDArray | None, l: float, n: float):  #
         psi0 = _psi_mod_60(a)
         for k in range(2):
             psi = psi0 + k * np.pi / 3.0
-            lm = line_model(PH, TH, psi, l, n, None, derivatives=False)
+            lm = line_model(PH, TH, psi, l, n, None, derivatives=False, border=border)
             j = model_line_of(a - psi[:, None])
             d = off[None] - np.take_along_axis(lm.offset, j, 1)
             if free_t:
