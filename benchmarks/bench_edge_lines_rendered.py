@@ -16,7 +16,9 @@ Cramér-Rao bound of the whole chamfered image (the polygon less its bands as st
 :func:`solver.edge_lines.band_image.chamfered_coverage`, box pixels, the sample's sensor
 noise, :func:`cornersim.bounds.noise_terms`), with the apex free (how ``lsq`` solves) and
 known (how ``paper`` and ``edge-lines`` solve); for the band lines also the bound from the
-three band angles alone (bench_edge_lines_bands.py's).
+three band angles alone (their fitted covariance, :func:`solver.edge_lines.model.line_angle_bound`),
+for the polygon's lines the first-order error of the seed's construction from the measured
+edges' covariances (:func:`solver.edge_lines.polygon.construction_covariance`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from bench_edge_lines_bands import band_angle_bound
 
 from cornersim.bounds import lit_level, noise_terms
 from cornersim.sensor import SensorParams
@@ -38,12 +39,14 @@ from solver.crb import fisher_bound, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import chamfered_coverage
 from solver.edge_lines.band_solve import measure_bands_array
+from solver.edge_lines.model import line_angle_bound
+from solver.edge_lines.polygon import construction_covariance
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
 from solver.metrics import geodesic_error
 from solver.pixel_grid import PixelGrid
 from solver.sidecar import cube_of, label_values
-from solver.solve import SolveOptions
+from solver.solve import SolveOptions, measure_array
 
 RUNS = (("lsq", ["--method", "lsq"]), ("paper", ["--method", "paper"]),
         ("edge-lines (bands)", ["--method", "edge-lines", "--lines", "bands"]),
@@ -85,8 +88,9 @@ def solve(paths: list[Path], args: list[str]) -> list[dict]:
     return [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
 
 
-def bounds(label: dict, exr: Path) -> tuple[float, float, float]:
-    """Free-apex and known-apex image bounds and the band-angle bound, RMS geodesic, rad."""
+def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
+    """Free-apex and known-apex image bounds, the band-angle bound and the first-order error
+    of the seed's construction from the measured edges' covariances; geodesic, radians."""
     values = label_values(label)
     cube = cube_of(values)
     R = np.asarray(label["R"], float)
@@ -101,9 +105,13 @@ def bounds(label: dict, exr: Path) -> tuple[float, float, float]:
     known = fisher_bound(jac, bright, **noise).geodesic_rms
     opts = SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
                         center_y=values["center_y"], cube=cube)
-    bm = measure_bands_array(read_image(exr.with_suffix(".png")).pixels, opts, 1.0)
-    band = band_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
-    return free, known, band
+    img = read_image(exr.with_suffix(".png")).pixels
+    bm = measure_bands_array(img, opts, 1.0)
+    band = line_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
+    m = measure_array(img, opts, 1.0)
+    poly = (line_angle_bound(R, cube.n, construction_covariance(
+        m.line_angles, m.line_offsets, m.line_covs)) if m.n_edges == 6 else np.nan)
+    return free, known, band, poly
 
 
 def main() -> None:
@@ -146,9 +154,9 @@ def main() -> None:
     def rms(x) -> float:
         return float(np.sqrt(np.nanmean(np.square(x))) * ARCSEC_PER_RAD)
 
-    free, known, band = rms(b[:, 0]), rms(b[:, 1]), rms(b[:, 2])
+    free, known, band, cons = rms(b[:, 0]), rms(b[:, 1]), rms(b[:, 2]), rms(b[:, 3])
     own = {"lsq": free, "paper": known, "edge-lines (bands)": band,
-           "edge-lines (polygon)": known}
+           "edge-lines (polygon)": cons}
     result = {
         "images": "cornersim render --chamfer (Mitsuba, ideal optics) + default 12-bit sensor",
         "pixel_mm": args.pixel_size, "l_mm": args.l, "chamfer_mm": args.chamfer,
@@ -164,10 +172,15 @@ def main() -> None:
         "crb_image_free_apex_rms_arcsec": free,
         "crb_image_known_apex_rms_arcsec": known,
         "crb_band_angles_rms_arcsec": band,
+        "construction_sigma_rms_arcsec": cons,
+        "per_pose_arcsec": {
+            "bounds_free_known_band_construction": (b * ARCSEC_PER_RAD).tolist(),
+            **{k: (np.asarray(v) * ARCSEC_PER_RAD).tolist() for k, v in err.items()}},
+        "rms_over_known_apex_bound": {k: rms(v) / known for k, v in err.items()},
         "rms_over_own_bound": {k: rms(v) / own[k] for k, v in err.items()},
         "own_bound": {"lsq": "image, free apex", "paper": "image, known apex",
                       "edge-lines (bands)": "band angles",
-                      "edge-lines (polygon)": "image, known apex"},
+                      "edge-lines (polygon)": "the construction's first-order error"},
     }
     print(json.dumps(result, indent=1))
     if tmp is not None:

@@ -375,9 +375,14 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     if options.cube.chamfer_mm > 0:  # the dark bands cut the region: found, left out
         from solver.edge_lines.band_solve import measure_bands_array
 
-        mask = measure_bands_array(img, options, quantization_step, dark).exclusion_mask()
+        bands = measure_bands_array(img, options, quantization_step, dark)
+        # Filled only a pixel inside the hull: the hull's raster reaches a pixel past the lit
+        # region, which bent the outline where a band meets a short edge (4.5 deg on a
+        # rendered l = 3 mm corner at 0.03 mm, past the 4-degree merge of nearly collinear
+        # edges: 7 edges found).
         return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
-                               fill=mask, exclude=mask)
+                               fill=bands.exclusion_mask(inset_px=1),
+                               exclude=bands.exclusion_mask())
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 

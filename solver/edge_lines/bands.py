@@ -135,14 +135,20 @@ class BandMeasurement:
         """Directions of the three centre lines, radians in [-pi/2, pi/2)."""
         return np.array([b.line_angle for b in self.bands])
 
-    def exclusion_mask(self, margin_px: float = EXCLUSION_MARGIN_PX) -> NDArray[np.bool_]:
+    def exclusion_mask(self, margin_px: float = EXCLUSION_MARGIN_PX,
+                       inset_px: int = 0) -> NDArray[np.bool_]:
         """Pixels (H, W) within ``half_width + margin (+ 3 blur sigmas)`` of a band's centre
         line and inside the region's hull: what the polygon's edge fits must leave out
-        (:func:`solver.measure.measure_polygon`'s ``exclude``)."""
+        (:func:`solver.measure.measure_polygon`'s ``exclude``). ``inset_px`` > 0 keeps only
+        pixels that far inside the hull (its raster includes the boundary's pixels, up to a
+        pixel outside the lit region): what may be filled in to find the region
+        (``fill``) without pushing its outline out where a band meets an edge."""
         g = self.grid
         x, y = g.pixel_centers()
         inside = np.zeros((g.height, g.width), np.uint8)
         cv2.fillConvexPoly(inside, np.round(self.hull_uv - 0.5).astype(np.int32), 1)
+        if inset_px > 0:
+            inside = cv2.erode(inside, np.ones((2 * inset_px + 1,) * 2, np.uint8))
         out = np.zeros((g.height, g.width), bool)
         reach = (margin_px + 3.0 * self.blur_sigma_px) * g.pixel_mm
         for b in self.bands:

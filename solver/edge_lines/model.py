@@ -121,3 +121,28 @@ def model_line_angles(R: ArrayLike, n: float | ArrayLike | None) -> NDArray[np.f
     """Line angles (radians, [-pi/2, pi/2)) of :func:`edge_image_vectors`, shape (..., 3)."""
     w = edge_image_vectors(R, n)
     return wrap_line_angle(np.arctan2(w[..., 1], w[..., 0]))
+
+
+def line_angle_bound(R: ArrayLike, n: float, cov_alpha: ArrayLike, step: float = 1e-6) -> float:
+    """RMS geodesic error (radians) of the pose from three line angles of covariance
+    ``cov_alpha`` (radians^2), to first order: ``sqrt(tr(J^-1 C J^-T))``, ``J`` the derivative
+    of the lines' angles along the rotation vector (central differences, ``step`` radians).
+
+    The angles are ordered by increasing ``(alpha + pi/2) mod pi`` (the normal azimuths
+    modulo 180 degrees: how :mod:`solver.edge_lines.bands` sorts its bands). With the bands'
+    fitted covariance it is the bound of the pose from the band angles alone; with
+    :func:`solver.edge_lines.polygon.construction_covariance`, the seed construction's error.
+    """
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, float)
+    a0 = model_line_angles(R, n)
+    order = np.argsort(np.mod(a0 + 0.5 * np.pi, np.pi))
+    J = np.empty((3, 3))
+    for k in range(3):
+        dw = step * np.eye(3)[k]
+        ap = model_line_angles(Rotation.from_rotvec(dw).as_matrix() @ R, n)
+        am = model_line_angles(Rotation.from_rotvec(-dw).as_matrix() @ R, n)
+        J[:, k] = wrap_line_angle(ap - am)[order] / (2 * step)
+    Jinv = np.linalg.inv(J)
+    return float(np.sqrt(np.trace(Jinv @ np.asarray(cov_alpha, float) @ Jinv.T)))

@@ -93,6 +93,31 @@ def edge_line_angles(line_angles: ArrayLike, line_offsets: ArrayLike) -> NDArray
     return wrap_line_angle(np.arctan2(d[..., 1], d[..., 0]))
 
 
+def construction_covariance(line_angles: ArrayLike, line_offsets: ArrayLike,
+                            line_covs: ArrayLike, step: float = 1e-7) -> NDArray[np.float64]:
+    """Covariance (radians^2) of the lines CC', DD', EE' of a hexagon whose six edges have the
+    (angle, offset) covariances ``line_covs`` (6, 2, 2), independent edges, to first order
+    (central differences, ``step`` radians or mm); ordered as
+    :func:`solver.edge_lines.model.line_angle_bound` takes them, by increasing
+    ``(alpha + pi/2) mod pi``."""
+    a0 = np.asarray(line_angles, float)
+    o0 = np.asarray(line_offsets, float)
+    alpha = edge_line_angles(a0, o0)
+    order = np.argsort(np.mod(alpha + 0.5 * np.pi, np.pi))
+    J = np.zeros((3, 12))
+    for i in range(6):
+        for k in range(2):
+            d = np.zeros((2, 6))
+            d[k, i] = step
+            plus = edge_line_angles(a0 + d[0], o0 + d[1])
+            minus = edge_line_angles(a0 - d[0], o0 - d[1])
+            J[:, 2 * i + k] = wrap_line_angle(plus - minus)[order] / (2 * step)
+    C = np.zeros((12, 12))
+    for i, c in enumerate(np.asarray(line_covs, float)):
+        C[2 * i:2 * i + 2, 2 * i:2 * i + 2] = c
+    return J @ C @ J.T
+
+
 def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroid: ArrayLike,
                         cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0)
                         ) -> tuple[float, float, float, NDArray[np.float64]]:

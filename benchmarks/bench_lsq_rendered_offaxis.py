@@ -1,0 +1,129 @@
+"""The least-squares solver (free apex, the default) on RENDERED images with the apex off the
+axis and polygons cut by the frame, beside the free-apex Cramér–Rao bound.
+
+Run: ``.venv/bin/python benchmarks/bench_lsq_rendered_offaxis.py [--poses N] [--out DIR]``.
+Prints one JSON object (docs/solver.md, "Free apex and cut polygons on renders"); about 10 s
+per pose on the shared 2 cores.
+
+Images: ``cornersim render --tx --ty --sensor default`` (Mitsuba, ideal optics, the default
+12-bit sensor, seed = pose index), l = 3 mm, n = 1.51, 0.02 mm pixels, 256 x 256; apex
+offsets uniform in a disc of radius ``--apex-max`` (0.1 mm); theta in [3, 40] deg. Every
+other pose is framed whole, the others with the frame shifted so that the border cuts off a
+fifth to a third of the polygon's width (``solve`` then measures the edges that remain).
+Solved by the real CLI (``python -m solver solve``, label values from the sidecar). Bound:
+:func:`solver.crb.image_jacobian` at the label's apex with ``translation=True`` and
+:func:`solver.crb.fisher_bound` with ``free_translation=True`` on the same (cut) frame, the
+sample's sensor noise (:func:`cornersim.bounds.noise_terms`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from cornersim.bounds import lit_level, noise_terms
+from cornersim.sensor import SensorParams
+from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
+from solver.crb import fisher_bound, image_jacobian
+from solver.cube_corner import CubeCorner
+from solver.forward import returned_polygon
+from solver.image_io import read_exr
+from solver.metrics import geodesic_error
+from solver.pixel_grid import PixelGrid
+
+L_MM, PIXEL_MM, SIZE = 3.0, 0.02, 256
+
+
+def main() -> None:
+    """Render, solve, bound; print the JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--poses", type=int, default=16)
+    ap.add_argument("--apex-max", type=float, default=0.1, help="mm")
+    ap.add_argument("--out", type=Path, help="keep the renders here (default: a temp dir)")
+    args = ap.parse_args()
+    rng = np.random.default_rng(np.random.SeedSequence([12, 3, 9]))
+    tmp = None if args.out else tempfile.TemporaryDirectory()
+    out = args.out or Path(tmp.name)
+    out.mkdir(parents=True, exist_ok=True)
+    cube = CubeCorner(L_MM)
+    rows = []
+    for k in range(args.poses):
+        ang = np.array([rng.uniform(0, 360), rng.uniform(3, 40), rng.uniform(-60, 60)])
+        r, a = args.apex_max * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+        t = np.array([r * np.cos(a), r * np.sin(a)])
+        R = rotation_matrix(*np.deg2rad(ang))
+        V = returned_polygon(R, cube, t).vertices
+        lo, hi = V.min(0), V.max(0)
+        c = (lo + hi) / 2.0
+        cut = k % 2 == 1
+        if cut:  # shift the frame so its border cuts 20-33 % of the polygon's width off
+            axis = int(rng.integers(2))
+            sign = rng.choice([-1.0, 1.0])
+            frac = rng.uniform(0.2, 1.0 / 3.0)
+            c[axis] += sign * (SIZE * PIXEL_MM / 2 - (0.5 - frac) * (hi[axis] - lo[axis]))
+        c = np.round(c / PIXEL_MM) * PIXEL_MM
+        exr = out / f"{k:03d}.exr"
+        num = [repr(float(v)) for v in (*ang, *t, *c)]
+        subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", num[0],
+                        "--theta", num[1], "--gamma", num[2], "--l", repr(L_MM), "--tx", num[3],
+                        "--ty", num[4], "--pixel-size", repr(PIXEL_MM), "--width", str(SIZE),
+                        "--height", str(SIZE), "--center-x", num[5], "--center-y", num[6],
+                        "--optics", "ideal", "--sensor", "default", "--seed", str(k), "--out",
+                        str(exr)],
+                       check=True, capture_output=True)
+        label = json.loads(exr.with_suffix(".json").read_text())
+        grid = PixelGrid(SIZE, SIZE, PIXEL_MM, float(c[0]), float(c[1]))
+        jac = image_jacobian(R, grid, cube, t_xy=t, translation=True)
+        bright = lit_level(read_exr(exr)) * float(label["sensor"]["electrons_at_unit_irradiance"])
+        noise = noise_terms(SensorParams(**label["sensor"]["parameters"]))
+        crb = fisher_bound(jac, bright, **noise, free_translation=True)
+        rows.append({"angles_deg": ang.tolist(), "apex_mm": t.tolist(), "cut": cut,
+                     "png": str(exr.with_suffix(".png")), "R": R,
+                     "crb_arcsec": crb.geodesic_rms * ARCSEC_PER_RAD})
+    p = subprocess.run([sys.executable, "-m", "solver", "solve", *[r["png"] for r in rows]],
+                       capture_output=True, text=True)
+    recs = [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
+    for row, rec in zip(rows, recs, strict=True):
+        row["status"], row["note"] = rec["status"], rec["note"] or rec["error"]
+        if rec["status"] == "ok":
+            row["err_arcsec"] = geodesic_error(row["R"], np.array(rec["rotation"])) * ARCSEC_PER_RAD
+            row["apex_err_mm"] = float(np.hypot(*(np.array(rec["apex_mm"]) - row["apex_mm"])))
+            row["apex_z"] = ((np.array(rec["apex_mm"]) - row["apex_mm"])
+                             / np.array(rec["apex_sigma_mm"])).tolist()
+            row["edges_used"] = rec["edges_used"]
+        else:
+            row["err_arcsec"] = np.nan
+
+    def group(cut: bool) -> dict:
+        g = [r for r in rows if r["cut"] == cut]
+        e = np.array([r["err_arcsec"] for r in g])
+        b = np.array([r["crb_arcsec"] for r in g])
+        ok = np.isfinite(e)
+        z = np.array([r["apex_z"] for r in g if "apex_z" in r]).ravel()
+        return {"samples": len(g), "failed": int((~ok).sum()),
+                "rms_error_arcsec": float(np.sqrt(np.mean(e[ok] ** 2))),
+                "rms_bound_arcsec": float(np.sqrt(np.mean(b[ok] ** 2))),
+                "rms_over_bound": float(np.sqrt(np.mean(e[ok] ** 2) / np.mean(b[ok] ** 2))),
+                "max_error_over_bound": float(np.max(e[ok] / b[ok])),
+                "apex_z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else None,
+                "max_apex_error_mm": max(r.get("apex_err_mm", 0.0) for r in g),
+                "notes": sorted({r["note"] for r in g if r["note"]})}
+
+    result = {"images": "cornersim render --tx --ty (Mitsuba, ideal optics) + default 12-bit "
+                        "sensor", "l_mm": L_MM, "pixel_mm": PIXEL_MM, "frame_px": SIZE,
+              "apex_max_mm": args.apex_max,
+              "whole": group(False), "cut": group(True),
+              "per_pose": [{k: v for k, v in r.items() if k not in ("R", "png")} for r in rows]}
+    print(json.dumps(result, indent=1))
+    if tmp is not None:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    main()
