@@ -266,7 +266,6 @@ def score_predictions(root: str | Path, predictions: str | Path, out: str | Path
     CornersimError
         For a damaged dataset or a bad predictions file: nothing is written then.
     """
-    from cornersim.bounds import FREE_APEX, KNOWN_APEX
     from cornersim.dataset.integrity import check_dataset
     from cornersim.report import evaluate
 
@@ -277,6 +276,7 @@ def score_predictions(root: str | Path, predictions: str | Path, out: str | Path
         root, check, records, out, predictions.stem,
         f"Score of {predictions.name} on {root.name}",
         f"{len(records)} predictions from `{predictions}` scored against their labels "
-        "(docs/conventions.md).", bound, KNOWN_APEX if apex_on_axis else FREE_APEX)
+        "(docs/conventions.md).", bound,
+        "known" if apex_on_axis else "free")  # cornersim.bounds.KNOWN_APEX, FREE_APEX
     summary["predictions"] = str(predictions)
     return summary

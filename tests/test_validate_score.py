@@ -201,6 +201,19 @@ def test_validate_bound_matches_how_the_samples_were_solved(dataset, tmp_path):
         assert b["ratio"] == pytest.approx(g["rms"] / b["rms"], rel=1e-12)
     # Divided by the known-apex bound, the same free-apex errors would read this much higher.
     assert free["bound"]["geodesic"]["rms"] / known["bound"]["geodesic"]["rms"] > 1.05
+    # score: the same two bounds for external predictions (free by default, known with
+    # apex_on_axis); a 10-arcsec rotation of the truth scores 10 arcsec over each.
+    from cornersim.predictions import score_predictions
+
+    pred = _write(tmp_path / "p.jsonl", [{"sample_index": i, "R": (_rot_x(10.0) @ R).tolist()}
+                                         for i, R in enumerate(true_rotations(dataset))])
+    for kind, on_axis, ref in (("free", False, free), ("known", True, known)):
+        sc = score_predictions(dataset, pred, tmp_path / f"score-{kind}", True, on_axis)
+        assert sc["bound_apex"] == kind
+        assert sc["bound"]["geodesic"]["rms"] == pytest.approx(ref["bound"]["geodesic"]["rms"],
+                                                               rel=1e-12)
+        assert sc["bound"]["geodesic"]["ratio"] == pytest.approx(
+            10.0 / ref["bound"]["geodesic"]["rms"], rel=1e-6)
 
 
 def test_validate_default_keeps_the_dataset_folder(copy):
