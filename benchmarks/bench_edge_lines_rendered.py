@@ -154,9 +154,14 @@ def main() -> None:
     def rms(x) -> float:
         return float(np.sqrt(np.nanmean(np.square(x))) * ARCSEC_PER_RAD)
 
+    def ratio(e, bound) -> float:
+        e = np.asarray(e, float)
+        ok = np.isfinite(e) & np.isfinite(bound)
+        return float(np.sqrt(np.mean(e[ok] ** 2) / np.mean(bound[ok] ** 2)))
+
+    col = {"lsq": 0, "paper": 1, "edge-lines (bands)": 2, "edge-lines (polygon)": 3}
+
     free, known, band, cons = rms(b[:, 0]), rms(b[:, 1]), rms(b[:, 2]), rms(b[:, 3])
-    own = {"lsq": free, "paper": known, "edge-lines (bands)": band,
-           "edge-lines (polygon)": cons}
     result = {
         "images": "cornersim render --chamfer (Mitsuba, ideal optics) + default 12-bit sensor",
         "pixel_mm": args.pixel_size, "l_mm": args.l, "chamfer_mm": args.chamfer,
@@ -176,8 +181,11 @@ def main() -> None:
         "per_pose_arcsec": {
             "bounds_free_known_band_construction": (b * ARCSEC_PER_RAD).tolist(),
             **{k: (np.asarray(v) * ARCSEC_PER_RAD).tolist() for k, v in err.items()}},
-        "rms_over_known_apex_bound": {k: rms(v) / known for k, v in err.items()},
-        "rms_over_own_bound": {k: rms(v) / own[k] for k, v in err.items()},
+        # Ratios over the poses the method solved (its failures have no error).
+        "rms_over_known_apex_bound": {k: ratio(v, b[:, 1]) for k, v in err.items()},
+        "rms_over_own_bound": {k: ratio(v, b[:, col[k]]) for k, v in err.items()},
+        "median_error_over_own_bound": {
+            k: float(np.nanmedian(np.asarray(v) / b[:, col[k]])) for k, v in err.items()},
         "own_bound": {"lsq": "image, free apex", "paper": "image, known apex",
                       "edge-lines (bands)": "band angles",
                       "edge-lines (polygon)": "the construction's first-order error"},

@@ -6,10 +6,11 @@ Prints one JSON object (docs/solver.md, "Free apex and cut polygons on renders")
 per pose on the shared 2 cores.
 
 Images: ``cornersim render --tx --ty --sensor default`` (Mitsuba, ideal optics, the default
-12-bit sensor, seed = pose index), l = 3 mm, n = 1.51, 0.02 mm pixels, 256 x 256; apex
-offsets uniform in a disc of radius ``--apex-max`` (0.1 mm); theta in [3, 40] deg. Every
-other pose is framed whole, the others with the frame shifted so that the border cuts off a
-fifth to a third of the polygon's width (``solve`` then measures the edges that remain).
+12-bit sensor, seed = pose index), l = 3 mm, n = 1.51, 0.03 mm pixels, 256 x 256 (the
+polygon 140-200 px); apex offsets uniform in a disc of radius ``--apex-max`` (0.1 mm);
+theta in [3, 40] deg. Every other pose is framed whole, the others with the frame shifted so
+that the border cuts off a fifth to a third of the polygon's width (``solve`` then measures
+the edges that remain).
 Solved by the real CLI (``python -m solver solve``, label values from the sidecar). Bound:
 :func:`solver.crb.image_jacobian` at the label's apex with ``translation=True`` and
 :func:`solver.crb.fisher_bound` with ``free_translation=True`` on the same (cut) frame, the
@@ -37,7 +38,7 @@ from solver.image_io import read_exr
 from solver.metrics import geodesic_error
 from solver.pixel_grid import PixelGrid
 
-L_MM, PIXEL_MM, SIZE = 3.0, 0.02, 256
+L_MM, PIXEL_MM, SIZE = 3.0, 0.03, 256
 
 
 def main() -> None:

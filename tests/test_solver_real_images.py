@@ -275,3 +275,46 @@ def test_rendered_offaxis_image_solves_with_its_apex(tmp_path):
     rec0 = json.loads(out.stdout.strip().splitlines()[-1])
     assert rec0["status"] == "error" or (
         geodesic_error(R, np.array(rec0["rotation"])) / RAD_PER_ARCSEC > 10 * sig)
+
+
+#: Lines measured on a rendered image (cornersim render --phi 287.51225549332776 --theta
+#: 11.354396273924399 --gamma -12.23266117940939 --l 3 --tx 0.09622177119972142 --ty
+#: -0.004878708447537078, 0.02 mm, default sensor; benchmarks/bench_lsq_rendered_offaxis.py,
+#: pose 2): angle (rad), offset (mm), covariance of (angle, offset).
+RENDERED_LINES = (
+    [0.3101980901820628, 1.3658076520354625, 2.3959367351880747, 3.451756276691125,
+     4.50735457430161, 5.537523507979433],
+    [2.2087854196192067, 2.2642211135645622, 1.5034096941330026, 2.0303263664040108,
+     2.590232993476468, 2.005294827518915],
+    [[[3.690109153308723e-10, 4.829578771271432e-11],
+      [4.829578771271432e-11, 1.4182558544819734e-10]],
+     [[1.187475582971445e-09, -5.11262636577336e-10],
+      [-5.11262636577336e-10, 4.0879735952429386e-10]],
+     [[1.7237293604974433e-10, -2.2058406320681037e-11],
+      [-2.2058406320681037e-11, 1.1577748235926251e-10]],
+     [[3.853732253056916e-10, 2.3231083677208096e-10],
+      [2.3231083677208096e-10, 2.775075789931165e-10]],
+     [[1.2578769280913308e-09, -5.2638590838088106e-11],
+      [-5.2638590838088106e-11, 1.9595180659692212e-10]],
+     [[1.7346846021112975e-10, -3.517383802372304e-11],
+      [-3.517383802372304e-11, 1.2033790104958003e-10]]],
+)
+
+
+def test_free_apex_fit_converges_where_its_last_steps_only_round_the_cost():
+    # These lines' free-apex fit reaches its minimum (chi2 3.85, 7 dof) in a few steps; the
+    # damped fit used to reject the final sub-tolerance steps (the cost's rounding, ~1e-10
+    # relative, made them look worse) until its damping gave up: NO_CONVERGENCE. Now: OK,
+    # within 5 sigma of the truth, the apex within 5 of its sigma.
+    angles = (287.51225549332776, 11.354396273924399, -12.23266117940939)
+    t_true = np.array([0.09622177119972142, -0.004878708447537078])
+    a, o, c = (np.array(x)[None] for x in RENDERED_LINES)
+    res = invert_lines(LineFeatures.from_arrays(a, o, c), CubeCorner(3.0), None,
+                       scale_mm=0.02, apex_max_mm=0.1)
+    assert res.status[0] == OK
+    R = rotation_matrix(*np.deg2rad(angles))
+    sig = np.sqrt(res.sigma[0, 1] ** 2 + res.sigma[0, 2] ** 2
+                  + (res.sigma[0, 0] * np.sin(np.deg2rad(angles[1]))) ** 2)
+    assert geodesic_error(R, res.R[0]) < 5 * sig
+    z = (res.t_xy[0] - t_true) / np.sqrt(np.diag(res.t_cov[0]))
+    assert np.all(np.abs(z) < 5), z

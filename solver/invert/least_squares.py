@@ -127,6 +127,7 @@ def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol, border=0.0):  # n
     e, cost, J, _ = evaluate(P, sl, l, n, free_t, t, border=border)
     iters = np.zeros(N, dtype=int)
     done = np.zeros(N, dtype=bool)
+    settled = np.zeros(N, dtype=bool)
     eye = np.eye(p)
     for _ in range(max_iter):
         act = np.flatnonzero(~done)
@@ -145,11 +146,17 @@ def levenberg_marquardt(P, sl, l, n, free_t, t, max_iter, tol, border=0.0):  # n
         P[ia], cost[ia] = Pn[better], cn[better]
         for full, part in ((e[0], en[0]), (e[1], en[1]), (J[0], Jn[0]), (J[1], Jn[1])):
             full[ia] = part[better]
+        # A step below tol with little damping (lambda <= 1: at least half the Gauss-Newton
+        # step along every scaled direction) is convergence whether or not it lowered the
+        # cost: at the minimum the cost's rounding (~1e-10 relative with offsets of mm and
+        # sigmas of 1e-5 mm) can make it look worse, and rejecting it only raised the damping
+        # until the row was given up (a rendered image with its apex 0.1 mm off the axis).
+        small = np.max(np.abs(step[:, :3]), axis=1) < tol
+        settled[act] = small & (better | (lam[act] <= 1.0))
         lam[act] = np.where(better, np.maximum(lam[act] * 0.1, 1e-9), lam[act] * 10.0)
         iters[act] += 1
-        small = np.max(np.abs(step[:, :3]), axis=1) < tol
-        done[act] = (small & better) | (lam[act] > 1e6)
-    converged = done & (lam <= 1e6)
+        done[act] = settled[act] | (lam[act] > 1e6)
+    converged = done & (settled | (lam <= 1e6))
     return P, cost, J, e, iters, converged
 
 
