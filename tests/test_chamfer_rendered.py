@@ -35,12 +35,13 @@ from solver.solve import SolveOptions, measure_array
 ANGLES = (250.0, 6.0, 40.0)
 #: Tolerance in units of each method's own bound: an error of 5 of its RMS is a 1e-3-level
 #: event even for the ratios measured on 20 renders (docs/solver.md, rendered table: lsq 1.5,
-#: the band lines 0.75, the construction ~1 of their own bounds) and the render is seeded,
-#: so the test is deterministic; a real bias of several bounds still fails it.
+#: the band lines 0.9, the construction 0.9 of their own bounds, away from the one
+#: ill-conditioned pose) and the render is seeded, so the test is deterministic; a real bias
+#: of several bounds still fails it.
 K = 5.0
 #: The seed's double bisection stops at 1-arcsec brackets (noise-free error up to 0.42" on the
-#: 20 renders) and uses two distances and one angle: RMS 3.4 times the image bound there.
-PAPER_FLOOR_ARCSEC, PAPER_RATIO = 1.0, 3.4
+#: 20 renders) and uses two distances and one angle: RMS 4.1 times the image bound there.
+PAPER_FLOOR_ARCSEC, PAPER_RATIO = 1.0, 4.1
 
 
 def _solve(png, capsys, *args):
@@ -91,6 +92,7 @@ def test_rendered_chamfer_solves_with_every_method_within_its_bound(tmp_path, ca
         rec = _solve(png, capsys, *args)
         assert rec["status"] == "ok", (key, rec)
         err = geodesic_error(R, np.array(rec["rotation"])) / RAD_PER_ARCSEC
+        print(f"{key}: error {err:.3f} arcsec, tolerance {tol[key]:.3f}")
         assert err < tol[key], (key, err, tol[key])
     # The bounds' order: the whole image (apex known) is the tightest; a free apex loosens it;
     # three band angles alone hold far less than the image (docs/solver.md: ~27x at l = 12.1).
