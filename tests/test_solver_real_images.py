@@ -325,7 +325,7 @@ def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path):
     # The renderer's image of an apex 0.095 mm off the axis with the frame's bottom border
     # cutting the polygon (cornersim render, default sensor), solved by the CLI: 4 edges
     # remain; the error within 5 of the free-apex Cramér-Rao bound of this cut frame (on 16
-    # such renders, benchmarks/bench_lsq_rendered_offaxis.py: RMS / bound 0.99 whole, 1.3 cut
+    # such renders, benchmarks/bench_lsq_rendered_offaxis.py: RMS / bound 0.99 whole, 1.31 cut
     # with 4-5 edges left, max 1.9; docs/solver.md), the apex within 5 of its sigma.
     import json
     import subprocess
