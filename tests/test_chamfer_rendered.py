@@ -92,7 +92,8 @@ def test_rendered_chamfer_solves_with_every_method_within_its_bound(tmp_path, ca
         rec = _solve(png, capsys, *args)
         assert rec["status"] == "ok", (key, rec)
         err = geodesic_error(R, np.array(rec["rotation"])) / RAD_PER_ARCSEC
-        print(f"{key}: error {err:.3f} arcsec, tolerance {tol[key]:.3f}")
+        with capsys.disabled():
+            print(f"{key}: error {err:.3f} arcsec, tolerance {tol[key]:.3f}")
         assert err < tol[key], (key, err, tol[key])
     # The bounds' order: the whole image (apex known) is the tightest; a free apex loosens it;
     # three band angles alone hold far less than the image (docs/solver.md: ~27x at l = 12.1).

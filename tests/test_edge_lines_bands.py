@@ -2,8 +2,8 @@
 bands, the polygon's edge fits with the bands left out, and ``solve --lines``.
 
 Images are the exact coverage of the polygon less the three bands as strips
-(:func:`solver.edge_lines.band_image.chamfered_coverage`; the renderer does not draw chamfers
-yet), with the solver tests' 12-bit sensor where noisy.
+(:func:`solver.edge_lines.band_image.chamfered_coverage`; renders of chamfered corners:
+tests/test_chamfer_rendered.py), with the solver tests' 12-bit sensor where noisy.
 """
 
 import json
