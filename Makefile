@@ -19,11 +19,15 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(VENV)/bin/cornersim demo
 
+# One pytest worker per core (pytest-xdist); a file's tests stay on one worker, so module
+# fixtures (small reference datasets) are built once.
+PYTEST_WORKERS ?= auto
+
 test: setup
-	$(VENV)/bin/python -m pytest
+	$(VENV)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist loadfile
 
 test-all: setup
-	$(VENV)/bin/python -m pytest -m "slow or not slow"
+	$(VENV)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist loadfile -m "slow or not slow"
 
 lint: setup
 	$(VENV)/bin/ruff check solver cornersim tests benchmarks

@@ -109,6 +109,7 @@ def test_two_workers_equal_one(reference, tmp_path):
     assert tree_bytes(two) == tree_bytes(reference)
 
 
+@pytest.mark.slow  # Ray's start-up alone is tens of seconds
 def test_ray_engine_equals_local(reference, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"

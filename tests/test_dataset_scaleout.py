@@ -104,6 +104,7 @@ def test_two_workers_return_bytes(reference, tmp_path):
     assert info["run"]["nodes"] == 1 and info["run"]["stage_s"]["write"] > 0
 
 
+@pytest.mark.slow  # Ray's cluster start-up alone is tens of seconds
 def test_ray_multi_node_cluster_equals_local(reference, tmp_path):
     """Two Ray nodes of one CPU each: tasks run on both, the driver alone writes (~15 s)."""
     ray = pytest.importorskip("ray")
@@ -126,6 +127,7 @@ def test_ray_multi_node_cluster_equals_local(reference, tmp_path):
     assert tree_bytes(out) == tree_bytes(local)
 
 
+@pytest.mark.slow  # waits out Ray's connection timeout
 def test_unreachable_ray_cluster_is_one_line(tiny_toml, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "never"
@@ -158,6 +160,7 @@ def test_resume_refuses_a_changed_sensor_file(tmp_path):
     assert tree_bytes(out) == before
 
 
+@pytest.mark.slow  # the same refusal as the sensor-file test, through the nuisance path
 def test_resume_refuses_a_changed_nuisance_sensor_file(tmp_path):
     # The same rule for a sensor file named by a per-sample nuisance (was: not hashed, so a
     # resume mixed 12-bit and 10-bit samples silently).
@@ -202,6 +205,7 @@ def test_workers_die_with_a_killed_parent(tiny_toml, tmp_path):
     assert not layout.label_path(out, 199).exists()  # it was killed mid-way
 
 
+@pytest.mark.slow  # four generate processes
 def test_one_writer_per_folder_and_stale_locks_are_taken_over(tiny_toml, tmp_path, reference):
     out = tmp_path / "ds"
     cmd = [str(tiny_toml), "--out", str(out), "--quiet"]

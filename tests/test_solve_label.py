@@ -107,6 +107,7 @@ def test_a_diffraction_label_solves_with_the_optics(tmp_path):
         assert abs(geometric["theta_deg"] - 20.0) > abs(rec["theta_deg"] - 20.0)
 
 
+@pytest.mark.slow  # nine optical fits (~35 s)
 def test_a_batch_of_diffraction_images_uses_the_optics_too(tmp_path):
     # solve_files inverts 8 or more images in one vectorised call; its measurement must be the
     # one solve_file uses (it once ran the box-pixel edge model there, whatever the optics).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2 as chi2_distribution
+from scipy.special import chdtrc  # chi-square survival function (scipy.stats.chi2.sf)
 
 from solver.conventions import THETA_ZERO as CONVENTIONS_THETA_ZERO
 from solver.conventions import (
@@ -100,7 +100,7 @@ def finalise(
     t_cov = np.array(cov_p[:, 3:5, 3:5]) if free_t else np.zeros((len(x), 2, 2))
     residual = np.sqrt(ssq_offset / np.maximum(used, 1))
     with np.errstate(invalid="ignore"):
-        p_value = chi2_distribution.sf(cost, dof)
+        p_value = chdtrc(dof, cost)
     if misfit_check:
         bad = (cost / dof > MISFIT_CHI2) & (residual > MISFIT_MIN_MM_FRACTION * scale_mm)
         status = np.where((status == OK) & bad, MISFIT, status)

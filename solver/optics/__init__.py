@@ -4,37 +4,32 @@ Pure numpy/scipy. Lengths are millimetres (object space), wavelengths nanometres
 public parameters, spatial frequencies cycles/mm. See docs/optics.md for the formulas.
 """
 
-from solver.optics.depth import apex_exit_world, defocus_map, face_defocus_mm
-from solver.optics.edge import EdgeSpread, esf_exact, lsf_exact
-from solver.optics.expansion import DEFAULT_DEPTH_TOL, DepthExpansion, depth_expansion
-from solver.optics.system import OpticalSystem, OpticsError
-from solver.optics.transfer import (
-    coherent_atf,
-    defocus_phase,
-    optics_transfer,
-    otf_autocorrelation_fft,
-    otf_grid,
-    otf_incoherent_focus,
-    otf_slice,
-)
+import importlib
 
-__all__ = [
-    "DEFAULT_DEPTH_TOL",
-    "DepthExpansion",
-    "depth_expansion",
-    "EdgeSpread",
-    "apex_exit_world",
-    "defocus_map",
-    "face_defocus_mm",
-    "OpticalSystem",
-    "OpticsError",
-    "coherent_atf",
-    "defocus_phase",
-    "esf_exact",
-    "lsf_exact",
-    "otf_autocorrelation_fft",
-    "otf_grid",
-    "otf_incoherent_focus",
-    "optics_transfer",
-    "otf_slice",
-]
+#: Where each public name lives; imported on first use (PEP 562) so that reading a default
+#: (``solver.optics.system.DEFAULT_NA``) does not load scipy for a command line's ``--help``.
+_HOMES = {
+    "apex_exit_world": "depth", "defocus_map": "depth", "face_defocus_mm": "depth",
+    "EdgeSpread": "edge", "esf_exact": "edge", "lsf_exact": "edge",
+    "DEFAULT_DEPTH_TOL": "expansion", "DepthExpansion": "expansion",
+    "depth_expansion": "expansion",
+    "OpticalSystem": "system", "OpticsError": "system",
+    "coherent_atf": "transfer", "defocus_phase": "transfer", "optics_transfer": "transfer",
+    "otf_autocorrelation_fft": "transfer", "otf_grid": "transfer",
+    "otf_incoherent_focus": "transfer", "otf_slice": "transfer",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    """The public name ``name``, imported from its module on first use."""
+    if name not in _HOMES:
+        raise AttributeError(f"module 'solver.optics' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"solver.optics.{_HOMES[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOMES})

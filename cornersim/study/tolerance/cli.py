@@ -9,8 +9,6 @@ from pathlib import Path
 
 from cornersim.errors import CornersimError
 from cornersim.study.tolerance.config import ToleranceConfig, imperfections
-from cornersim.study.tolerance.report import markdown, write_outputs
-from cornersim.study.tolerance.run import tolerance_study
 from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
 
 #: Where the study's images may come from: the exact forward model; the renderer (not yet).
@@ -67,6 +65,10 @@ def _run(args: argparse.Namespace) -> int:
         raise CornersimError(f"--out {out} exists and is not a folder")
     argv = sys.argv[sys.argv.index("tolerance") + 1:] if "tolerance" in sys.argv else []
     command = " ".join(["cornersim study tolerance", *argv])
+    # Imported here, not at the top: the study's kernels load scipy, which `--help` needs not.
+    from cornersim.study.tolerance.report import markdown, write_outputs
+    from cornersim.study.tolerance.run import tolerance_study
+
     results = tolerance_study(cfg, log=sys.stderr)
     paths = write_outputs(results, out, command)
     print(markdown(results))
