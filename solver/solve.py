@@ -467,10 +467,22 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     return m
 
 
+def outline_path(options: SolveOptions) -> bool:
+    """Whether ``lsq`` fits the outline's pixels (:mod:`solver.outline`): round and hex cuts,
+    whose outline is not the ideal corner's hexagon (a round cut's is two elliptical arcs)."""
+    return options.method == "lsq" and options.cube.cut in ("round", "hex")
+
+
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
+    if outline_path(options):
+        from solver.outline.solve import solve_outline_record
+
+        return guarded_record(
+            lambda: solve_outline_record(image, options, name, quantization_step, dark),
+            name, options.method)
     if options.method == "edge-lines" and options.band_lines:
         from solver.edge_lines.band_solve import solve_bands_record
 
@@ -524,6 +536,11 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     def work() -> dict:
         img, dark = _read_file(name, options)
         try:
+            if outline_path(options):
+                from solver.outline.solve import solve_outline_record
+
+                return solve_outline_record(img.pixels, options, name, img.quantization_step,
+                                            dark)
             if options.method == "edge-lines" and options.band_lines:
                 from solver.edge_lines.band_solve import solve_bands_record
 
@@ -544,7 +561,7 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
     all lsq inversions of the batch run in one vectorised call when many images are given.
     """
     paths = list(paths)
-    if options.method != "lsq" or len(paths) < 8:
+    if options.method != "lsq" or len(paths) < 8 or outline_path(options):
         return [solve_file(p, options) for p in paths]
     records: list[dict | None] = [None] * len(paths)
     meas: list[tuple[int, PolygonMeasurement]] = []

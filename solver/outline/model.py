@@ -1,0 +1,202 @@
+"""The image model of a cut corner's returned light on a sparse set of pixels.
+
+The unit image of a pose is the exact coverage (:mod:`solver.raster`'s closed form) of the
+exact forward model's region (:func:`solver.forward_cut.returned_region`, a convex closed
+polyline within ``tolerance_mm`` of the true boundary), less the dark bands of chamfered
+dihedral edges as strips (:func:`solver.forward_lines.dark_lines`, by inclusion-exclusion as
+:mod:`solver.edge_lines.band_image`). Only the pixels that matter are computed: the quadrant
+area ``F`` is evaluated at the grid nodes of the listed pixels alone.
+
+Lengths in mm (world xy); angles in radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.conventions import rotation_matrix
+from solver.cube_corner import CubeCorner
+from solver.edge_lines.band_image import clip_half_plane
+from solver.forward_cut import returned_region
+from solver.forward_lines import dark_lines
+from solver.pixel_grid import PixelGrid
+from solver.raster import _positive_part_integral
+
+#: Directions round ``B`` of the model's boundary polyline: its chord error (the forward
+#: model's ``tolerance_mm``) is ~5e-5 mm for a 5 mm circle, ~0.002 px at 0.03 mm pixels.
+MODEL_DIRECTIONS = 512
+#: Points per chunk of the vectorised quadrant areas (memory: chunk x vertices doubles).
+CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class SparsePixels:
+    """Pixels ``(u, v)`` of a grid and the unique grid nodes of their corners.
+
+    Attributes
+    ----------
+    grid : PixelGrid
+    u, v : ndarray (n,)
+        Column and row of each pixel.
+    nodes : ndarray (m, 2)
+        World xy of the distinct pixel corners, mm.
+    corner_index : ndarray (n, 4)
+        Node of each pixel's corners ``(x1, y1), (x0, y1), (x1, y0), (x0, y0)``.
+    """
+
+    grid: PixelGrid
+    u: NDArray[np.int_]
+    v: NDArray[np.int_]
+    nodes: NDArray[np.float64]
+    corner_index: NDArray[np.int_]
+
+    @classmethod
+    def of_mask(cls, grid: PixelGrid, mask: NDArray[np.bool_]) -> SparsePixels:
+        """The pixels where ``mask`` (H, W) is True."""
+        v, u = np.nonzero(mask)
+        W = grid.width + 1
+        # Node (i, j): x edge i (0..W), y edge row j counted from the top (0..H).
+        keys = np.stack([v * W + u + 1, v * W + u, (v + 1) * W + u + 1, (v + 1) * W + u], 1)
+        uniq, inv = np.unique(keys.ravel(), return_inverse=True)
+        i, j = uniq % W, uniq // W
+        p = grid.pixel_mm
+        x = grid.center_x + (i - grid.width / 2) * p
+        y = grid.center_y - (j - grid.height / 2) * p
+        return cls(grid, u, v, np.stack([x, y], -1), inv.reshape(-1, 4))
+
+    @property
+    def centers(self) -> NDArray[np.float64]:
+        """World xy of the pixel centres, mm, shape (n, 2)."""
+        return self.grid.pixel_to_world(np.stack([self.u + 0.5, self.v + 0.5], -1))
+
+
+def quadrant_area_at(vertices: NDArray[np.float64], pts: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+    """Area of a ccw convex polygon inside ``{X <= x, Y <= y}`` for each point ``(x, y)``.
+
+    The closed form of :func:`solver.raster.coverage` (Green's theorem), at points (n, 2).
+    """
+    va = vertices
+    vb = np.roll(vertices, -1, axis=0)
+    keep = va[:, 0] != vb[:, 0]  # vertical edges add nothing
+    va, vb = va[keep], vb[keep]
+    direction = np.where(vb[:, 0] > va[:, 0], 1.0, -1.0)
+    lo = np.minimum(va[:, 0], vb[:, 0])
+    hi = np.maximum(va[:, 0], vb[:, 0])
+    slope = (vb[:, 1] - va[:, 1]) / (vb[:, 0] - va[:, 0])
+    y_lo = va[:, 1] + slope * (lo - va[:, 0])
+    out = np.empty(len(pts))
+    for s in range(0, len(pts), CHUNK):
+        x = pts[s:s + CHUNK, 0:1]
+        y = pts[s:s + CHUNK, 1:2]
+        end = np.clip(x, lo, hi)
+        length = end - lo
+        y_end = va[:, 1] + slope * (end - va[:, 0])
+        integral_y = 0.5 * (y_lo + y_end) * length
+        excess = _positive_part_integral(y_lo - y, y_end - y, length)
+        out[s:s + CHUNK] = -np.sum(direction * (integral_y - excess), axis=1)
+    return out
+
+
+def polygon_coverage_at(vertices: ArrayLike, pix: SparsePixels) -> NDArray[np.float64]:
+    """Exact fraction of each listed pixel covered by the convex ccw polygon ``vertices``."""
+    v = np.asarray(vertices, float)
+    origin = v.mean(axis=0)  # small numbers, small rounding (as raster.coverage)
+    F = quadrant_area_at(v - origin, pix.nodes - origin)
+    c = F[pix.corner_index]
+    cells = c[:, 0] - c[:, 1] - c[:, 2] + c[:, 3]
+    return np.clip(cells / pix.grid.pixel_mm ** 2, 0.0, 1.0)
+
+
+def _area(poly: NDArray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def strips_coverage_at(boundary: ArrayLike, strips: list[tuple[NDArray, float, float]],
+                       pix: SparsePixels) -> NDArray[np.float64]:
+    """Coverage of the listed pixels by the convex region less the union of strips
+    ``|normal . w - offset| < half_width`` (inclusion-exclusion over their intersections)."""
+    poly = np.asarray(boundary, float)
+    total = polygon_coverage_at(poly, pix)
+    for r in range(1, len(strips) + 1):
+        for combo in combinations(strips, r):
+            piece = poly
+            for nrm, off, h in combo:
+                nrm = np.asarray(nrm, float)
+                piece = clip_half_plane(piece, nrm, off + h)
+                piece = clip_half_plane(piece, -nrm, -(off - h))
+            if len(piece) < 3 or _area(piece) <= 1e-15:
+                continue
+            total += (-1.0) ** r * polygon_coverage_at(piece, pix)
+    return np.clip(total, 0.0, 1.0)
+
+
+def pose_rotation(x: float, y: float, gamma: float) -> NDArray[np.float64]:
+    """``R`` of the tilt vector ``(x, y) = theta (cos phi, sin phi)`` and roll ``gamma``."""
+    return rotation_matrix(float(np.arctan2(y, x)), float(np.hypot(x, y)), gamma)
+
+
+def arc_corrected(boundary: NDArray[np.float64], corners: NDArray[np.float64]
+                  ) -> NDArray[np.float64]:
+    """The polyline of a curved boundary with its vertices moved out so that the chords'
+    area deficit vanishes to leading order.
+
+    Each chord of length ``L`` on a curve of curvature ``k`` lies inside the arc by the
+    sagitta ``k L^2 / 8`` and cuts off ``(2/3)`` of that times ``L`` of area; the vertex
+    between two chords, where the polyline turns by ``da ~ k L``, moves out along the
+    bisector by ``(2/3) k L^2 / 8 = da L / 12``. The signed distance to the true boundary
+    then averages to zero along every chord (left: ~``sagitta / 3``, oscillating): the bias
+    of the inscribed polyline (it shrinks the region) falls from ``O(N^-2)`` to ``O(N^-4)``.
+    Corners (``corners``, where two pieces meet) stay where they are.
+    """
+    b = np.asarray(boundary, float)
+    prev, nxt = np.roll(b, 1, axis=0), np.roll(b, -1, axis=0)
+    d1, d2 = b - prev, nxt - b
+    l1, l2 = np.linalg.norm(d1, axis=1), np.linalg.norm(d2, axis=1)
+    t1 = d1 / np.maximum(l1, 1e-300)[:, None]
+    t2 = d2 / np.maximum(l2, 1e-300)[:, None]
+    turn = np.arctan2(t1[:, 0] * t2[:, 1] - t1[:, 1] * t2[:, 0], np.sum(t1 * t2, axis=1))
+    bis = t1 + t2
+    normal = np.stack([bis[:, 1], -bis[:, 0]], -1)  # outward for a ccw polyline
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    shift = turn * 0.5 * (l1 + l2) / 12.0
+    if len(corners):
+        gap = np.min(np.linalg.norm(b[:, None, :] - corners[None, :, :], axis=2), axis=1)
+        shift = np.where(gap < 1e-9 * (1.0 + np.max(np.abs(b))), 0.0, shift)
+        # A vertex next to a corner turns partly by the corner's angle: only its own
+        # chord's bend counts there (the one away from the corner).
+        near = np.roll(shift == 0.0, 1) | np.roll(shift == 0.0, -1)
+        shift = np.where(near & (shift != 0.0), 0.0, shift)
+    return b + shift[:, None] * normal
+
+
+def unit_image(R: ArrayLike, t_xy: ArrayLike, cube: CubeCorner, pix: SparsePixels,
+               bands: bool | None = None,
+               n_directions: int = MODEL_DIRECTIONS) -> NDArray[np.float64]:
+    """Coverage of the listed pixels by the returned light of ``cube`` at ``R``, apex at
+    world ``t_xy`` (mm): the region less the dark bands when ``bands`` (default: when the
+    corner is chamfered)."""
+    region = returned_region(R, cube, t_xy, n_directions)
+    boundary = region.boundary if region.straight else arc_corrected(region.boundary,
+                                                                     region.corners)
+    if bands is None:
+        bands = cube.chamfer_mm > 0
+    if not bands:
+        return polygon_coverage_at(boundary, pix)
+    strips = [(d.normal, d.offset, d.half_width) for d in dark_lines(R, cube, t_xy)
+              if d.half_width > 0]
+    return strips_coverage_at(boundary, strips, pix)
+
+
+def roll_observable(cube: CubeCorner) -> bool:
+    """Whether the outline alone depends on the roll: False for a corner symmetric about its
+    axis (a round cut round the apex, no wedge, no mount off the axis), whose outline is the
+    same at every roll."""
+    symmetric = (cube.cut == "round" and cube.apex_offset_mm == (0.0, 0.0)
+                 and cube.wedge_arcsec == 0.0 and cube.mount_center_mm == (0.0, 0.0))
+    return not symmetric

@@ -1,0 +1,160 @@
+"""The lsq solve of a round- or hex-cut corner's image: the record of ``python -m solver solve``.
+
+Steps (docs/cube_corners.md, "Solving cut corners"):
+
+1. With a chamfer, the dark bands (:func:`solver.edge_lines.bands.measure_bands`); their
+   pixels are left out of the outline's.
+2. The start: the region's moments give the tilt (:func:`solver.outline.fit.start_tilt`), its
+   centroid the apex; the roll from a scan where it is observable (the bands' lines; a hex
+   outline's pixels).
+3. The fit (:func:`solver.outline.fit.fit_outline`) of the outline pixels and the bands.
+4. The mirror pose ``(phi + 180, theta, gamma + 60)`` fits as well with its own apex; as
+   :mod:`solver.invert`, the one with the smaller apex offset is reported, and the note says
+   the tilt sign is ambiguous unless ``apex_max_mm`` excludes the mirror.
+
+A round cut's outline is the same at every roll; without dark lines the record's
+``gamma_deg``, its sigma and ``rotation`` are null and the note says why (the normal is
+given). A hex outline is the same at ``gamma`` and ``gamma + 60``: without bands the note
+names the other roll.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.conventions import angles_from_rotation
+from solver.errors import SolverError
+from solver.forward_geometry import entrance_geometry
+from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT, THETA_ZERO
+from solver.outline.fit import OutlineFit, fit_outline, outline_image, scan_roll, start_tilt
+from solver.outline.model import pose_rotation, roll_observable
+from solver.pixel_grid import PixelGrid
+
+if TYPE_CHECKING:
+    from solver.solve import SolveOptions
+
+#: The note of a round cut without dark lines.
+ROLL_UNOBSERVABLE = ("roll unobservable: a round cut's outline is the same at every roll and "
+                     "the corner has no dark lines (chamfered edges) to fix it; gamma_deg and "
+                     "rotation are null, phi, theta and the normal are measured")
+_MIRROR = np.diag([1.0, 1.0, -1.0])
+
+
+def _rz(a: float) -> NDArray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def mirror_apex(R: NDArray, cube, t: NDArray) -> tuple[NDArray, NDArray]:
+    """The mirror pose ``D R Rz(60) D`` and its apex giving the same region (same centroid)."""
+    Rm = _MIRROR @ R @ _rz(np.pi / 3) @ _MIRROR
+    c0 = entrance_geometry(R, cube, None).centroid
+    cm = entrance_geometry(Rm, cube, None).centroid
+    return Rm, t + c0 - cm
+
+
+def _angle_cov(p: NDArray, cov: NDArray) -> NDArray:
+    """Covariance of ``(phi, theta, gamma)`` from that of ``(x, y, gamma)``."""
+    x, y = p[0], p[1]
+    r = max(np.hypot(x, y), 1e-300)
+    K = np.array([[-y / r**2, x / r**2, 0.0], [x / r, y / r, 0.0], [0.0, 0.0, 1.0]])
+    return K @ cov[:3, :3] @ K.T
+
+
+def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
+              quantization_step: float = 0.0) -> tuple[OutlineFit, list]:
+    """The outline fit of one image (dark frame already subtracted) and the bands used."""
+    cube = options.cube
+    bands, exclude = [], None
+    if cube.chamfer_mm > 0:
+        from solver.edge_lines.bands import measure_bands
+
+        bm = measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
+                           quantization_step=quantization_step)
+        bands, exclude = bm.bands, bm.exclusion_mask()
+    oi = outline_image(pixels, grid, exclude, quantization_step)
+    in_outline = roll_observable(cube)
+    fit_roll = in_outline or bool(bands)
+    x, y, tx, ty = start_tilt(oi, cube)
+    free_t = options.free_translation
+    starts = [np.array([x, y, 0.0, tx, ty])]
+    if not free_t:  # the apex is known: both tilt signs are tried
+        starts = [np.array([x, y, 0.0, 0.0, 0.0]), np.array([-x, -y, 0.0, 0.0, 0.0])]
+    best, error = None, None
+    for s in starts:
+        free = np.array([True, True, False, free_t, free_t])
+        try:
+            if fit_roll:  # a round cut's tilt first, from the outline; then the roll
+                if not in_outline:
+                    s = fit_outline(oi, cube, s, free, iterations=8,
+                                    strict=False).params.copy()
+                s[2] = scan_roll(oi, cube, s, bands)
+                free[2] = True
+            f = fit_outline(oi, cube, s, free, bands)
+        except SolverError as exc:
+            error = exc
+            continue
+        if best is None or f.chi2 < best.chi2:
+            best = f
+    if best is None:
+        raise error
+    return best, bands
+
+
+def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
+                         quantization_step: float | None = None,
+                         dark: ArrayLike | None = None) -> dict:
+    """The ``"ok"`` record of one image of a round- or hex-cut corner (raises SolverError)."""
+    from solver.solve import _ok_record, join_notes
+
+    img = np.asarray(image)
+    if img.ndim != 2 or img.size == 0:
+        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+    if quantization_step is None:
+        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    pixels = img.astype(np.float64)
+    if dark is not None:
+        pixels = pixels - np.asarray(dark, dtype=np.float64)
+    if not np.all(np.isfinite(pixels)):
+        raise SolverError("image has non-finite pixel values (NaN or inf)")
+    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                     options.center_y)
+    cube = options.cube
+    f, bands = fit_image(pixels, grid, options, quantization_step)
+    p, cov = f.params, f.cov
+    R = pose_rotation(*p[:3])
+    t = p[3:5]
+    notes = []
+    if options.free_translation:
+        Rm, tm = mirror_apex(R, cube, t)
+        if np.linalg.norm(tm) < np.linalg.norm(t):
+            R, t, Rm, tm = Rm, tm, R, t
+        margin = 3.0 * np.sqrt(max(np.trace(cov[3:5, 3:5]), 0.0))
+        if not (np.linalg.norm(t) <= options.apex_max_mm + margin
+                < np.linalg.norm(tm)):
+            notes.append(STATUS_TEXT[AMBIGUOUS_TILT])
+    phi, theta, gamma = angles_from_rotation(R)
+    acov = _angle_cov(np.array([theta * np.cos(phi), theta * np.sin(phi)]), cov)
+    sigma = np.sqrt(np.maximum(np.diag(acov), 0.0))
+    if theta < 3.0 * sigma[1]:
+        notes.insert(0, STATUS_TEXT[THETA_ZERO])
+    roll_known = bool(f.free[2])
+    if roll_known and not bands and cube.cut == "hex":
+        other = float(np.rad2deg(angles_from_rotation(R @ _rz(np.pi / 3))[2]))
+        notes.append(f"roll known modulo 60 deg only: a hex cut's outline is the same at gamma "
+                     f"and gamma + 60 deg and the corner has no dark lines; the other roll is "
+                     f"{other:.4f} deg")
+    if not roll_known:
+        notes.append(ROLL_UNOBSERVABLE)
+        sigma[2] = np.nan
+    rec = _ok_record(name, options.method, phi, theta, gamma if roll_known else 0.0, R, sigma,
+                     f.residual_px, f.pieces + f.n_bands, join_notes(*notes), t,
+                     np.sqrt(np.maximum(np.diag(cov[3:5, 3:5]), 0.0))
+                     if options.free_translation else None)
+    if not roll_known:
+        rec["gamma_deg"] = None
+        rec["rotation"] = None
+    return rec
