@@ -35,12 +35,16 @@ from solver.pixel_grid import PixelGrid
 RING_PX = 3
 #: Central-difference steps: radians for ``x, y, gamma``; ``STEP * l`` mm for ``t``.
 STEP = 1e-6
-#: Largest Levenberg-Marquardt iterations; convergence when every step is below 1e-9 of the
-#: parameter scale (radians; ``t`` in units of ``l``).
+#: Largest Levenberg-Marquardt iterations; convergence when every step is below 1e-8 of the
+#: parameter scale (radians, 2e-3 arcsec; ``t`` in units of ``l``). Forward differences in the
+#: iterations, central ones for the covariance at the end.
 ITERATIONS = 30
-TOLERANCE = 1e-9
-#: Tilts of the coarse start scan, degrees (then refined by 0.5 deg steps about the best).
-START_THETAS_DEG = np.arange(0.0, 61.0, 3.0)
+TOLERANCE = 1e-8
+#: ... or below this fraction of its standard deviation (noisy images: what is left of the
+#: linear convergence of the reweighted fit is far below the noise).
+SIGMA_FRACTION = 0.01
+#: Tilts of the coarse start scan, degrees (then refined by 0.5 deg steps within 2.5 deg of the best).
+START_THETAS_DEG = np.arange(0.0, 61.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -97,10 +101,13 @@ class OutlineImage:
     var_floor: float
 
 
-def outline_image(img: NDArray, grid: PixelGrid, exclude: NDArray | None = None,
-                  quantization_step: float = 0.0) -> OutlineImage:
+def outline_image(img: NDArray, grid: PixelGrid, bands: NDArray | None = None,
+                  quantization_step: float = 0.0, fit_bands: bool = False) -> OutlineImage:
     """Threshold the region (halfway between the 1st and 99.5th percentiles), take its convex
     hull (dark bands cut it into pieces), its moments, levels and the ring of pixels.
+
+    ``bands`` (H, W) marks the dark bands' pixels: left out of the bright level's estimate,
+    and fitted with the ring (``fit_bands``) or left out of it.
 
     Raises
     ------
@@ -125,7 +132,7 @@ def outline_image(img: NDArray, grid: PixelGrid, exclude: NDArray | None = None,
     cv2.fillConvexPoly(filled, hull[:, 0, :].astype(np.int32), 1)
     k = np.ones((2 * RING_PX + 1,) * 2, np.uint8)
     ring = (cv2.dilate(filled, k) > 0) & ~(cv2.erode(filled, k) > 0)
-    keep_out = np.zeros_like(ring) if exclude is None else np.asarray(exclude, bool)
+    keep_out = np.zeros_like(ring) if bands is None else np.asarray(bands, bool)
     k2 = np.ones((2 * RING_PX + 5,) * 2, np.uint8)
     inner = (cv2.erode(filled, k2) > 0) & ~keep_out
     outer = cv2.dilate(filled, k2) == 0
@@ -139,7 +146,7 @@ def outline_image(img: NDArray, grid: PixelGrid, exclude: NDArray | None = None,
     xy = grid.pixel_to_world(np.stack([uu + 0.5, vv + 0.5], -1))
     centroid = xy.mean(axis=0)
     cov_xy = np.cov(xy.T) + np.eye(2) * grid.pixel_mm ** 2 / 12.0
-    pix = SparsePixels.of_mask(grid, ring & ~keep_out)
+    pix = SparsePixels.of_mask(grid, (ring | keep_out) if fit_bands else (ring & ~keep_out))
     floor = max(quantization_step ** 2 / 12.0, (1e-6 * (a - b)) ** 2)
     return OutlineImage(pix, img[pix.v, pix.u].astype(float), centroid, cov_xy,
                         len(uu) * grid.pixel_mm ** 2, a, b, s_a, s_b, floor)
@@ -179,7 +186,7 @@ def start_tilt(oi: OutlineImage, cube: CubeCorner, gamma: float = 0.0) -> NDArra
 
     costs = [cost(t) for t in START_THETAS_DEG]
     best = float(START_THETAS_DEG[int(np.argmin(costs))])
-    fine = best + np.arange(-3.0, 3.01, 0.5)
+    fine = best + np.arange(-2.5, 2.51, 0.5)
     fine = fine[fine >= 0]
     best = float(fine[int(np.argmin([cost(t) for t in fine]))])
     x, y = np.deg2rad(best) * np.array([np.cos(phi), np.sin(phi)])
@@ -233,20 +240,28 @@ def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArra
         r = vals - (b + (a - b) * c)
         return float(np.sum(w * r * r) + np.sum(rb * rb))
 
-    c, rb = evaluate(p)
-    converged = False
-    for _ in range(iterations):
-        w = 1.0 / np.maximum(oi.s_dark ** 2 + dvar * c, oi.var_floor)
+    def jacobian(q, c, rb, central):
         cols, bcols = [], []
         for i in idx:
             e = np.zeros(5)
             e[i] = steps[i]
-            cp, rbp = evaluate(p + e)
-            cm, rbm = evaluate(p - e)
-            cols.append((a - b) * (cp - cm) / (2 * steps[i]))
-            bcols.append(-(rbp - rbm) / (2 * steps[i]))
-        J = np.stack(cols + [c, 1.0 - c], -1)  # pixel model's derivatives
+            cp, rbp = evaluate(q + e)
+            if central:
+                cm, rbm = evaluate(q - e)
+                h = 2 * steps[i]
+            else:
+                cm, rbm, h = c, rb, steps[i]
+            cols.append((a - b) * (cp - cm) / h)
+            bcols.append(-(rbp - rbm) / h)
+        J = np.stack(cols + [c, 1.0 - c], -1)  # the pixel model's derivatives
         Jb = np.concatenate([np.stack(bcols, -1), np.zeros((len(rb), 2))], -1)
+        return J, Jb
+
+    c, rb = evaluate(p)
+    converged = False
+    for _ in range(iterations):
+        w = 1.0 / np.maximum(oi.s_dark ** 2 + dvar * c, oi.var_floor)
+        J, Jb = jacobian(p, c, rb, central=False)
         r = vals - (b + (a - b) * c)
         Hm = (J * w[:, None]).T @ J + Jb.T @ Jb
         g = (J * w[:, None]).T @ r - Jb.T @ rb
@@ -272,11 +287,15 @@ def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArra
             if lam > 1e8:
                 break
         scale = np.where(idx < 3, 1.0, 1.0 / cube.l)
-        if lam > 1e8 or np.all(np.abs(step[:len(idx)]) * scale < TOLERANCE):
+        with np.errstate(invalid="ignore"):
+            sig = np.sqrt(np.abs(np.diag(np.linalg.pinv(Hm)))[:len(idx)])
+        small = np.abs(step[:len(idx)]) < np.maximum(TOLERANCE / scale, SIGMA_FRACTION * sig)
+        if lam > 1e8 or np.all(small):
             converged = True
             break
     if not converged and strict:
         raise SolverError("the outline fit did not converge")
+    J, Jb = jacobian(p, c, rb, central=True)
     w = 1.0 / np.maximum(oi.s_dark ** 2 + dvar * c, oi.var_floor)
     r = vals - (b + (a - b) * c)
     chi2 = float(np.sum(w * r * r) + np.sum(rb * rb))

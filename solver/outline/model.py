@@ -4,8 +4,8 @@ The unit image of a pose is the exact coverage (:mod:`solver.raster`'s closed fo
 exact forward model's region (:func:`solver.forward_cut.returned_region`, a convex closed
 polyline within ``tolerance_mm`` of the true boundary), less the dark bands of chamfered
 dihedral edges as strips (:func:`solver.forward_lines.dark_lines`, by inclusion-exclusion as
-:mod:`solver.edge_lines.band_image`). Only the pixels that matter are computed: the quadrant
-area ``F`` is evaluated at the grid nodes of the listed pixels alone.
+:mod:`solver.edge_lines.band_image`). Only the pixels that matter are computed, each from
+the few edges that cross its column (:func:`polygon_coverage_at`).
 
 Lengths in mm (world xy); angles in radians.
 """
@@ -29,44 +29,35 @@ from solver.raster import _positive_part_integral
 #: Directions round ``B`` of the model's boundary polyline: its chord error (the forward
 #: model's ``tolerance_mm``) is ~5e-5 mm for a 5 mm circle, ~0.002 px at 0.03 mm pixels.
 MODEL_DIRECTIONS = 512
-#: Points per chunk of the vectorised quadrant areas (memory: chunk x vertices doubles).
-CHUNK = 4096
 
 
 @dataclass(frozen=True)
 class SparsePixels:
-    """Pixels ``(u, v)`` of a grid and the unique grid nodes of their corners.
+    """Pixels ``(u, v)`` of a grid, indexed by column.
 
     Attributes
     ----------
     grid : PixelGrid
     u, v : ndarray (n,)
         Column and row of each pixel.
-    nodes : ndarray (m, 2)
-        World xy of the distinct pixel corners, mm.
-    corner_index : ndarray (n, 4)
-        Node of each pixel's corners ``(x1, y1), (x0, y1), (x1, y0), (x0, y0)``.
+    by_column, column_start, column_count : ndarray
+        The pixels sorted by column; where each column's run starts and its length.
     """
 
     grid: PixelGrid
     u: NDArray[np.int_]
     v: NDArray[np.int_]
-    nodes: NDArray[np.float64]
-    corner_index: NDArray[np.int_]
+    by_column: NDArray[np.int_]
+    column_start: NDArray[np.int_]
+    column_count: NDArray[np.int_]
 
     @classmethod
     def of_mask(cls, grid: PixelGrid, mask: NDArray[np.bool_]) -> SparsePixels:
         """The pixels where ``mask`` (H, W) is True."""
         v, u = np.nonzero(mask)
-        W = grid.width + 1
-        # Node (i, j): x edge i (0..W), y edge row j counted from the top (0..H).
-        keys = np.stack([v * W + u + 1, v * W + u, (v + 1) * W + u + 1, (v + 1) * W + u], 1)
-        uniq, inv = np.unique(keys.ravel(), return_inverse=True)
-        i, j = uniq % W, uniq // W
-        p = grid.pixel_mm
-        x = grid.center_x + (i - grid.width / 2) * p
-        y = grid.center_y - (j - grid.height / 2) * p
-        return cls(grid, u, v, np.stack([x, y], -1), inv.reshape(-1, 4))
+        order = np.argsort(u, kind="stable")
+        count = np.bincount(u, minlength=grid.width)
+        return cls(grid, u, v, order, np.cumsum(count) - count, count)
 
     @property
     def centers(self) -> NDArray[np.float64]:
@@ -74,42 +65,60 @@ class SparsePixels:
         return self.grid.pixel_to_world(np.stack([self.u + 0.5, self.v + 0.5], -1))
 
 
-def quadrant_area_at(vertices: NDArray[np.float64], pts: NDArray[np.float64]
-                     ) -> NDArray[np.float64]:
-    """Area of a ccw convex polygon inside ``{X <= x, Y <= y}`` for each point ``(x, y)``.
-
-    The closed form of :func:`solver.raster.coverage` (Green's theorem), at points (n, 2).
-    """
-    va = vertices
-    vb = np.roll(vertices, -1, axis=0)
-    keep = va[:, 0] != vb[:, 0]  # vertical edges add nothing
-    va, vb = va[keep], vb[keep]
-    direction = np.where(vb[:, 0] > va[:, 0], 1.0, -1.0)
-    lo = np.minimum(va[:, 0], vb[:, 0])
-    hi = np.maximum(va[:, 0], vb[:, 0])
-    slope = (vb[:, 1] - va[:, 1]) / (vb[:, 0] - va[:, 0])
-    y_lo = va[:, 1] + slope * (lo - va[:, 0])
-    out = np.empty(len(pts))
-    for s in range(0, len(pts), CHUNK):
-        x = pts[s:s + CHUNK, 0:1]
-        y = pts[s:s + CHUNK, 1:2]
-        end = np.clip(x, lo, hi)
-        length = end - lo
-        y_end = va[:, 1] + slope * (end - va[:, 0])
-        integral_y = 0.5 * (y_lo + y_end) * length
-        excess = _positive_part_integral(y_lo - y, y_end - y, length)
-        out[s:s + CHUNK] = -np.sum(direction * (integral_y - excess), axis=1)
-    return out
+def _edge_terms(xa, ya, xb, yb, x, y):
+    """One edge's term of the quadrant area ``F(x, y)`` (:mod:`solver.raster`), elementwise."""
+    direction = np.where(xb > xa, 1.0, -1.0)
+    lo, hi = np.minimum(xa, xb), np.maximum(xa, xb)
+    slope = (yb - ya) / (xb - xa)
+    end = np.clip(x, lo, hi)
+    length = end - lo
+    y_lo = ya + slope * (lo - xa)
+    y_end = ya + slope * (end - xa)
+    integral_y = 0.5 * (y_lo + y_end) * length
+    excess = _positive_part_integral(y_lo - y, y_end - y, length)
+    return -direction * (integral_y - excess)
 
 
 def polygon_coverage_at(vertices: ArrayLike, pix: SparsePixels) -> NDArray[np.float64]:
-    """Exact fraction of each listed pixel covered by the convex ccw polygon ``vertices``."""
+    """Exact fraction of each listed pixel covered by the convex ccw polygon ``vertices``.
+
+    The closed form of :func:`solver.raster.coverage`: ``cell = F(x1, y1) - F(x0, y1) -
+    F(x1, y0) + F(x0, y0)`` with ``F`` a sum of one term per edge. An edge wholly left of the
+    pixel's column adds the same to ``F(x0, .)`` and ``F(x1, .)``, one wholly right adds
+    nothing, so only the edges that overlap the column are summed (a few per pixel).
+    """
     v = np.asarray(vertices, float)
     origin = v.mean(axis=0)  # small numbers, small rounding (as raster.coverage)
-    F = quadrant_area_at(v - origin, pix.nodes - origin)
-    c = F[pix.corner_index]
-    cells = c[:, 0] - c[:, 1] - c[:, 2] + c[:, 3]
-    return np.clip(cells / pix.grid.pixel_mm ** 2, 0.0, 1.0)
+    va = v - origin
+    vb = np.roll(va, -1, axis=0)
+    keep = va[:, 0] != vb[:, 0]  # vertical edges add nothing
+    va, vb = va[keep], vb[keep]
+    g = pix.grid
+    p = g.pixel_mm
+    x_left = g.center_x - g.width / 2 * p - origin[0]  # x of column edge 0
+    lo = np.minimum(va[:, 0], vb[:, 0])
+    hi = np.maximum(va[:, 0], vb[:, 0])
+    c_lo = np.floor((lo - x_left) / p).astype(int)
+    c_hi = np.floor((hi - x_left) / p).astype(int)
+    n_cols = np.maximum(c_hi - c_lo + 1, 0)
+    e_of = np.repeat(np.arange(len(va)), n_cols)
+    col = c_lo[e_of] + (np.arange(len(e_of)) - np.repeat(np.cumsum(n_cols) - n_cols, n_cols))
+    # Pixels of each column (CSR over the columns of the listed pixels).
+    ok = (col >= 0) & (col < g.width)
+    e_of, col = e_of[ok], col[ok]
+    start, count = pix.column_start[col], pix.column_count[col]
+    e_rep = np.repeat(e_of, count)
+    k = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    idx = pix.by_column[k]
+    x0 = x_left + pix.u[idx] * p
+    x1 = x0 + p
+    y1 = g.center_y - (pix.v[idx] - g.height / 2) * p - origin[1]
+    y0 = y1 - p
+    xa, ya, xb, yb = va[e_rep, 0], va[e_rep, 1], vb[e_rep, 0], vb[e_rep, 1]
+    cell = (_edge_terms(xa, ya, xb, yb, x1, y1) - _edge_terms(xa, ya, xb, yb, x0, y1)
+            - _edge_terms(xa, ya, xb, yb, x1, y0) + _edge_terms(xa, ya, xb, yb, x0, y0))
+    out = np.bincount(idx, weights=cell, minlength=len(pix.u))
+    return np.clip(out / (p * p), 0.0, 1.0)
 
 
 def _area(poly: NDArray) -> float:

@@ -41,6 +41,9 @@ ROLL_UNOBSERVABLE = ("roll unobservable: a round cut's outline is the same at ev
                      "the corner has no dark lines (chamfered edges) to fix it; gamma_deg and "
                      "rotation are null, phi, theta and the normal are measured")
 _MIRROR = np.diag([1.0, 1.0, -1.0])
+#: Pixels beyond a measured band's edges that its fit takes (the strip's partial pixels and
+#: clear ones on each side).
+BAND_PIXELS_PX = 3.0
 
 
 def _rz(a: float) -> NDArray:
@@ -68,14 +71,18 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
               quantization_step: float = 0.0) -> tuple[OutlineFit, list]:
     """The outline fit of one image (dark frame already subtracted) and the bands used."""
     cube = options.cube
-    bands, exclude = [], None
+    bands, band_px = [], None
     if cube.chamfer_mm > 0:
         from solver.edge_lines.bands import measure_bands
 
         bm = measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
                            quantization_step=quantization_step)
-        bands, exclude = bm.bands, bm.exclusion_mask()
-    oi = outline_image(pixels, grid, exclude, quantization_step)
+        bands, band_px = bm.bands, bm.exclusion_mask(BAND_PIXELS_PX)
+    oi = outline_image(pixels, grid, band_px, quantization_step)
+    # The final fit takes the bands' pixels too (the model's strips): the image model is then
+    # the whole image near every boundary, as the bound's (solver.crb_cut).
+    oi_all = oi if band_px is None else outline_image(pixels, grid, band_px,
+                                                      quantization_step, fit_bands=True)
     in_outline = roll_observable(cube)
     fit_roll = in_outline or bool(bands)
     x, y, tx, ty = start_tilt(oi, cube)
@@ -93,7 +100,7 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
                                     strict=False).params.copy()
                 s[2] = scan_roll(oi, cube, s, bands)
                 free[2] = True
-            f = fit_outline(oi, cube, s, free, bands)
+            f = fit_outline(oi_all, cube, s, free)
         except SolverError as exc:
             error = exc
             continue
@@ -151,7 +158,7 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
         notes.append(ROLL_UNOBSERVABLE)
         sigma[2] = np.nan
     rec = _ok_record(name, options.method, phi, theta, gamma if roll_known else 0.0, R, sigma,
-                     f.residual_px, f.pieces + f.n_bands, join_notes(*notes), t,
+                     f.residual_px, f.pieces + len(bands), join_notes(*notes), t,
                      np.sqrt(np.maximum(np.diag(cov[3:5, 3:5]), 0.0))
                      if options.free_translation else None)
     if not roll_known:
