@@ -10,7 +10,7 @@ import argparse
 import json
 import math
 
-from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
+from solver.cube_corner import CUTS, DEFAULT_L_MM, DEFAULT_N
 from solver.errors import SolverError
 
 
@@ -85,6 +85,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="width of the dihedral edges' chamfers, mm (default: the label's "
                    "cube.chamfer_mm, else 0): their dark bands are fitted and left out of "
                    "the polygon's edge fits")
+    p.add_argument("--cut", choices=CUTS, default=None,
+                   help="outline of the entrance face, as `python -m solver forward --cut` "
+                   "(default: the label's cube.cut, else triangle); round and hex cuts are "
+                   "solved by fitting the outline's pixels (a round cut without chamfer gives "
+                   "no roll: gamma_deg null, the note says why)")
+    p.add_argument("--diameter", type=_positive, default=None, metavar="MM",
+                   help="round: diameter; hex: across flats, mm (default: the label's, else "
+                   "the largest, 2 l / sqrt 2)")
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
@@ -164,6 +172,14 @@ def options_for(args: argparse.Namespace, image: str):
         if args.defocus is not None:
             optics["defocus"] = args.defocus == "on"
         optics = OpticalSystem(**optics)
+    if args.cut is not None or args.diameter is not None:
+        spec = dict(values.get("cube") or {})
+        if args.cut is not None and args.cut != spec.get("cut"):
+            spec.pop("diameter_mm", None)  # the label's belongs to its own cut
+            spec["cut"] = args.cut
+        if args.diameter is not None:
+            spec["diameter_mm"] = args.diameter
+        values["cube"] = spec
     cube = cube_of(values, label_path)
     return SolveOptions(values["pixel_mm"], values["center_x"], values["center_y"], cube,
                         args.method, not args.apex_on_axis, args.blur, args.dark, optics,
