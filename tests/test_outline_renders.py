@@ -1,11 +1,12 @@
 """``python -m solver solve`` on real Mitsuba renders of round and hex cuts (`cornersim render`).
 
-Each render (l = 2 mm, 0.02 mm pixels, 128 x 128) goes through both command lines; the solver
-takes the corner from the label's ``cube``. The errors are judged against the Cramér-Rao bound
-of the image at the solver tests' light (1e4 electrons a lit pixel, 5 e- read noise, 3 e-/DN;
-:func:`solver.crb_cut.crb_cut`, free apex): the noise-free render's error (the renderer's and
-the model's own) must be a small part of it, and with that sensor's noise added to the render
-each error must lie within 4 bounds (9 errors: a chance of 6e-4 that an efficient fit fails).
+Each render (l = 2 mm, 0.02 mm pixels, 128 x 128, primary light) goes through both command
+lines; the solver takes the corner from the label's ``cube``. The errors are judged against
+the Cramér-Rao bound of the image at the solver tests' light (1e4 electrons a lit pixel, 5 e-
+read noise, 3 e-/DN; :func:`solver.crb_cut.crb_cut`, free apex): the noise-free render's error
+(the renderer's and the model's own) must be a small part of it, and with that sensor's noise
+added to the render each error must lie within 4 bounds (9 errors: a chance of 6e-4 that an
+efficient fit fails).
 """
 
 from __future__ import annotations
@@ -24,16 +25,20 @@ from solver.sidecar import cube_of, label_values, read_label
 
 POSE = ("--phi", "20", "--theta", "10", "--gamma", "7")
 ANGLES = np.array([20.0, 10.0, 7.0])
-SMALL = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02")
+#: Primary light only (``--round-trips 1``, as tests/test_render_cuts.py): the solver's model has
+#: no second round trip, whose faint ghost (0.17 % of the level at this pose) moves the default
+#: render's fit by up to a quarter bound (hex: 0.17, 0.16, 0.24 bounds; docs/cube_corners.md).
+SMALL = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02",
+         "--round-trips", "1")
 CUBES = {
     "round-chamfer": ("--cut", "round", "--diameter", "2.0", "--chamfer", "0.06"),
     "round": ("--cut", "round", "--diameter", "2.0"),
     "hex": ("--cut", "hex", "--diameter", "2.0"),
 }
 BRIGHT_E, READ_E, GAIN, BLACK, FULL = 1.0e4, 5.0, 3.0, 64, 4095
-#: The noise-free render's error against the bound: the renderer's curved-boundary sampling
-#: (< CURVED_AREA_TOL of a pixel per boundary pixel) and the model polyline's (1e-4 px) move
-#: the fit by far less than the noise; measured 0.003-0.05 bounds.
+#: The noise-free render's error against the bound: the renderer's boundary sampling (< 2e-3
+#: of a pixel per boundary pixel) and the model polyline's (1e-5 px) move the fit by far less
+#: than the noise (measured: at most 0.02 bounds).
 NOISE_FREE_FRACTION = 0.25
 #: Errors of the noisy images, in bounds (module docstring).
 NOISY_BOUNDS = 4.0

@@ -7,9 +7,14 @@ coverage of :func:`solver.outline.model.unit_image`, on the pixels within
 :data:`RING_PX` of the measured outline (every pixel whose value the pose can move, with
 fully lit and dark ones for the levels), less those a dark band covers. The noise model is
 ``var_i = s_B^2 + (s_A^2 - s_B^2) c_i`` (the levels' spreads, measured), at least the
-quantisation's ``q^2 / 12``. Measured dark bands (:func:`solver.edge_lines.bands.measure_bands`)
-add each band's centre line ``(normal angle, offset)`` with its covariance, against the
-model's :func:`solver.forward_lines.dark_lines`: they alone fix the roll of a round cut.
+quantisation's ``q^2 / 12``. With a chamfer the pixels about the measured dark bands are
+fitted too (the model's strips): they alone fix the roll of a round cut. The bands' measured
+centre lines (:func:`solver.edge_lines.bands.measure_bands`, ``(normal angle, offset)`` with
+their covariances against :func:`solver.forward_lines.dark_lines`) start the roll
+(:func:`scan_roll`) and may be added to the fit as residuals (``bands``). The solver fits the
+band pixels instead: one image model, the bound's (:mod:`solver.crb_cut`), with the bands'
+widths and depths known; on a noise-free render the lines' covariances come from the variance
+floor and their small model errors outweighed the pixels (a 5-sigma pull, measured).
 Derivatives are central differences of the model; Levenberg-Marquardt steps; the covariance is
 the inverse of ``J^T W J`` (scaled by ``chi^2 / dof`` where that exceeds 1).
 """
@@ -43,7 +48,7 @@ TOLERANCE = 1e-8
 #: ... or below this fraction of its standard deviation (noisy images: what is left of the
 #: linear convergence of the reweighted fit is far below the noise).
 SIGMA_FRACTION = 0.01
-#: Tilts of the coarse start scan, degrees (then refined by 0.5 deg steps within 2.5 deg of the best).
+#: Tilts of the coarse start scan, degrees (then 0.5 deg steps within 2.5 deg of the best).
 START_THETAS_DEG = np.arange(0.0, 61.0, 5.0)
 
 
