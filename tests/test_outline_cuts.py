@@ -166,3 +166,18 @@ def test_cli_cut_option_selects_the_round_path(tmp_path, capsys):
     assert np.all(np.abs(_errors_arcsec(rec)) < 1.0), rec  # 12-bit rounding of the levels
     assert main(args + ["--cut", "triangle", "--diameter", "2.4"]) == 2
     assert "diameter_mm is for round and hex cuts" in capsys.readouterr().err
+
+
+def test_known_apex_small_tilt_starts_from_the_centroid():
+    # At 0.3 deg the outline is nearly a circle and its moments start the tilt at 0, from
+    # where the fit fell into the mirror branch (phi + 180); with the apex known the centroid
+    # (B's image, C(theta) towards phi) starts it instead. Errors: theta 0.01 arcsec; phi
+    # 0.9 arcsec (times sin 0.3 deg: 5e-3 arcsec of the normal). Tolerances 10x.
+    angles = (250.0, 0.3, 0.0)
+    R, cov = _exact(ROUND, angles, (0.0, 0.0))
+    rec = solve_array(0.1 + 0.8 * cov, SolveOptions(GRID.pixel_mm, 0.1, 0.0, cube=ROUND,
+                                                    free_translation=False))
+    assert rec["status"] == "ok", rec
+    err = _errors_arcsec(rec, angles)
+    assert abs(err[0]) < 10.0 and abs(err[1]) < 0.1, err
+    assert rec["apex_mm"] == [0.0, 0.0] and rec["apex_sigma_mm"] is None

@@ -138,9 +138,12 @@ def outline_image(img: NDArray, grid: PixelGrid, bands: NDArray | None = None,
     k = np.ones((2 * RING_PX + 1,) * 2, np.uint8)
     ring = (cv2.dilate(filled, k) > 0) & ~(cv2.erode(filled, k) > 0)
     keep_out = np.zeros_like(ring) if bands is None else np.asarray(bands, bool)
-    k2 = np.ones((2 * RING_PX + 5,) * 2, np.uint8)
-    inner = (cv2.erode(filled, k2) > 0) & ~keep_out
-    outer = cv2.dilate(filled, k2) == 0
+    for size in (2 * RING_PX + 5, 2 * RING_PX + 1, 3):  # clear of the ring where it can be
+        k2 = np.ones((size, size), np.uint8)
+        inner = (cv2.erode(filled, k2) > 0) & ~keep_out
+        outer = cv2.dilate(filled, k2) == 0
+        if inner.sum() >= 16:
+            break
     if inner.sum() < 16 or outer.sum() < 16:
         raise SolverError("no returned-light region: no clear bright and dark areas")
     a, s_a = float(np.mean(img[inner])), float(np.std(img[inner]))

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from solver.conventions import angles_from_rotation
 from solver.errors import SolverError
 from solver.forward_geometry import entrance_geometry
-from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT, THETA_ZERO
+from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT, THETA_ZERO, theta_from_centroid_radius
 from solver.outline.fit import OutlineFit, fit_outline, outline_image, scan_roll, start_tilt
 from solver.outline.model import pose_rotation, roll_observable
 from solver.pixel_grid import PixelGrid
@@ -88,8 +88,18 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
     x, y, tx, ty = start_tilt(oi, cube)
     free_t = options.free_translation
     starts = [np.array([x, y, 0.0, tx, ty])]
-    if not free_t:  # the apex is known: both tilt signs are tried
-        starts = [np.array([x, y, 0.0, 0.0, 0.0]), np.array([-x, -y, 0.0, 0.0, 0.0])]
+    first_wins = False  # the later starts are fallbacks only
+    if not free_t:  # the apex is known: the tilt of the centroid, else the moments' tilt
+        sign = 1.0 if x * oi.centroid[0] + y * oi.centroid[1] >= 0 else -1.0
+        starts = [np.array([sign * x, sign * y, 0.0, 0.0, 0.0])]
+        r = float(np.hypot(*oi.centroid))
+        if cube.n > 1.0 and r > 0.0:  # the centroid is B's image: C(theta) towards phi
+            th = float(theta_from_centroid_radius(r, cube.l, cube.n))
+            u = oi.centroid / r
+            starts.insert(0, np.array([th * u[0], th * u[1], 0.0, 0.0, 0.0]))
+            first_wins = True
+        else:  # a hollow corner: both signs
+            starts.append(-starts[0])
     best, error = None, None
     for s in starts:
         free = np.array([True, True, False, free_t, free_t])
@@ -106,6 +116,8 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
             continue
         if best is None or f.chi2 < best.chi2:
             best = f
+        if first_wins:
+            break  # the centroid's start converged
     if best is None:
         raise error
     return best, bands
