@@ -68,12 +68,13 @@ def test_column_local_coverage_is_raster_coverage():
 
 def test_model_polyline_area_matches_the_exact_boundary():
     # The model's 512-direction polyline, arc-corrected, against the 16384-direction one:
-    # the area per boundary pixel differs by < 1e-4 px (the inscribed polyline alone: 5e-3).
+    # the area per boundary pixel differs by 2e-7 px, measured (the inscribed polyline alone:
+    # 3e-5, which biased the tilt by up to 2 arcsec at l = 4 mm); tolerance 2e-6.
     R, cov = _exact(ROUND)
     pix = SparsePixels.of_mask(GRID, np.ones((96, 96), bool))
     model = unit_image(R, T_XY, ROUND, pix)
     n_edge = np.count_nonzero((cov > 0) & (cov < 1))
-    assert abs(model.sum() - cov[pix.v, pix.u].sum()) / n_edge < 1e-4
+    assert abs(model.sum() - cov[pix.v, pix.u].sum()) / n_edge < 2e-6
 
 
 def test_round_noise_free_gives_phi_theta_and_no_roll():
