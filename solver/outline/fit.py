@@ -32,7 +32,13 @@ from solver.errors import SolverError
 from solver.forward_cut import returned_region
 from solver.forward_geometry import entrance_geometry
 from solver.forward_lines import dark_lines
-from solver.outline.model import SparsePixels, pose_rotation, unit_image
+from solver.outline.model import (
+    SparsePixels,
+    parts_coverage,
+    pose_rotation,
+    region_parts,
+    unit_image,
+)
 from solver.pixel_grid import PixelGrid
 
 #: Half-width of the fitted ring of pixels about the thresholded outline, pixels: the partial
@@ -217,9 +223,28 @@ def _bands_residual(bands, R, cube, t) -> tuple[NDArray, NDArray]:
     return np.concatenate(res) if res else np.zeros(0)
 
 
-def _model(p: NDArray, cube: CubeCorner, oi: OutlineImage, bands) -> tuple[NDArray, NDArray]:
-    R = pose_rotation(p[0], p[1], p[2])
-    return unit_image(R, p[3:5], cube, oi.pix), _bands_residual(bands, R, cube, p[3:5])
+class _Model:
+    """The unit image and band residuals of parameters ``p``; the regions of the last few
+    poses are kept, so that a step of the apex alone only shifts one
+    (:func:`parts_coverage`)."""
+
+    KEEP = 4
+
+    def __init__(self, cube: CubeCorner, oi: OutlineImage, bands) -> None:
+        self.cube, self.oi, self.bands = cube, oi, bands
+        self.cache: dict = {}
+
+    def __call__(self, p: NDArray) -> tuple[NDArray, NDArray]:
+        R = pose_rotation(p[0], p[1], p[2])
+        key = tuple(float(v) for v in p[:3])
+        if key not in self.cache:
+            if len(self.cache) >= self.KEEP:
+                self.cache.pop(next(iter(self.cache)))
+            t = np.array(p[3:5], float)
+            self.cache[key] = (region_parts(R, t, self.cube), t)
+        parts, t = self.cache[key]
+        c = parts_coverage(*parts, self.oi.pix, p[3:5] - t)
+        return c, _bands_residual(self.bands, R, self.cube, p[3:5])
 
 
 def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArray,
@@ -240,9 +265,7 @@ def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArra
     lam = 1e-3
     dvar = oi.s_bright ** 2 - oi.s_dark ** 2
 
-    def evaluate(q):
-        c, rb = _model(q, cube, oi, bands)
-        return c, rb
+    evaluate = _Model(cube, oi, bands)
 
     def cost_of(c, rb, a, b, w):
         r = vals - (b + (a - b) * c)

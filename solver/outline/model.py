@@ -184,22 +184,42 @@ def arc_corrected(boundary: NDArray[np.float64], corners: NDArray[np.float64]
     return b + shift[:, None] * normal
 
 
+def region_parts(R: ArrayLike, t_xy: ArrayLike, cube: CubeCorner, bands: bool | None = None,
+                 n_directions: int = MODEL_DIRECTIONS
+                 ) -> tuple[NDArray[np.float64], list[tuple[NDArray, float, float]]]:
+    """The model's region of ``cube`` at ``R``, apex at world ``t_xy`` (mm): its (arc-corrected)
+    boundary polyline and the dark bands' strips (``bands``, default: with a chamfer).
+
+    Moving the apex by ``dt`` moves both by ``dt`` (the image map's constant term):
+    :func:`parts_coverage` takes that shift without a new region.
+    """
+    region = returned_region(R, cube, t_xy, n_directions)
+    boundary = region.boundary if region.straight else arc_corrected(region.boundary,
+                                                                     region.corners)
+    if bands is None:
+        bands = cube.chamfer_mm > 0
+    strips = [] if not bands else [(d.normal, d.offset, d.half_width)
+                                   for d in dark_lines(R, cube, t_xy) if d.half_width > 0]
+    return boundary, strips
+
+
+def parts_coverage(boundary: NDArray, strips: list, pix: SparsePixels,
+                   shift: ArrayLike = (0.0, 0.0)) -> NDArray[np.float64]:
+    """Coverage of the listed pixels by :func:`region_parts`'s region moved by ``shift`` mm."""
+    d = np.asarray(shift, float)
+    if not strips:
+        return polygon_coverage_at(boundary + d, pix)
+    moved = [(n, off + float(np.asarray(n) @ d), h) for n, off, h in strips]
+    return strips_coverage_at(boundary + d, moved, pix)
+
+
 def unit_image(R: ArrayLike, t_xy: ArrayLike, cube: CubeCorner, pix: SparsePixels,
                bands: bool | None = None,
                n_directions: int = MODEL_DIRECTIONS) -> NDArray[np.float64]:
     """Coverage of the listed pixels by the returned light of ``cube`` at ``R``, apex at
     world ``t_xy`` (mm): the region less the dark bands when ``bands`` (default: when the
     corner is chamfered)."""
-    region = returned_region(R, cube, t_xy, n_directions)
-    boundary = region.boundary if region.straight else arc_corrected(region.boundary,
-                                                                     region.corners)
-    if bands is None:
-        bands = cube.chamfer_mm > 0
-    if not bands:
-        return polygon_coverage_at(boundary, pix)
-    strips = [(d.normal, d.offset, d.half_width) for d in dark_lines(R, cube, t_xy)
-              if d.half_width > 0]
-    return strips_coverage_at(boundary, strips, pix)
+    return parts_coverage(*region_parts(R, t_xy, cube, bands, n_directions), pix)
 
 
 def roll_observable(cube: CubeCorner) -> bool:
