@@ -120,12 +120,13 @@ def test_crb_of_a_round_cut_has_no_roll_and_a_chamfer_gives_it():
 def test_noisy_round_sigma_is_the_bound():
     # The fit's sigma is the inverse Fisher matrix of the same model with the measured noise:
     # it must equal the Cramér-Rao bound (free apex) to the levels' estimated spreads (a few
-    # per cent over ~1000 pixels each); measured ratios 0.97-1.05. 2 draws.
+    # per cent over ~1000 pixels each); measured ratios 0.97-1.05 (16 draws, the slow test
+    # below: mean 1.01 and 1.04). One draw.
     R, cov = _exact(ROUND)
     bound = crb_cut(R, GRID, BRIGHT_E, ROUND, read_noise_e=READ_E, quant_step_e=GAIN,
                     t_xy=T_XY, free_translation=True)
     rng = np.random.default_rng(np.random.SeedSequence([7, 1]))
-    for _ in range(2):
+    for _ in range(1):
         rec = solve_array(_sensor(cov, rng), SolveOptions(GRID.pixel_mm, 0.1, 0.0, cube=ROUND))
         assert rec["status"] == "ok", rec
         sig = np.array([rec["sigma_arcsec"]["phi"], rec["sigma_arcsec"]["theta"]]) * ARCSEC
