@@ -38,7 +38,7 @@ CUBES = {
 BRIGHT_E, READ_E, GAIN, BLACK, FULL = 1.0e4, 5.0, 3.0, 64, 4095
 #: The noise-free render's error against the bound: the renderer's boundary sampling (< 2e-3
 #: of a pixel per boundary pixel) and the model polyline's (1e-5 px) move the fit by far less
-#: than the noise (measured: at most 0.02 bounds).
+#: than the noise (measured: at most 0.025 bounds, docs/cube_corners.md section 11).
 NOISE_FREE_FRACTION = 0.25
 #: Errors of the noisy images, in bounds (module docstring).
 NOISY_BOUNDS = 4.0
