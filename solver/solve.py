@@ -49,6 +49,12 @@ METHODS = ("lsq", "paper", "edge-lines")
 #: Sources of the edge-line method's three lines: the dark bands of a chamfered corner, or the
 #: seed's construction CC', DD', EE' on the polygon.
 LINE_SOURCES = ("bands", "polygon")
+#: The refusal of a known apex for a hollow corner: with n = 1 the exit point is the entry
+#: point reflected about the apex, so the polygon's centroid is the apex at every tilt and
+#: gives the known-apex start no tilt (the free-apex start searches the polygon's shape).
+HOLLOW_ON_AXIS = ("--apex-on-axis cannot solve a hollow corner: its returned polygon is centred "
+                  "on the apex at every tilt, so a known apex gives no start for the tilt; drop "
+                  "--apex-on-axis (the free-apex fit solves it)")
 #: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
 #: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
 GHOST_SHIFT_TOL_PX = 0.05
@@ -131,6 +137,8 @@ class SolveOptions:
                               f"{self.lines!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+        if self.cube.hollow and not self.free_translation:
+            raise SolverError(HOLLOW_ON_AXIS)
         if not (np.isfinite(self.apex_max_mm) and self.apex_max_mm >= 0):
             raise SolverError(f"apex offset bound must be a length >= 0 mm, got "
                               f"{self.apex_max_mm}")

@@ -14,6 +14,7 @@ from _solver_images import ideal_image, sensor_image
 from solver.cli import main
 from solver.conventions import RAD_PER_ARCSEC
 from solver.cube_corner import CubeCorner
+from solver.errors import SolverError
 from solver.metrics import geodesic_error
 from solver.solve import SolveOptions, solve_array, solve_features
 
@@ -175,3 +176,23 @@ def test_solver_never_imports_mitsuba_drjit_or_cornersim():
             "bad = [m for m in sys.modules if m.split('.')[0] in {'mitsuba', 'drjit', "
             "'cornersim'}]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_hollow_apex_on_axis_refused(tmp_path, capsys):
+    """A hollow corner's polygon is centred on the apex at every tilt (n = 1: the exit point
+    is the entry point reflected about the apex), so a known apex gives no start: refused
+    before any work with a line that names the cause and the fix, exit 2 as for every
+    refused option; the free-apex solve is not refused."""
+    from solver.solve import HOLLOW_ON_AXIS
+
+    png = tmp_path / "hollow.png"
+    cv2.imwrite(str(png), np.zeros((8, 8), np.uint8))
+    label = {"pixel_mm": 0.03, "image_center_mm": [0.0, 0.0], "l_mm": 4.0, "n": 1.0,
+             "cube": {"hollow": True}}
+    (tmp_path / "hollow.json").write_text(json.dumps(label))
+    assert main(["solve", str(png), "--apex-on-axis"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and HOLLOW_ON_AXIS in err[0] and "drop --apex-on-axis" in err[0]
+    with pytest.raises(SolverError, match="hollow corner"):
+        SolveOptions(0.03, cube=CubeCorner(4.0, hollow=True), free_translation=False)
+    SolveOptions(0.03, cube=CubeCorner(4.0, hollow=True))  # the free apex: accepted
