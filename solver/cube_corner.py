@@ -14,6 +14,7 @@ and a circular mount in front. Every default reproduces the ideal solid triangle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,6 +37,13 @@ DEFAULT_N = 1.51
 
 #: The cuts of the entrance face (docs/cube_corners.md, "Cuts").
 CUTS = ("triangle", "round", "hex")
+
+#: Finishes of the dihedral-edge chamfer strips (docs/cube_corners.md, "Chamfer finish"):
+#: a black strip, or a Lambertian scatterer of albedo ``chamfer_albedo``.
+CHAMFER_FINISHES = ("absorbing", "diffuse")
+#: Albedo of a diffuse strip when none is given: the brightest a Lambertian strip can be
+#: (its level scales with the albedo).
+DEFAULT_CHAMFER_ALBEDO = 1.0
 
 #: Largest dihedral-angle error and entrance wedge accepted, arcsec (the first-order sub-beam
 #: directions are meant for errors of arcseconds; one degree is far beyond any real corner).
@@ -111,6 +119,13 @@ class CubeCorner:
         Body xy of the mount aperture's centre relative to the cut's axis, mm.
     mount_height_mm : float
         Height of the mount plane above the entrance face's axis point, mm (>= 0).
+    chamfer_finish : {"absorbing", "diffuse"}
+        What the dihedral-edge chamfer strips do with the light that reaches them: absorb it
+        (default), or scatter it as a Lambertian surface of albedo ``chamfer_albedo``. Only
+        the renderer sees the difference (the strip's level is ~1e-5 of the returned one).
+    chamfer_albedo : float, optional
+        Albedo (in [0, 1]) of a diffuse strip, default :data:`DEFAULT_CHAMFER_ALBEDO`; None
+        (and only None) for absorbing strips.
     """
 
     l: float = DEFAULT_L_MM  # noqa: E741 - the seed paper's and the conventions' name
@@ -127,6 +142,8 @@ class CubeCorner:
     mount_diameter_mm: float | None = None
     mount_center_mm: tuple[float, float] = (0.0, 0.0)
     mount_height_mm: float = 0.0
+    chamfer_finish: str = "absorbing"
+    chamfer_albedo: float | None = None
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -184,6 +201,7 @@ class CubeCorner:
         if self.entrance_chamfer_mm >= self.cut_inradius:
             raise SolverError(f"entrance_chamfer_mm {self.entrance_chamfer_mm:g} covers the whole "
                               f"entrance face (inradius {self.cut_inradius:.6g} mm)")
+        self._check_finish()
         errs = np.asarray(self.dihedral_errors_arcsec, float).reshape(-1)
         if errs.shape != (3,) or not np.all(np.isfinite(errs)):
             raise SolverError(f"dihedral_errors_arcsec must be three finite numbers, "
@@ -207,6 +225,22 @@ class CubeCorner:
             if gap >= self.cut_inradius - self.entrance_chamfer_mm:
                 raise SolverError("the mount aperture hides the whole entrance face")
 
+    def _check_finish(self) -> None:
+        """Check ``chamfer_finish`` and ``chamfer_albedo`` (the albedo resolved for diffuse)."""
+        if self.chamfer_finish not in CHAMFER_FINISHES:
+            raise SolverError(f"chamfer_finish must be one of {', '.join(CHAMFER_FINISHES)}, "
+                              f"got {self.chamfer_finish!r}")
+        if self.chamfer_finish == "absorbing":
+            if self.chamfer_albedo is not None:
+                raise SolverError("chamfer_albedo is for a diffuse chamfer finish, not an "
+                                  "absorbing one")
+            return
+        rho = DEFAULT_CHAMFER_ALBEDO if self.chamfer_albedo is None else _finite(
+            self.chamfer_albedo, "chamfer_albedo", "[0, 1]")
+        if not 0.0 <= rho <= 1.0:
+            raise SolverError(f"chamfer_albedo must be in [0, 1], got {rho:g}")
+        object.__setattr__(self, "chamfer_albedo", float(rho))
+
     # ---------------------------------------------------------------- derived geometry
     @property
     def inradius(self) -> float:
@@ -220,8 +254,12 @@ class CubeCorner:
 
     @property
     def is_ideal_triangle(self) -> bool:
-        """True for the seed's ideal solid triangle corner (any l and n > 1)."""
-        return not self.hollow and self == CubeCorner(self.l, self.n)
+        """True for the seed's ideal solid triangle corner (any l and n > 1; the chamfer's
+        finish does not count without a chamfer)."""
+        if self.hollow or self.chamfer_mm > 0:
+            return False
+        return dataclasses.replace(self, chamfer_finish="absorbing", chamfer_albedo=None
+                                   ) == CubeCorner(self.l, self.n)
 
     @property
     def cut_center(self) -> NDArray[np.float64]:

@@ -41,7 +41,8 @@ def test_class_slots_partition_the_chain():
     assert class_slots("ghost", 3) == (12,)
     assert class_slots("ghost", 1) == ()
     rest = class_slots("rest", 3)
-    assert sorted(rest + (4, 12)) == list(range(13))
+    # Hits 0-12, and slot 13: the diffuse chamfer strips' leaf (cornersim.render.diffuse).
+    assert sorted(rest + (4, 12)) == list(range(14))
     with pytest.raises(ValueError, match="path class"):
         class_slots("glint", 3)
 

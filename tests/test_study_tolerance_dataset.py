@@ -108,3 +108,20 @@ def test_generate_renders_the_sampled_corner(tmp_path):
     assert len(label["dark_lines"]) == 3
     table = pd.read_parquet(out / "labels.parquet")
     assert table["imperfections_chamfer_mm"].iloc[0] == drawn
+
+
+def test_diffuse_chamfer_finish_in_configs():
+    # [cube] chamfer_finish / chamfer_albedo reach the sample's corner; an absorbing config's
+    # imperfections block keeps its keys (and bytes): the finish keys appear only for diffuse.
+    assert set(sample_imperfections(validate_config(RAW), 0)) == {"cut", "diameter_mm",
+                                                                  *NUISANCE_KEYS}
+    c = validate_config({**RAW, "cube": {**RAW["cube"], "chamfer_finish": "diffuse",
+                                         "chamfer_albedo": 0.3}})
+    v = sample_imperfections(c, 0)
+    assert v["chamfer_finish"] == "diffuse" and v["chamfer_albedo"] == 0.3
+    cube = cube_corner(c, v)
+    assert cube.chamfer_finish == "diffuse" and cube.chamfer_albedo == 0.3
+    with pytest.raises(CornersimError, match="chamfer_albedo"):
+        validate_config({"cube": {"chamfer_finish": "diffuse", "chamfer_albedo": 2.0}})
+    with pytest.raises(CornersimError, match="chamfer_finish"):
+        validate_config({"cube": {"chamfer_finish": "matte"}})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import os
 
@@ -13,7 +14,7 @@ from cornersim.render.coatings import COATINGS
 from cornersim.render.params import INTEGRATORS
 from cornersim.render.spectral import DEFAULT_SPECTRUM_NODES
 from solver.cli.forward import CUBE_OPTIONS, add_cube_arguments, cube_from_args
-from solver.cube_corner import DEFAULT_L_MM
+from solver.cube_corner import CHAMFER_FINISHES, DEFAULT_CHAMFER_ALBEDO, DEFAULT_L_MM
 from solver.errors import SolverError
 
 #: Default object-space pixel pitch, mm.
@@ -48,6 +49,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="back faces: uncoated (TIR) or metal")
     p.add_argument("--ar-coating", action="store_true", help="AR-coated entrance face")
     add_cube_arguments(p, apex_offset=False)
+    finish = p.add_argument_group("chamfer finish (renderer only; docs/cube_corners.md)")
+    finish.add_argument("--chamfer-finish", default=None, choices=CHAMFER_FINISHES,
+                        help="the dihedral-edge chamfer strips absorb (default) or scatter "
+                        "as a Lambertian surface (needs --chamfer)")
+    finish.add_argument("--chamfer-albedo", type=float, default=None, metavar="RHO",
+                        help="albedo of a diffuse strip, in [0, 1] (default "
+                        f"{DEFAULT_CHAMFER_ALBEDO:g})")
     add_optics_arguments(p)
     pol = p.add_argument_group("polarization and spectrum (docs/polarization.md; angles in the "
                                "image plane, degrees from +x toward +y)")
@@ -104,10 +112,18 @@ def _check_output(path: str) -> str:
 def _cube(args: argparse.Namespace):
     """The real corner the ``python -m solver forward`` options describe (their parsing and
     checks, :func:`solver.cli.forward.cube_from_args`), or None when none is given."""
+    finish, albedo = getattr(args, "chamfer_finish", None), getattr(args, "chamfer_albedo", None)
+    if albedo is not None and finish != "diffuse":
+        raise CornersimError("--chamfer-albedo needs --chamfer-finish diffuse")
+    if finish == "diffuse" and not (getattr(args, "chamfer", None) or 0.0) > 0:
+        raise CornersimError("--chamfer-finish diffuse needs a chamfer: give --chamfer MM")
     if all(getattr(args, k, None) is None for k in CUBE_OPTIONS if k not in ("tx", "ty")):
         return None
     try:
-        return cube_from_args(args, apex_offset=(0.0, 0.0))
+        cube = cube_from_args(args, apex_offset=(0.0, 0.0))
+        if finish == "diffuse":
+            cube = dataclasses.replace(cube, chamfer_finish=finish, chamfer_albedo=albedo)
+        return cube
     except SolverError as exc:
         raise CornersimError(str(exc)) from None
 

@@ -22,7 +22,7 @@ from cornersim.render.coatings import COATINGS
 from cornersim.render.glass import DEFAULT_WAVELENGTH_NM
 from cornersim.render.params import INTEGRATORS, MAX_SEED, MAX_SIDE
 from cornersim.schema import Field, doc_table, validate
-from solver.cube_corner import DEFAULT_L_MM, DEFAULT_N
+from solver.cube_corner import CHAMFER_FINISHES, DEFAULT_L_MM, DEFAULT_N
 
 
 def _angle_list(x: list) -> bool:
@@ -178,6 +178,10 @@ SCHEMA["cube"].update({
     "cut": Field(kind=str, default=CUBE_KEYS["cut"][0], doc=CUBE_KEYS["cut"][2], choices=CUTS),
     "diameter_mm": Field(kind=float, default=CUBE_KEYS["diameter_mm"][0], lo=0.0,
                          unit=CUBE_KEYS["diameter_mm"][1], doc=CUBE_KEYS["diameter_mm"][2]),
+    "chamfer_finish": Field(kind=str, default=CUBE_KEYS["chamfer_finish"][0],
+                            doc=CUBE_KEYS["chamfer_finish"][2], choices=CHAMFER_FINISHES),
+    "chamfer_albedo": Field(kind=float, default=CUBE_KEYS["chamfer_albedo"][0], lo=0.0, hi=1.0,
+                            doc=CUBE_KEYS["chamfer_albedo"][2]),
 })
 SCHEMA["nuisance"].update({key: _distribution(0.0, doc, unit, **bounds)
                            for key, (unit, doc, bounds) in NUISANCE_KEYS.items()})

@@ -26,7 +26,13 @@ CUBE_KEYS: dict[str, tuple[Any, str, str]] = {
     "cut": ("triangle", "", "outline of the entrance face: triangle, round or hex"),
     "diameter_mm": (0.0, "mm", "round: diameter; hex: across flats; 0: the largest "
                     "(2 l / sqrt 2)"),
+    "chamfer_finish": ("absorbing", "", "the chamfer strips absorb, or scatter as a Lambertian "
+                       "surface (diffuse; renderer only)"),
+    "chamfer_albedo": (1.0, "", "albedo of diffuse chamfer strips, in [0, 1]"),
 }
+#: ``[cube]`` keys of the chamfer's finish: in the ``imperfections`` block only for a diffuse
+#: finish (the blocks of absorbing corners keep their bytes).
+FINISH_KEYS = ("chamfer_finish", "chamfer_albedo")
 #: Cuts :class:`~solver.cube_corner.CubeCorner` knows.
 CUTS = ("triangle", "round", "hex")
 
@@ -81,7 +87,9 @@ def sample_imperfections(config: dict[str, Any], index: int) -> dict[str, Any] |
 
     if not configured(config):
         return None
-    out: dict[str, Any] = {k: setting(config, "cube", k) for k in CUBE_KEYS}
+    diffuse = setting(config, "cube", "chamfer_finish") != "absorbing"
+    out: dict[str, Any] = {k: setting(config, "cube", k) for k in CUBE_KEYS
+                           if diffuse or k not in FINISH_KEYS}
     for key, stream in STREAMS.items():
         dist = setting(config, "nuisance", key)
         rng = np.random.default_rng(sample_seed_sequence(config["seed"], index, stream))
@@ -111,7 +119,10 @@ def cube_corner(config: dict[str, Any], values: dict[str, Any], n: float | None 
             wedge_arcsec=v["wedge_arcsec"], wedge_azimuth_deg=v["wedge_azimuth_deg"],
             mount_diameter_mm=v["mount_diameter_mm"] or None,
             mount_center_mm=(v["mount_x_mm"], v["mount_y_mm"]),
-            mount_height_mm=v["mount_height_mm"])
+            mount_height_mm=v["mount_height_mm"],
+            chamfer_finish=v.get("chamfer_finish", "absorbing"),
+            chamfer_albedo=(v["chamfer_albedo"] if v.get("chamfer_finish", "absorbing")
+                            != "absorbing" else None))
     except SolverError as exc:
         raise CornersimError(f"imperfections: {exc}") from None
 

@@ -108,11 +108,16 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     faces = Faces(dr, mi, grid["planes"])
     ent = grid["entrance_normal"]
     n_ent = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in ent))
-    cut = None
+    cut = strips = None
     if optics.cut is not None:
         from cornersim.render.cuts import CutGeometry, CutKernel
 
-        cut = CutKernel(dr, mi, CutGeometry.from_json(optics.cut))
+        geo = CutGeometry.from_json(optics.cut)
+        cut = CutKernel(dr, mi, geo)
+        if geo.diffuse_albedo is not None:  # diffuse chamfer strips (cornersim.render.diffuse)
+            from cornersim.render.diffuse import DiffuseStrips
+
+            strips = DiffuseStrips(dr, mi, geo, cut, faces, grid["planes"], optics)
 
     if optics.beam_radius > 0:
         r2 = dr.square(x - optics.beam_x) + dr.square(y - optics.beam_y)
@@ -241,6 +246,7 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     ray = mi.Ray3f(pos + step * d, d)
 
     for hit in range(1, 1 + 4 * optics.round_trips):
+        p_prev = pos
         if optics.intersect == "planes":
             # Inside the convex glass the next face is the nearest plane ahead
             # other than the current one: exact, and no origin offset at all.
@@ -255,7 +261,10 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         if track:
             advance(d, face)
         if cut is not None:  # a real corner: lost at a wall, bevel or the border
-            active = cut.vertex(pos, face == 0, active, jac if track else None, offer)
+            alive = cut.vertex(pos, face == 0, active, jac if track else None, offer)
+            if strips is not None:
+                strips.lose(active & ~alive, p_prev, pos, throughput)
+            active = alive
         if track:
             constrain(active, pos, face)
         is_ent = dr.dot(nrm, n_ent) > 0.0
@@ -279,6 +288,20 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         active &= r_in > 0.0
         d = d_r
         ray = mi.Ray3f(pos + step * d, d)
+    if strips is not None and optics.round_trips > 0:
+        # The diffuse strips' leaf, seen at the entry point itself (identity map, sign +1).
+        value = strips.value()
+        acc = value > 0.0
+        if optics.slots is not None and len(sink) not in optics.slots:
+            acc = acc & mi.Bool(False)  # a path class: the strips are in none but "rest"
+        sig_w += dr.select(acc, value, 0.0)
+        sig_bits |= dr.select(acc, mi.UInt32(1 << len(sink)), mi.UInt32(0))
+        sink.append((acc, x, y, dr.square(dr.opaque(mi.Float, float(s) / grid["p"])) * value,
+                     dr.full(mi.Float, 1.0, dr.width(x))))
+        if track:
+            any_acc |= acc
+            for i in range(5):
+                kept[i] = dr.select(acc, best[i], kept[i])
     if track:
         # Lit cells: the constraints up to their last accepted leaf (later ones change
         # no accepted leaf); dark cells: all of them.

@@ -45,7 +45,9 @@ class CutGeometry:
     ``border_cylinders`` likewise (``(point on axis, unit axis, radius)``: inside is the
     distance from the axis <= radius); ``mount`` is ``(normal, c, centre, radius)``: the
     plane ``normal . x = c`` and its circular hole; ``min_radius`` the smallest radius of a
-    curved constraint (None: all straight).
+    curved constraint (None: all straight). ``diffuse_albedo`` is the albedo of diffuse
+    chamfer strips (None: absorbing strips); the strips' bevels are then ``planes[:3]``
+    (:mod:`cornersim.render.diffuse`).
     """
 
     planes: tuple = ()
@@ -53,6 +55,7 @@ class CutGeometry:
     cylinders: tuple = ()
     border_cylinders: tuple = ()
     mount: tuple | None = None
+    diffuse_albedo: float | None = None
 
     @property
     def min_radius(self) -> float | None:
@@ -62,9 +65,14 @@ class CutGeometry:
         return min(radii) if radii else None
 
     def to_json(self) -> str:
-        """The geometry as a JSON string (the plugin's ``cut`` property)."""
-        return json.dumps({k: _lists(getattr(self, k)) for k in
-                           ("planes", "border_planes", "cylinders", "border_cylinders", "mount")})
+        """The geometry as a JSON string (the plugin's ``cut`` property); the key
+        ``diffuse_albedo`` only for diffuse strips (an absorbing corner's string is as it
+        always was)."""
+        d = {k: _lists(getattr(self, k)) for k in
+             ("planes", "border_planes", "cylinders", "border_cylinders", "mount")}
+        if self.diffuse_albedo is not None:
+            d["diffuse_albedo"] = float(self.diffuse_albedo)
+        return json.dumps(d)
 
     @classmethod
     def from_json(cls, text: str) -> CutGeometry:
@@ -79,7 +87,7 @@ class CutGeometry:
                    border_planes=tuple(tup(p) for p in d["border_planes"]),
                    cylinders=tuple(tup(c) for c in d["cylinders"]),
                    border_cylinders=tuple(tup(c) for c in d["border_cylinders"]),
-                   mount=tup(d["mount"]))
+                   mount=tup(d["mount"]), diffuse_albedo=d.get("diffuse_albedo"))
 
 
 def _lists(v: Any) -> Any:
@@ -149,7 +157,10 @@ def cut_geometry(cube: CubeCorner, R: NDArray, t: NDArray) -> CutGeometry | None
         nwm = R @ np.array([0.0, 0.0, 1.0])
         cw = R @ centre + t
         mount = (tuple(nwm), float(nwm @ cw), tuple(cw), cube.mount_diameter_mm / 2.0)
-    return CutGeometry(tuple(planes), tuple(border), tuple(cyl), tuple(border_cyl), mount)
+    diffuse = (cube.chamfer_albedo if cube.chamfer_finish == "diffuse" and cube.chamfer_mm > 0
+               else None)
+    return CutGeometry(tuple(planes), tuple(border), tuple(cyl), tuple(border_cyl), mount,
+                       diffuse)
 
 
 def curved_refine(geo: CutGeometry | None, theta_deg: float, pixel_mm: float,

@@ -193,6 +193,9 @@ class RenderParams:
                                      "--coating silver or aluminium")
             if self.ar_coating:
                 raise CornersimError("a hollow corner has no entrance face to AR-coat")
+        if self.cube.chamfer_finish == "diffuse" and self.polarized():
+            raise CornersimError("the diffuse chamfer finish is rendered unpolarised: drop "
+                                 "--polarization, --analyzer and --waveplate")
         if self.integrator != "specular" and not self.cube.is_ideal_triangle:
             raise CornersimError("real cube corners (cut, hollow, chamfer, dihedral errors, "
                                  "wedge, mount) need --integrator specular")

@@ -10,7 +10,8 @@ apex. The light that leaves there after an odd number of trips travels exactly a
   ``T^2 R^2 prod R_k prod R_k'``, on ``H cap (H + s)``, ``s = 2 (B - B')``;
 * ``"rest"``: every other leaf (the front glint and the even trips, accepted only for
   ``theta < acceptance / 2``; five and more trips when ``round_trips >= 5``; leaks through
-  the back faces).
+  the back faces; the diffuse chamfer strips' light, :mod:`cornersim.render.diffuse`, in
+  the slot after the last hit).
 
 Optical path length (:func:`path_opl_mm`). Every trip from a point ``X`` of the entrance face
 along a direction ``d`` towards the apex ends at ``2 B - X`` (the point reflection about ``B``,
@@ -51,8 +52,8 @@ def class_slots(name: str, round_trips: int) -> tuple[int, ...]:
         raise ValueError(f"path class must be one of {', '.join(PATH_CLASSES)}, not {name!r}")
     hits = range(1 + 4 * int(round_trips))
     own = {c: 4 * m for c, m in CLASS_TRIPS.items() if 4 * m in hits}
-    if name == "rest":
-        return tuple(h for h in hits if h not in own.values())
+    if name == "rest":  # ... and the diffuse chamfer strips' leaf, the slot after the hits
+        return tuple(h for h in hits if h not in own.values()) + (len(hits),)
     return (own[name],) if name in own else ()
 
 
