@@ -321,8 +321,14 @@ def returned_polygon(
 
 
 def _polygon_of_region(R: NDArray, cube: CubeCorner, t_xy: ArrayLike | None) -> ReturnedPolygon:
-    """The :class:`ReturnedPolygon` of a corner whose returned region is a polygon."""
-    region = returned_region(R, cube, t_xy)
+    """The :class:`ReturnedPolygon` of a corner whose returned region is a polygon.
+
+    The solver's line model: with dihedral errors it keeps the ideal faces' six lines (the
+    region before the exact model of :mod:`solver.forward_dihedral_region`, bit for bit),
+    which the inversions fit; ``returned_region`` gives the exact region."""
+    from solver.forward_dihedral_region import ideal_faces
+
+    region = returned_region(R, ideal_faces(cube), t_xy)
     if not region.straight:
         raise SolverError(f"the returned region of this {cube.cut} corner is not a polygon: "
                           "use solver.forward_cut.returned_region")

@@ -210,12 +210,21 @@ def returned_region(R: ArrayLike, cube: CubeCorner | None = None,
                     n_directions: int = N_DIRECTIONS) -> ReturnedRegion:
     """The exact returned region of ``cube`` at rotation ``R``, apex at world xy ``t_xy``.
 
+    With dihedral errors on a straight cut (triangle, hex; no mount) it is the union of the six
+    face orders' images through the real faces (:func:`solver.forward_dihedral_region.
+    dihedral_region`, a polygon); round cuts and mounts keep the ideal faces (off by
+    ~2 ``l delta``, docs/cube_corners.md).
+
     Raises
     ------
     ApertureError
         If the corner returns no light at this pose.
     """
     cube = cube or CubeCorner()
+    from solver.forward_dihedral_region import dihedral_region, supported
+
+    if supported(cube):  # dihedral errors on a straight cut: the exact union of six orders
+        return dihedral_region(R, cube, t_xy)
     geo = entrance_geometry(R, cube, t_xy)
     con = face_constraints(geo, cube)
     n_plain = 2 * len(con.o) + 2 * len(con.rho)

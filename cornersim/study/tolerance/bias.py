@@ -32,6 +32,7 @@ from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward_cut import face_order, returned_region
 from solver.forward_dihedral import ORDERS, sub_beam_exit, telecentric_image
+from solver.forward_dihedral_region import ideal_faces
 from solver.invert import invert_lines
 from solver.invert.features import LineFeatures
 from solver.metrics import angle_errors, geodesic_error
@@ -120,7 +121,9 @@ def _displaced(R: NDArray, cube: CubeCorner, region, pts: NDArray, defocus: floa
 def measure(R: NDArray, cube: CubeCorner, defocus: float = 0.0,
             acceptance_deg: float = 90.0) -> Lines:
     """The measured lines of ``cube``'s exact image at rotation ``R`` (module docstring)."""
-    region = returned_region(R, cube)
+    # The ideal faces' region, whose boundary is then displaced through the real faces
+    # (the exact region of solver.forward_dihedral_region is already displaced).
+    region = returned_region(R, ideal_faces(cube))
     pieces = _pieces(region)
     dihedral = any(v != 0.0 for v in cube.dihedral_errors_arcsec)
     ang, off, cov, length = [], [], [], []
