@@ -64,3 +64,40 @@ def test_outlier_pixels_are_left_out():
     # The spot's blurred light beyond the 4 px exclusion radius: its PSF tail at 4 px is
     # ~1e-3 of its peak (Airy tail 4 / (pi v^3)), so the lines move by < 1e-3 px.
     assert np.max(d) / grid.pixel_mm < 1e-3, np.max(d) / grid.pixel_mm
+
+
+def _unevenly_blurred_parallelogram(a1_deg: float, sigma_far_px: float) -> np.ndarray:
+    """A parallelogram (normals a1 and 162.17 deg, half-widths 60 and 100 px) on 256^2 px,
+    blurred by 0.7 px on one side and ``sigma_far_px`` on the other, as defocus across a
+    tilted face blurs one acute corner more than the other."""
+    from scipy.ndimage import gaussian_filter
+
+    n, ss = 256, 8
+    y, x = (np.mgrid[0:n * ss, 0:n * ss] + 0.5) / ss - n / 2
+    n1, n2 = np.deg2rad(a1_deg), np.deg2rad(162.17)
+    inside = ((np.abs(x * np.cos(n1) + y * np.sin(n1)) < 60.0)
+              & (np.abs(x * np.cos(n2) + y * np.sin(n2)) < 100.0))
+    img = inside.reshape(n, ss, n, ss).mean((1, 3))
+    yy, xx = np.mgrid[0:n, 0:n] - n / 2
+    w = np.clip(0.5 + (xx * np.cos(n1 + 1.2) + yy * np.sin(n1 + 1.2)) / n, 0.0, 1.0)
+    return w * gaussian_filter(img, 0.7) + (1.0 - w) * gaussian_filter(img, sigma_far_px)
+
+
+def test_the_start_polygon_of_an_unevenly_blurred_parallelogram_is_point_symmetric():
+    # The first simplification of the hull with at most 6 corners used to be taken as it was:
+    # on these images it had 5 corners (refused: "not a 4- or 6-sided polygon") or 6 whose
+    # cut-corner edges are not opposite (a start from which the fit does not converge; a
+    # 37-degree sample of the demo dataset with diffraction failed so). The start polygon
+    # must have 4 or 6 edges in antiparallel opposite pairs (within START_ANTIPARALLEL_TOL).
+    from solver.imagefit.fit import START_ANTIPARALLEL_TOL, _initial_hull
+
+    grid = PixelGrid(256, 256, 0.03)
+    for sigma_far in (2.0, 6.0):
+        for a1 in np.arange(40.0, 60.0, 1.0):
+            ang = np.sort(np.mod(_initial_hull(_unevenly_blurred_parallelogram(a1, sigma_far),
+                                               grid)[0], 2 * np.pi))
+            k = len(ang)
+            assert k in (4, 6)
+            dev = np.angle(np.exp(1j * (ang[: k // 2] - ang[k // 2:] + np.pi)))
+            # The refitted lines are closer to the true directions than the hull's vertices.
+            assert np.max(np.abs(dev)) < START_ANTIPARALLEL_TOL, (sigma_far, a1, ang)

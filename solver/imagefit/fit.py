@@ -77,6 +77,21 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     ghost: float | tuple[float, float] | None = None
 
 
+#: Largest departure from antiparallel (rad) of a start polygon's opposite edges. The
+#: hull's vertices are contour pixels, so its long edges' directions are off by a degree or
+#: two; a spurious short edge at a cut corner is off by tens of degrees.
+START_ANTIPARALLEL_TOL = np.deg2rad(6.0)
+
+
+def _opposite_edges_antiparallel(vertices: NDArray[np.float64]) -> bool:
+    """Whether each edge of a polygon (k even) is antiparallel to edge ``i + k/2``."""
+    d = np.roll(vertices, -1, axis=0) - vertices
+    k = len(d)
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    dev = np.angle(np.exp(1j * (ang[: k // 2] - ang[k // 2:] - np.pi)))
+    return bool(np.all(np.abs(dev) < START_ANTIPARALLEL_TOL))
+
+
 def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
     """Lines, levels and noise (dark, bright) from a threshold and the bright region's hull."""
     lo, hi = np.percentile(img, [1.0, 99.0])
@@ -89,12 +104,21 @@ def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
     big = max(contours, key=cv2.contourArea)
     hull = cv2.convexHull(big)
     approx = None
+    # The first simplification with 4 or 6 corners whose opposite edges are antiparallel (the
+    # returned region is point-symmetric): a blurred parallelogram's cut acute corners can
+    # leave 5 corners at 1 px, or 6 with two short edges that are not opposite, and 4 from
+    # 1.5-2 px on. Failing that, the first with 4 or 6 corners.
+    candidates = []
     for eps in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0):
         approx = cv2.approxPolyDP(hull, eps, True)[:, 0, :].astype(float)
-        if len(approx) <= 6:
-            break
-    if approx is None or len(approx) not in (4, 6):
-        raise SolverError("the bright region is not a 4- or 6-sided polygon")
+        if len(approx) in (4, 6):
+            candidates.append(approx)
+            if _opposite_edges_antiparallel(approx):
+                break
+    else:
+        if not candidates:
+            raise SolverError("the bright region is not a 4- or 6-sided polygon")
+        approx = candidates[0]
     xy = grid.pixel_to_world(approx + 0.5)
     x, y = xy[:, 0], xy[:, 1]
     if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
