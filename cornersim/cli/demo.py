@@ -2,19 +2,22 @@
 
 Generates the default dataset (the config of ``datasets/default.toml``, built in) into
 ``runs/demo``, validates it with the least-squares solver and prints the error table. A second
-run reuses the finished samples.
+run reuses the finished samples. Exit 1 (with a one-line summary) when any sample fails
+validation, as ``cornersim validate`` does.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` sub-command."""
     p = subparsers.add_parser("demo", help="generate and validate the default dataset",
-                              description=__doc__.splitlines()[0])
+                              description=__doc__.splitlines()[0] + " Exit 1 when samples "
+                              "fail validation, else 0.")
     p.add_argument("--out", default="runs/demo", metavar="DIR",
                    help="dataset folder (default runs/demo)")
     p.add_argument("-n", type=int, default=None, metavar="N",
@@ -41,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     """Generate (or finish) the demo dataset, validate it, print the table."""
     from pathlib import Path
 
+    from cornersim.cli.validate import exit_status
     from cornersim.dataset.generate import generate
     from cornersim.errors import CornersimError
     from cornersim.validate import REPORT, table, validate
@@ -59,4 +63,8 @@ def run(args: argparse.Namespace) -> int:
     summary = validate(out, "lsq")
     print(table(summary))
     print(f"report: {out}/{REPORT}; total {time.perf_counter() - t0:.1f} s")
-    return 0
+    status = exit_status(summary, allow_failures=False)
+    if status:
+        print(f"cornersim demo: {len(summary['failures'])} of {summary['samples']} samples "
+              f"failed validation (see {out}/{REPORT})", file=sys.stderr)
+    return status
