@@ -6,6 +6,7 @@ tilt up to 40 degrees) so each sample renders in about 0.2 s.
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -220,6 +221,8 @@ def test_progress_bar_on_stderr_only(tmp_path, capsys):
     assert out == ""
     final = err.replace("\r", "\n").strip().splitlines()[-1]
     assert final.startswith("generate: 100%") and "2/2" in final
-    assert "sample/s" in final and "<00:00" in final  # rate; elapsed<eta (eta 0 at the end)
+    # The rate (tqdm writes "s/sample" instead of "sample/s" below one sample a second, as on
+    # a loaded machine); elapsed<eta (eta 0 at the end).
+    assert re.search(r"\d(sample/s|s/sample)\]", final) and "<00:00" in final, final
     generate(small_config(), tmp_path / "quiet", n=1, show_progress=False)
     assert capsys.readouterr() == ("", "")
