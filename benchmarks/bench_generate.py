@@ -5,7 +5,8 @@ Command::
     .venv/bin/python benchmarks/bench_generate.py [--samples 8] [--runs 3] [--no-ray]
 
 Each run generates ``--samples`` samples of the default dataset config (``datasets/default.toml``:
-1024 x 1024, 0.03 mm, specular integrator, default 12-bit sensor) into a fresh temporary folder,
+1024 x 1024, 0.03 mm, specular integrator, diffraction optics at the default stop (rendered 4 x 4
+finer), default 12-bit sensor) into a fresh temporary folder,
 with one local worker, then two (a fresh process pool each run, its start-up included), then,
 in the same run, on a Ray cluster of ``--ray-nodes`` local nodes of one CPU each
 (``ray.cluster_utils.Cluster``), ``--ray-nodes`` tasks in flight; the driver connects once and a

@@ -14,6 +14,8 @@ def test_defaults_are_filled_in():
     assert cfg["cube"]["l_mm"] == 12.1 and cfg["cube"]["n"] == 1.51
     assert cfg["render"]["width_px"] == 1024 and cfg["render"]["pixel_mm"] == 0.02
     assert cfg["poses"]["distribution"] == "uniform"
+    # The physical default (issue 10, item 6), always named in the record.
+    assert cfg["optics"] == {"model": "diffraction"}
 
 
 @pytest.mark.parametrize(

@@ -17,9 +17,11 @@ from cornersim.dataset.generate import generate
 from cornersim.errors import CornersimError
 from cornersim.png import read_sbit
 
+# The geometric image (ideal optics): these tests are about the files; at 0.2 mm the
+# diffraction default would render 22 x 22 sub-pixels per pixel.
 TINY = {"name": "tiny", "seed": 5, "samples": 3,
         "render": {"width_px": 160, "height_px": 160, "pixel_mm": 0.2},
-        "poses": {"theta_max_deg": 40.0}}
+        "poses": {"theta_max_deg": 40.0}, "optics": {"model": "ideal"}}
 
 NUISANCE = {"apex_x_mm": {"uniform": [-0.5, 0.5]}, "apex_y_mm": {"normal": [0.0, 0.3]},
             "exposure_scale": {"uniform": [0.5, 1.5]},

@@ -26,6 +26,9 @@ SMALL = {
     "samples": 4,
     "render": {"width_px": 320, "height_px": 320, "pixel_mm": 0.1},
     "poses": {"theta_max_deg": 40.0},
+    # The geometric image: these tests are about generate and validate, not the optics (at
+    # 0.1 mm the diffraction default would render 11 x 11 sub-pixels per pixel).
+    "optics": {"model": "ideal"},
 }
 
 
@@ -121,7 +124,7 @@ def test_resume_after_kill_equals_uninterrupted(reference, tmp_path):
     cfg_path = tmp_path / "small.toml"
     cfg_path.write_text(
         'name = "small"\nseed = 11\nsamples = 4\n[render]\nwidth_px = 320\nheight_px = 320\n'
-        "pixel_mm = 0.1\n[poses]\ntheta_max_deg = 40.0\n"
+        'pixel_mm = 0.1\n[poses]\ntheta_max_deg = 40.0\n[optics]\nmodel = "ideal"\n'
     )
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "cornersim", "generate", str(cfg_path), "--out", str(out),

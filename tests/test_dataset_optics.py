@@ -17,10 +17,27 @@ RAW = {"name": "optics", "seed": 3, "cube": {"l_mm": 2.0},
        "poses": {"theta_max_deg": 20.0}, "sensor": {"preset": "default"}}
 
 
-def test_ideal_optics_record_no_section():
-    # The section holds only late keys: a config without it records the bytes it always did.
-    assert "optics" not in config_from(RAW)
-    assert optical_system(config_from(RAW)) is None
+def test_a_config_without_optics_is_diffraction_limited_and_says_so():
+    # The physical default (issue 10, item 6): incoherent light, defocus on, the stop the
+    # render's acceptance (0.5 deg); the record always names the model, so it stays truthful.
+    from solver.optics import OpticalSystem
+
+    config = config_from(RAW)
+    assert config["optics"] == {"model": "diffraction"}
+    assert optical_system(config) == OpticalSystem(na=math.sin(math.radians(0.5)),
+                                                   wavelength_nm=632.8)
+
+
+def test_ideal_optics_record_no_section_and_old_records_read_as_ideal():
+    # The section holds only late keys: an ideal config records the bytes it always did, so the
+    # datasets made before the flip still resume; and a record without the section (made
+    # before the flip) is read back as the ideal geometric image it was made with.
+    config = config_from(RAW, optics={"model": "ideal"})
+    assert "optics" not in config
+    assert optical_system(config) is None
+    old = config_from(RAW)
+    del old["optics"]
+    assert optical_system(old) is None
 
 
 def test_the_stop_is_the_acceptance_unless_na_is_given():

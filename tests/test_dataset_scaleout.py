@@ -21,11 +21,12 @@ from cornersim.dataset.lock import LOCK_NAME, folder_lock
 
 TINY_TOML = (
     'name = "tiny"\nseed = 5\nsamples = 3\n[render]\nwidth_px = 64\nheight_px = 64\n'
-    "pixel_mm = 0.5\n[poses]\ntheta_max_deg = 40.0\n"
+    'pixel_mm = 0.5\n[poses]\ntheta_max_deg = 40.0\n[optics]\nmodel = "ideal"\n'
 )
+# The geometric image (ideal optics): these tests are about the engines and the files.
 TINY = {"name": "tiny", "seed": 5, "samples": 3,
         "render": {"width_px": 64, "height_px": 64, "pixel_mm": 0.5},
-        "poses": {"theta_max_deg": 40.0}}
+        "poses": {"theta_max_deg": 40.0}, "optics": {"model": "ideal"}}
 
 
 def tiny_config(**changes):

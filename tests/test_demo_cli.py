@@ -1,10 +1,12 @@
 """``cornersim demo``: its exit status follows the validation (issue 10, item 6).
 
-The demo's own dataset (24 samples, 1024 x 1024) takes minutes, so these
+The demo's own dataset (24 samples, 1024 x 1024, diffraction optics) takes minutes, so these
 tests swap its embedded config for a tiny one (128 x 128 px at 0.06 mm, l = 3 mm, ideal
 optics: the polygon spans some 60 px at tilts up to 30 degrees) and run the real generate and
 validate behind the real command.
 """
+
+import pytest
 
 from cornersim.cli import demo, main
 from cornersim.dataset.config import validate_config
@@ -34,3 +36,16 @@ def test_demo_exits_1_with_a_summary_when_samples_fail(monkeypatch, tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("cornersim demo: 1 of 1 samples failed validation"), err
     assert sum("failed validation" in line for line in err) == 1, err
+
+
+def test_the_demo_images_through_the_diffraction_limited_stop():
+    # The physical default (issue 10, item 6): incoherent light, defocus on, the default stop.
+    from solver.optics.system import DEFAULT_NA
+
+    config = demo.demo_config()
+    assert config["optics"] == {"model": "diffraction"}
+    from cornersim.dataset.config import optical_system
+
+    system = optical_system(config)
+    assert system.illumination == "incoherent" and system.defocus
+    assert system.na == pytest.approx(DEFAULT_NA, rel=1e-12)  # asin(NA) = 0.5 deg, one stop

@@ -18,7 +18,10 @@ from cornersim.render import RenderParams
 from cornersim.render.budget import MAX_RENDER_BYTES, estimate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-POSE = ("--phi", "10", "--theta", "20", "--gamma", "0", "--width", "64", "--height", "64")
+# The geometric image (--optics ideal): these are the renderer's limits (the diffraction
+# optics' own, the supersampled grid's size, are tests/test_render_cli_optics.py's).
+POSE = ("--phi", "10", "--theta", "20", "--gamma", "0", "--width", "64", "--height", "64",
+        "--optics", "ideal")
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -91,7 +94,8 @@ def _config(tmp_path, text: bytes):
 
 def test_generate_with_a_pixel_larger_than_the_glass_makes_a_dataset(tmp_path):
     # Was: exit 134 and a stub dataset.
-    cfg = _config(tmp_path, b"[render]\nwidth_px = 16\nheight_px = 16\npixel_mm = 100\n")
+    cfg = _config(tmp_path, b"[render]\nwidth_px = 16\nheight_px = 16\npixel_mm = 100\n"
+                  b"[optics]\nmodel = \"ideal\"\n")  # the renderer's limit, not the optics'
     out = tmp_path / "ds"
     r = _cli("generate", str(cfg), "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr[-500:]

@@ -1,8 +1,10 @@
 """``cornersim validate`` and ``cornersim score`` on real datasets made by the real CLI.
 
 The dataset is tiny (128 x 128 px at 0.06 mm, l = 3 mm, so the polygon spans some 60 px at
-tilts up to 30 degrees): three samples render in about a second. Every command runs as a real
-process, so exit codes, one-line errors and what is left on disk are what a user gets.
+tilts up to 30 degrees; the geometric image, ``model = "ideal"``, as these tests are about
+validate and score, not the optics): three samples render in about a second. Every command
+runs as a real process, so exit codes, one-line errors and what is left on disk are what a
+user gets.
 """
 
 import hashlib
@@ -31,6 +33,8 @@ height_px = 128
 pixel_mm = 0.06
 [poses]
 theta_max_deg = 30.0
+[optics]
+model = "ideal"
 """
 
 #: float64 round trips (quaternion, matrix, angles) of a true rotation: errors of ~1e-15 rad,
@@ -454,8 +458,8 @@ def test_validate_bound_goes_through_the_labels_optics(tmp_path):
     from cornersim.io import read_exr
 
     config = (CONFIG.replace("samples = 3", "samples = 2").replace("l_mm = 3.0", "l_mm = 2.0")
-              .replace("_px = 128", "_px = 80") + '[optics]\nmodel = "diffraction"\n'
-              "defocus = false\n")
+              .replace("_px = 128", "_px = 80")
+              .replace('model = "ideal"', 'model = "diffraction"\ndefocus = false'))
     ds = make_dataset(tmp_path / "diffr", config)
     out = tmp_path / "rep"
     res = cli("validate", ds, "--out", out)

@@ -33,10 +33,12 @@ def demo_config() -> dict:
     return validate_config({
         "name": "default",
         "description": "Seed-paper cube corner, normals uniform up to 45 deg, 0.03 mm pixels, "
-                       "12-bit sensor",
+                       "12-bit sensor, diffraction optics",
         "seed": 20261213,
         # The polygon spans up to 27.1 mm at tilts to 45 deg: 1024 x 0.03 mm holds it.
         "render": {"pixel_mm": 0.03},
+        # The physical default, spelled out: diffraction at the stop (incoherent, defocus on).
+        "optics": {"model": "diffraction"},
     })
 
 

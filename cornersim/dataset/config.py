@@ -6,7 +6,9 @@ is a plain nested dict with every default filled in, which is what ``dataset.jso
 except for the keys added after the first dataset format (:data:`LATE_KEYS`): those are recorded
 only where they differ from their default, so a config that does not use them records the same
 ``config.json`` bytes as before they existed and its datasets still resume. Read any key with
-:func:`setting`, which fills the default back in.
+:func:`setting`, which fills the default back in. One key's absence means different things in
+a config and in a record (:data:`RECORD_DEFAULTS`): a config without ``[optics]`` images through
+the diffraction-limited stop, a record without it was made with the ideal geometric image.
 """
 
 from __future__ import annotations
@@ -142,9 +144,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                          doc="draw the ideal polygon's outline on previews/NNNNNN.png"),
     },
     "optics": {
-        "model": Field(kind=str, default="ideal", choices=("ideal", "diffraction"),
-                       doc="imaging optics: the geometric image, or diffraction at the stop "
-                           "(docs/optics.md)"),
+        "model": Field(kind=str, default="diffraction", choices=("ideal", "diffraction"),
+                       doc="imaging optics: diffraction at the stop (docs/optics.md), or "
+                           "'ideal', the geometric image (what a record without it means)"),
         "na": Field(kind=float, default=0.0, lo=0.0, hi=1.0, hi_open=True,
                     doc="object-side NA of the telecentric stop; 0: the render's "
                         "acceptance_deg as asin(NA) (one stop)"),
@@ -198,6 +200,14 @@ LATE_KEYS["cube"] = tuple(CUBE_KEYS)
 #: Sections made of late keys alone: left out of the record when they hold none.
 LATE_SECTIONS = ("nuisance", "preview", "optics", "polarization", "spectrum")
 
+#: What a late key left out of a record (``config.json``) means, where that differs from what
+#: a config that leaves it out means (the :data:`SCHEMA` default). ``optics.model``: a config
+#: without it is diffraction-limited (the physical default), but a record without it was made
+#: before that default, with the geometric image; so ``"ideal"`` is the key left out of the
+#: record and ``"diffraction"`` is always recorded (a record says what made its samples, and an
+#: ideal config keeps the ``config.json`` bytes of the datasets made before the flip).
+RECORD_DEFAULTS: dict[tuple[str, str], Any] = {("optics", "model"): "ideal"}
+
 
 def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
     """Check a parsed config against :data:`SCHEMA` and fill in the defaults.
@@ -229,12 +239,18 @@ def validate_config(raw: dict[str, Any]) -> dict[str, Any]:
 
 
 def setting(config: dict[str, Any], section: str, key: str) -> Any:
-    """``config[section][key]`` (``section`` "" for the top level), or the schema's default.
+    """``config[section][key]`` (``section`` "" for the top level), or what its absence means.
 
-    Use it for the :data:`LATE_KEYS`, which a validated config holds only when not default.
+    Use it for the :data:`LATE_KEYS`, which a validated config (a record) holds only when not
+    at their record default: :data:`RECORD_DEFAULTS`, else the schema's default.
     """
     values = config if section == "" else config.get(section, {})
-    return values[key] if key in values else SCHEMA[section][key].default
+    return values[key] if key in values else _record_default(section, key)
+
+
+def _record_default(section: str, key: str) -> Any:
+    """The value a late key left out of a record stands for."""
+    return RECORD_DEFAULTS.get((section, key), SCHEMA[section][key].default)
 
 
 def optical_system(config: dict[str, Any]) -> Any:
@@ -267,7 +283,7 @@ def _drop_late_defaults(config: dict[str, Any]) -> dict[str, Any]:
     for section, keys in LATE_KEYS.items():
         values = config if section == "" else config[section]
         for key in keys:
-            if values[key] == SCHEMA[section][key].default:
+            if values[key] == _record_default(section, key):
                 del values[key]
     for section in LATE_SECTIONS:
         if not config[section]:
