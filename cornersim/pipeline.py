@@ -18,8 +18,10 @@ Stage by stage
     :func:`render_stage`: irradiance (1.0 = the whole beam returned losslessly) and the label;
     for coherent optics :func:`render_paths_stage`, the irradiance per path class.
 ``optics``
-    :func:`optics_stage`: the imaging optics between the returned light and the sensor. ``None``
-    is the ideal geometric image (the irradiance unchanged).
+    :func:`optics_stage`: the imaging optics between the returned light and the sensor. By
+    default (:data:`DEFAULT_OPTICS`) the diffraction-limited stop of the render's acceptance,
+    incoherent light, defocus on (:func:`resolve_optics`); ``None`` or ``"ideal"`` is the ideal
+    geometric image (the irradiance unchanged).
 ``sense``
     :func:`sense_stage`: photons to digital numbers (EMVA 1288 noise chain).
 ``measure``
@@ -42,6 +44,10 @@ from numpy.typing import NDArray
 
 #: The stages in their fixed order.
 STAGES = ("pose", "scene", "render", "optics", "sense", "measure", "invert", "score")
+
+#: The optics of a :class:`SampleSpec` that names none: the physical default, diffraction at
+#: the render's stop (:func:`resolve_optics`).
+DEFAULT_OPTICS = "diffraction"
 
 
 @dataclass(frozen=True)
@@ -74,8 +80,10 @@ class SampleSpec:
     ----------
     render : cornersim.render.RenderParams
         Pose, cube, camera grid and renderer settings.
-    optics : solver.optics.OpticalSystem or None
-        The imaging optics; ``None`` is the ideal geometric image.
+    optics : solver.optics.OpticalSystem, str or None
+        The imaging optics (:func:`resolve_optics`): a system, ``"diffraction"`` (the default:
+        incoherent light, defocus on, the stop the render's acceptance half-angle, the render's
+        wavelength), or ``None`` / ``"ideal"`` for the ideal geometric image.
     exposures : tuple of Exposure
         Frames to sense from the one render (none: stop after the optics).
     solve : solver.solve.SolveOptions or None
@@ -83,7 +91,7 @@ class SampleSpec:
     """
 
     render: Any
-    optics: Any = None
+    optics: Any = DEFAULT_OPTICS
     exposures: tuple[Exposure, ...] = ()
     solve: Any = None
 
@@ -164,6 +172,42 @@ def render_paths_stage(params: Any) -> tuple[dict[str, NDArray[np.float32]], dic
     return render_paths(params)
 
 
+def resolve_optics(params: Any, optics: Any = DEFAULT_OPTICS) -> Any:
+    """The :class:`solver.optics.OpticalSystem` a sample is imaged through (None: ideal).
+
+    Parameters
+    ----------
+    params : cornersim.render.RenderParams
+        The camera's render parameters: their acceptance half-angle is the default stop
+        (``NA = sin(acceptance_deg)``, one number for both) and their wavelength (a spectrum's
+        centre) the system's.
+    optics : solver.optics.OpticalSystem, str or None
+        A system (returned as it is), ``"diffraction"`` (the default system of ``params``:
+        incoherent light, defocus on, focused through B, fill factor 1), or ``None`` /
+        ``"ideal"`` (the ideal geometric image).
+
+    Raises
+    ------
+    CornersimError
+        For any other value (one line).
+    """
+    if optics is None or optics == "ideal":
+        return None
+    if optics == "diffraction":
+        import math
+
+        from solver.optics import OpticalSystem
+
+        return OpticalSystem(na=math.sin(math.radians(float(params.acceptance_deg))),
+                             wavelength_nm=float(params.spectrum_center_nm()))
+    if isinstance(optics, str):
+        from cornersim.errors import CornersimError
+
+        raise CornersimError(f"optics must be 'ideal', 'diffraction', None or an OpticalSystem, "
+                             f"got {optics!r}")
+    return optics
+
+
 def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     """The render parameters the optics stage needs, and the supersampling factor ``k``.
 
@@ -190,7 +234,8 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     if side * k > MAX_SIDE:
         raise CornersimError(
             f"diffraction optics render {k} x {k} sub-pixels per pixel at {params.pixel_mm:g} mm: "
-            f"{side} x {k} = {side * k} px per side exceeds {MAX_SIDE}; use a smaller frame")
+            f"{side} x {k} = {side * k} px per side exceeds {MAX_SIDE}; use a smaller frame "
+            "(or the ideal optics)")
     fine = dataclasses.replace(
         params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
         height=int(params.height) * k, acceptance_deg=optics.acceptance_deg)
@@ -448,7 +493,7 @@ def run_sample(spec: SampleSpec) -> SampleResult:
     R = pose_stage(spec.render)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    optics = spectral_optics(spec.render, spec.optics)
+    optics = spectral_optics(spec.render, resolve_optics(spec.render, spec.optics))
     render_params, k = optics_grid(spec.render, optics)
     spectral = optics is not None and optics.spectrum is not None
     if optics is not None and optics.coherent:

@@ -10,7 +10,16 @@ import math
 import numpy as np
 import pytest
 
-from cornersim.pipeline import STAGES, Exposure, SampleSpec, optics_grid, run_sample
+from cornersim.errors import CornersimError
+from cornersim.pipeline import (
+    DEFAULT_OPTICS,
+    STAGES,
+    Exposure,
+    SampleSpec,
+    optics_grid,
+    resolve_optics,
+    run_sample,
+)
 from cornersim.render import RenderParams
 from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
@@ -39,6 +48,32 @@ def test_ideal_optics_renders_on_the_camera_grid():
     assert optics_grid(params, None) == (params, 1)
 
 
+def test_the_default_optics_is_diffraction_at_the_renders_stop():
+    # The physical default (issue 10, item 6): a sample that names no optics is imaged through
+    # the diffraction-limited stop of its render's acceptance, at its wavelength, incoherent
+    # light, defocus on; None or "ideal" is the geometric image.
+    params = dataclasses.replace(_params(), acceptance_deg=0.4, wavelength_nm=850.0)
+    assert SampleSpec(render=params).optics == DEFAULT_OPTICS == "diffraction"
+    system = resolve_optics(params)
+    assert system == OpticalSystem(na=math.sin(math.radians(0.4)), wavelength_nm=850.0)
+    assert system.illumination == "incoherent" and system.defocus and system.focus_mm == 0.0
+    assert resolve_optics(params, None) is None and resolve_optics(params, "ideal") is None
+    assert resolve_optics(params, system) is system
+    with pytest.raises(CornersimError, match="optics must be"):
+        resolve_optics(params, "blurry")
+
+
+def test_a_sample_without_optics_is_labelled_diffraction():
+    # The label is the record of what made the image: it names the model either way. (A
+    # 48 px frame, a 288 x 288 render at k = 6: the label, not the whole polygon, is checked.)
+    params = _params(width=48)
+    label = run_sample(SampleSpec(render=params)).label
+    assert label["optics"] == {"model": "diffraction", **resolve_optics(params).to_dict(),
+                               "supersampling": 6}
+    assert run_sample(SampleSpec(render=params, optics=None)).label["optics"] == {
+        "model": "ideal"}
+
+
 def test_diffraction_renders_finer_with_the_stop_as_acceptance():
     params = _params()
     system = OpticalSystem(na=0.0087)
@@ -53,7 +88,7 @@ def test_diffraction_renders_finer_with_the_stop_as_acceptance():
 @pytest.fixture(scope="module")
 def ideal_and_diffraction():
     params = _params()
-    ideal = run_sample(SampleSpec(render=params))
+    ideal = run_sample(SampleSpec(render=params, optics=None))
     system = OpticalSystem(defocus=False)
     diff = run_sample(SampleSpec(render=params, optics=system))
     return params, ideal, diff, system
@@ -105,7 +140,7 @@ def test_label_describes_the_camera_and_the_optics(ideal_and_diffraction):
 def test_frames_are_sensed_solved_and_scored():
     params = _params()
     res = run_sample(SampleSpec(
-        render=params, exposures=(Exposure("ideal", 0, quantization_step=0.0),
+        render=params, optics=None, exposures=(Exposure("ideal", 0, quantization_step=0.0),
                                   Exposure("default", 3)),
         solve=__import__("solver.solve", fromlist=["SolveOptions"]).SolveOptions(
             params.pixel_mm, params.center[0], params.center[1], CubeCorner(L_MM))))
@@ -194,7 +229,7 @@ def test_coherent_image_matches_the_analytic_polygon_model():
     params = dataclasses.replace(_params(width=96, pixel=0.04), round_trips=1)
     system = OpticalSystem(defocus=False, illumination="coherent")
     img = run_sample(SampleSpec(render=params, optics=system)).irradiance.astype(float)
-    ideal = run_sample(SampleSpec(render=params)).irradiance
+    ideal = run_sample(SampleSpec(render=params, optics=None)).irradiance
     level = float(np.median(ideal[ideal > 0.5 * ideal.max()]))
     R = rotation_matrix(*np.deg2rad(POSE))
     poly = returned_polygon(R, CubeCorner(L_MM))

@@ -21,7 +21,10 @@ def _run(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
-SMALL = ("--width", "96", "--height", "80", "--pixel-size", "0.3")
+# The geometric image (--optics ideal): these tests check the renderer, its label and its
+# errors, not the optics (tests/test_render_cli_optics.py); at 0.3 mm the diffraction default
+# would render 33 x 33 sub-pixels per pixel.
+SMALL = ("--width", "96", "--height", "80", "--pixel-size", "0.3", "--optics", "ideal")
 
 
 def test_render_writes_exr_and_label(tmp_path):

@@ -12,8 +12,9 @@ import sys
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# The geometric image (--optics ideal): these tests check the real corner's label and errors.
 SMALL = ("--phi", "20", "--theta", "10", "--gamma", "0", "--l", "2", "--width", "48",
-         "--height", "48", "--pixel-size", "0.08", "--round-trips", "1")
+         "--height", "48", "--pixel-size", "0.08", "--round-trips", "1", "--optics", "ideal")
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -70,8 +71,8 @@ def test_hollow_corner_renders_and_solves_from_its_label(tmp_path):
     r = subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "20", "--theta",
                         "10", "--gamma", "0", "--l", "2", "--width", "96", "--height", "96",
                         "--pixel-size", "0.04", "--hollow", "--coating", "aluminium",
-                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300)
+                        "--optics", "ideal", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     s = subprocess.run([sys.executable, "-W", "error", "-m", "solver", "solve", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -44,19 +44,50 @@ def test_diffraction_render_labels_its_optics(tmp_path):
 
 def test_sensor_pitch_and_magnification_give_the_pixel_size(tmp_path):
     out = tmp_path / "m.exr"
-    r = _run("--sensor-pitch-um", "5", "--magnification", "0.0625", "--out", str(out))
+    r = _run("--sensor-pitch-um", "5", "--magnification", "0.0625", "--optics", "ideal",
+             "--out", str(out))
     assert r.returncode == 0, r.stderr
     # 5 um / 0.0625 = 80 um in object space.
     assert json.loads((tmp_path / "m.json").read_text())["pixel_mm"] == pytest.approx(0.08)
 
 
-def test_ideal_and_acceptance_keep_the_geometric_image(tmp_path):
-    a, b = tmp_path / "a.exr", tmp_path / "b.exr"
-    assert _run("--pixel-size", "0.08", "--out", str(a)).returncode == 0
+@pytest.fixture(scope="module")
+def default_and_ideal(tmp_path_factory):
+    """The same pose rendered with no optics option, and with ``--optics ideal``."""
+    d = tmp_path_factory.mktemp("default")
+    runs = {name: _run("--pixel-size", "0.08", *extra, "--out", str(d / f"{name}.exr"))
+            for name, extra in (("default", ()), ("ideal", ("--optics", "ideal")))}
+    for r in runs.values():
+        assert r.returncode == 0, r.stderr
+    return d, runs
+
+
+def test_ideal_and_acceptance_keep_the_geometric_image(default_and_ideal, tmp_path):
+    d, _ = default_and_ideal
+    b = tmp_path / "b.exr"
     assert _run("--pixel-size", "0.08", "--optics", "ideal", "--acceptance", "0.5",
                 "--out", str(b)).returncode == 0
-    assert np.array_equal(read_exr(a), read_exr(b))
-    assert json.loads((tmp_path / "a.json").read_text())["optics"] == {"model": "ideal"}
+    assert np.array_equal(read_exr(d / "ideal.exr"), read_exr(b))
+    assert json.loads((d / "ideal.json").read_text())["optics"] == {"model": "ideal"}
+
+
+def test_the_default_is_the_diffraction_limited_incoherent_image(default_and_ideal):
+    # The physical default (issue 10, item 6): diffraction at the default stop (NA = sin 0.5
+    # deg, also the renderer's acceptance), incoherent light, defocus on, focused through B.
+    d, runs = default_and_ideal
+    assert "optics diffraction" in runs["default"].stdout
+    label = json.loads((d / "default.json").read_text())
+    optics = label["optics"]
+    assert optics["model"] == "diffraction"
+    assert optics["na"] == pytest.approx(math.sin(math.radians(0.5)), rel=1e-12)
+    assert (optics["illumination"], optics["defocus"], optics["focus_mm"]) == (
+        "incoherent", True, 0.0)
+    assert (optics["fill_factor"], optics["wavelength_nm"]) == (1.0, 632.8)
+    assert label["acceptance_deg"] == pytest.approx(0.5, rel=1e-12)
+    # The Airy blur (lambda / (2 NA) = 36 um, half a pixel) spreads each edge over more
+    # pixels: the blurred image differs from the box-pixel one by a sizeable part of the level.
+    diff, geo = read_exr(d / "default.exr"), read_exr(d / "ideal.exr")
+    assert np.max(np.abs(diff - geo)) > 0.05 * geo.max()
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -66,9 +66,11 @@ def test_a_spectrum_node_outside_the_glass_data_is_refused():
 
 
 def _run(tmp_path, *args: str) -> subprocess.CompletedProcess:
+    # The geometric image (--optics ideal): the renderer's options and their label, not optics.
     return subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "10",
                            "--theta", "20", "--gamma", "0", "--width", "64", "--height", "64",
-                           "--pixel-size", "0.4", *args, "--out", str(tmp_path / "a.exr")],
+                           "--pixel-size", "0.4", "--optics", "ideal", *args,
+                           "--out", str(tmp_path / "a.exr")],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
 
 

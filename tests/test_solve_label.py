@@ -32,7 +32,9 @@ def _solve(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     d = tmp_path_factory.mktemp("label")
-    _cornersim(*POSE, *CAMERA, "--sensor", "default", "--out", str(d / "cc.exr"))
+    # The geometric image (--optics ideal): the flags given by hand below name no optics.
+    _cornersim(*POSE, *CAMERA, "--sensor", "default", "--optics", "ideal",
+               "--out", str(d / "cc.exr"))
     return d
 
 

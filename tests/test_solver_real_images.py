@@ -257,7 +257,7 @@ def test_rendered_offaxis_image_solves_with_its_apex(tmp_path):
     subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "50", "--theta", "15",
                     "--gamma", "10", "--l", "3", "--pixel-size", "0.04", "--width", "192",
                     "--height", "192", "--tx", str(tx), "--ty", str(ty), "--center-x", "0.9",
-                    "--center-y", "0.7", "--sensor", "default", "--out",
+                    "--center-y", "0.7", "--sensor", "default", "--optics", "ideal", "--out",
                     str(tmp_path / "off.exr")], check=True, capture_output=True, timeout=300)
     out = subprocess.run([sys.executable, "-m", "solver", "solve", str(png)],
                          capture_output=True, text=True, timeout=300)

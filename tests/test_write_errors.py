@@ -17,7 +17,8 @@ from cornersim.errors import CornersimError
 from cornersim.io import write_exr, write_image
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-POSE = ("--phi", "10", "--theta", "20", "--gamma", "0")
+# The geometric image (--optics ideal): the file sizes below are the ideal image's.
+POSE = ("--phi", "10", "--theta", "20", "--gamma", "0", "--optics", "ideal")
 
 
 def _render(*args: str) -> subprocess.CompletedProcess:

@@ -16,16 +16,17 @@ from cornersim.errors import CornersimError
 
 #: Optics models: the geometric image, or diffraction at the stop.
 OPTICS_MODELS = ("ideal", "diffraction")
-#: Default optics of the commands that render.
-DEFAULT_OPTICS = "ideal"
+#: Default optics of the commands that render: the physical default, diffraction at the stop
+#: (incoherent light, defocus on, the default stop); ``--optics ideal`` is the geometric image.
+DEFAULT_OPTICS = "diffraction"
 
 
 def add_optics_arguments(p: argparse.ArgumentParser) -> None:
     """Add ``--optics``, ``--na``/``--acceptance``, ``--illumination``, ``--defocus``,
     ``--focus-mm``, ``--fill-factor``, ``--sensor-pitch-um`` and ``--magnification``."""
     p.add_argument("--optics", choices=OPTICS_MODELS, default=DEFAULT_OPTICS,
-                   help=f"imaging optics (default {DEFAULT_OPTICS}): 'ideal' is the geometric "
-                        "image, 'diffraction' the diffraction-limited image of the stop")
+                   help=f"imaging optics (default {DEFAULT_OPTICS}): 'diffraction' is the "
+                        "diffraction-limited image of the stop, 'ideal' the geometric image")
     stop = p.add_mutually_exclusive_group()
     stop.add_argument("--na", type=float, default=None, metavar="NA",
                       help="object-side numerical aperture of the telecentric stop "
@@ -33,7 +34,8 @@ def add_optics_arguments(p: argparse.ArgumentParser) -> None:
     stop.add_argument("--acceptance", type=float, default=None, metavar="DEG",
                       help="the same stop as an acceptance half-angle, asin(NA) (default 0.5)")
     p.add_argument("--illumination", choices=("incoherent", "coherent"), default="incoherent",
-                   help="incoherent (LED, lamp: intensities add) or coherent (laser: fields add)")
+                   help="incoherent (LED, lamp: intensities add; default) or coherent (laser: "
+                        "fields add)")
     p.add_argument("--defocus", choices=("on", "off"), default="on",
                    help="defocus across the tilted entrance face (default on)")
     p.add_argument("--focus-mm", type=float, default=0.0, metavar="Z",
