@@ -49,6 +49,12 @@ METHODS = ("lsq", "paper", "edge-lines")
 #: Sources of the edge-line method's three lines: the dark bands of a chamfered corner, or the
 #: seed's construction CC', DD', EE' on the polygon.
 LINE_SOURCES = ("bands", "polygon")
+#: The refusal of a known apex for a hollow corner: with n = 1 the exit point is the entry
+#: point reflected about the apex, so the polygon's centroid is the apex at every tilt and
+#: gives the known-apex start no tilt (the free-apex start searches the polygon's shape).
+HOLLOW_ON_AXIS = ("--apex-on-axis cannot solve a hollow corner: its returned polygon is centred "
+                  "on the apex at every tilt, so a known apex gives no start for the tilt; drop "
+                  "--apex-on-axis (the free-apex fit solves it)")
 #: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
 #: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
 GHOST_SHIFT_TOL_PX = 0.05
@@ -131,6 +137,8 @@ class SolveOptions:
                               f"{self.lines!r}")
         if not (np.isfinite(self.blur_sigma_px) and 0 <= self.blur_sigma_px <= 10):
             raise SolverError(f"blur must be in [0, 10] pixels, got {self.blur_sigma_px}")
+        if self.cube.hollow and not self.free_translation:
+            raise SolverError(HOLLOW_ON_AXIS)
         if not (np.isfinite(self.apex_max_mm) and self.apex_max_mm >= 0):
             raise SolverError(f"apex offset bound must be a length >= 0 mm, got "
                               f"{self.apex_max_mm}")
@@ -467,10 +475,22 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     return m
 
 
+def outline_path(options: SolveOptions) -> bool:
+    """Whether ``lsq`` fits the outline's pixels (:mod:`solver.outline`): round and hex cuts,
+    whose outline is not the ideal corner's hexagon (a round cut's is two elliptical arcs)."""
+    return options.method == "lsq" and options.cube.cut in ("round", "hex")
+
+
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
+    if outline_path(options):
+        from solver.outline.solve import solve_outline_record
+
+        return guarded_record(
+            lambda: solve_outline_record(image, options, name, quantization_step, dark),
+            name, options.method)
     if options.method == "edge-lines" and options.band_lines:
         from solver.edge_lines.band_solve import solve_bands_record
 
@@ -524,6 +544,11 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     def work() -> dict:
         img, dark = _read_file(name, options)
         try:
+            if outline_path(options):
+                from solver.outline.solve import solve_outline_record
+
+                return solve_outline_record(img.pixels, options, name, img.quantization_step,
+                                            dark)
             if options.method == "edge-lines" and options.band_lines:
                 from solver.edge_lines.band_solve import solve_bands_record
 
@@ -544,7 +569,7 @@ def solve_files(paths: Iterable[str | os.PathLike], options: SolveOptions) -> li
     all lsq inversions of the batch run in one vectorised call when many images are given.
     """
     paths = list(paths)
-    if options.method != "lsq" or len(paths) < 8:
+    if options.method != "lsq" or len(paths) < 8 or outline_path(options):
         return [solve_file(p, options) for p in paths]
     records: list[dict | None] = [None] * len(paths)
     meas: list[tuple[int, PolygonMeasurement]] = []
