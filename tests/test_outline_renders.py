@@ -28,8 +28,9 @@ ANGLES = np.array([20.0, 10.0, 7.0])
 #: Primary light only (``--round-trips 1``, as tests/test_render_cuts.py): the solver's model has
 #: no second round trip, whose faint ghost (0.17 % of the level at this pose) moves the default
 #: render's fit by up to a quarter bound (hex: 0.17, 0.16, 0.24 bounds; docs/cube_corners.md).
+#: The geometric image (--optics ideal): the bounds here are the box-pixel ones.
 SMALL = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02",
-         "--round-trips", "1")
+         "--round-trips", "1", "--optics", "ideal")
 CUBES = {
     "round-chamfer": ("--cut", "round", "--diameter", "2.0", "--chamfer", "0.06"),
     "round": ("--cut", "round", "--diameter", "2.0"),
