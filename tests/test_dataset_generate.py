@@ -6,6 +6,7 @@ tilt up to 40 degrees) so each sample renders in about 0.2 s.
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,6 +26,9 @@ SMALL = {
     "samples": 4,
     "render": {"width_px": 320, "height_px": 320, "pixel_mm": 0.1},
     "poses": {"theta_max_deg": 40.0},
+    # The geometric image: these tests are about generate and validate, not the optics (at
+    # 0.1 mm the diffraction default would render 11 x 11 sub-pixels per pixel).
+    "optics": {"model": "ideal"},
 }
 
 
@@ -121,7 +125,7 @@ def test_resume_after_kill_equals_uninterrupted(reference, tmp_path):
     cfg_path = tmp_path / "small.toml"
     cfg_path.write_text(
         'name = "small"\nseed = 11\nsamples = 4\n[render]\nwidth_px = 320\nheight_px = 320\n'
-        "pixel_mm = 0.1\n[poses]\ntheta_max_deg = 40.0\n"
+        'pixel_mm = 0.1\n[poses]\ntheta_max_deg = 40.0\n[optics]\nmodel = "ideal"\n'
     )
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "cornersim", "generate", str(cfg_path), "--out", str(out),
@@ -221,6 +225,8 @@ def test_progress_bar_on_stderr_only(tmp_path, capsys):
     assert out == ""
     final = err.replace("\r", "\n").strip().splitlines()[-1]
     assert final.startswith("generate: 100%") and "2/2" in final
-    assert "sample/s" in final and "<00:00" in final  # rate; elapsed<eta (eta 0 at the end)
+    # The rate (tqdm writes "s/sample" instead of "sample/s" below one sample a second, as on
+    # a loaded machine); elapsed<eta (eta 0 at the end).
+    assert re.search(r"\d(sample/s|s/sample)\]", final) and "<00:00" in final, final
     generate(small_config(), tmp_path / "quiet", n=1, show_progress=False)
     assert capsys.readouterr() == ("", "")
