@@ -29,11 +29,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
 
 from solver.cube_corner import CubeCorner
 from solver.imagefit.lines import intersect, polygon_tags
-from solver.optics import OpticalSystem, depth_expansion, optics_transfer
+from solver.optics import OpticalSystem, depth_expansion, optics_transfer, otf_slice
 from solver.optics.depth import face_defocus_mm
+
+#: Radial samples of the slope term's table (uniform in ``w``, ``f = f_c (1 - w^2)``).
+_SLOPE_TABLE = 1025
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,41 @@ class FaceDefocus:
     def transfer(self, z: float):
         """The transfer callable at depth ``z`` mm."""
         return optics_transfer(self.system, float(z))
+
+    def gradient(self) -> NDArray[np.float64]:
+        """World gradient ``(dz/dx, dz/dy)`` of the depth (``|g| = tan(theta)``)."""
+        N = np.asarray(self.R, float)[:, 2]
+        return N[:2] / N[2]
+
+    def slope_transfer(self, v: float):
+        """Transfer of the slope term's kernel ``k_m`` at blend node ``v = z^2`` (mm^2).
+
+        ``(fx, fy) -> -(i / 2 pi) (g . f / |f|) d/d|f| dOTF/dv`` (world cycles/mm, per mm^2
+        of ``v``): ``dOTF/dv`` by a central difference of :func:`otf_slice` (step
+        ``0.02 (1 + v)`` mm^2, relative error ~1e-4 of a term that is itself ~1e-3 of the
+        level), tabulated at ``f = f_c (1 - w^2)`` and differentiated through a cubic spline
+        in ``w`` (the OTF vanishes like ``w^3`` at the cutoff, so the derivative is smooth).
+        """
+        sysm, g = self.system, self.gradient()
+        h = 0.02 * (1.0 + float(v))
+        lo, hi = max(float(v) - h, 0.0), float(v) + h
+        fc = sysm.cutoff
+        w = np.linspace(0.0, 1.0, _SLOPE_TABLE)
+        fr = fc * (1.0 - w * w)
+        dv = (otf_slice(fr, sysm, np.sqrt(hi)) - otf_slice(fr, sysm, np.sqrt(lo))) / (hi - lo)
+        dspline = CubicSpline(w, dv).derivative()
+
+        def tf(fx, fy):
+            fx, fy = np.asarray(fx, float), np.asarray(fy, float)
+            f = np.hypot(fx, fy)
+            ww = np.sqrt(np.clip(1.0 - f / fc, 0.0, 1.0))
+            # d/df = d/dw * dw/df, dw/df = -1 / (2 fc w); (g . f) / |f| the direction.
+            safe_w = np.where(ww > 1e-12, ww, 1.0)
+            dfr = np.where((ww > 1e-12) & (f < fc), -dspline(ww) / (2.0 * fc * safe_w), 0.0)
+            cosg = np.where(f > 0, (g[0] * fx + g[1] * fy) / np.where(f > 0, f, 1.0), 0.0)
+            return (-0.5j / np.pi) * cosg * dfr
+
+        return tf
 
 
 def face_defocus(angle: ArrayLike, offset: ArrayLike, R: ArrayLike, cube: CubeCorner,

@@ -199,6 +199,11 @@ class OpticalModel:
             nodes, self.blend = defocus.blend(z)
             self.node_weights = [np.asarray(defocus.transfer(zm)(self.fx, -self.fy), complex)
                                  for zm in nodes]
+            # The source-side depth's slope term (solver.imagefit.defocus): 2 z(x) times the
+            # blend of the kernels k_m.
+            self.slope_weights = [np.asarray(defocus.slope_transfer(zm * zm)(self.fx, -self.fy),
+                                             complex) for zm in nodes]
+            self.blend_slope = self.blend * (2.0 * z)[None]
             self.line_weights = [np.asarray(defocus.transfer(zl)(self.fx, -self.fy), complex)
                                  for zl in defocus.line_depths]
 
@@ -350,8 +355,11 @@ class OpticalModel:
         if self.coherent:
             imgs = self._coherent(spec, dspec, gspec, v, jac)
         elif self.defocus is not None:
-            nodes = self._fold(np.stack([spec * wm for wm in self.node_weights]))
-            S = np.einsum("mij,mij->ij", self.blend, nodes)
+            nodes = self._fold(np.stack([spec * wm for wm in self.node_weights]
+                                        + [spec * wm for wm in self.slope_weights]))
+            M = len(self.node_weights)
+            S = (np.einsum("mij,mij->ij", self.blend, nodes[:M])
+                 + np.einsum("mij,mij->ij", self.blend_slope, nodes[M:]))
             if not jac:
                 return S
             for i, wl in enumerate(self.line_weights):
