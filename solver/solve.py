@@ -30,7 +30,6 @@ from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
-from solver.imagefit.lines import intersect, polygon_tags
 from solver.invert import (
     AMBIGUOUS_TILT,
     EXCESS_RESIDUAL,
@@ -383,24 +382,27 @@ def measure_array(image: ArrayLike, options: SolveOptions,
 def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     """A pose ``(R, t_xy)`` from rough lines, or None.
 
-    A hexagon whose shortest opposite edges are spurious (a parallelogram's cut corners) does
-    not invert; then the four other lines are tried.
+    A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
+    invert; then each set of four lines (one opposite pair left out) is tried, and of those
+    that invert the one whose lines fit best (least offset residual) is taken. The spurious
+    pair is usually the shortest, but not always: light beyond an acute corner (a higher
+    round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
+    which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
     """
-    sets = [(ang, off)]
-    if len(ang) == 6:
-        order = np.argsort(np.mod(ang, 2 * np.pi))
-        a, o = ang[order], off[order]
-        # Edge i ends at vertex i (line i meets line i + 1) and starts at vertex i - 1.
-        v, _ = intersect(a, o, polygon_tags(6), 6)
-        length = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
-        pair = int(np.argmin(length[:3] + length[3:]))
+    r = solve_features(ang[None], off[None], cube=cube)
+    if bool(r.ok[0]):
+        return r.R[0], r.t_xy[0]
+    if len(ang) != 6:
+        return None
+    order = np.argsort(np.mod(ang, 2 * np.pi))
+    a, o = ang[order], off[order]
+    best = None
+    for pair in range(3):
         keep = np.array([i for i in range(6) if i % 3 != pair])
-        sets.append((a[keep], o[keep]))
-    for a, o in sets:
-        r = solve_features(a[None], o[None], cube=cube)
-        if bool(r.ok[0]):
-            return r.R[0], r.t_xy[0]
-    return None
+        r = solve_features(a[keep][None], o[keep][None], cube=cube)
+        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
+            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
+    return None if best is None else best[1:]
 
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,

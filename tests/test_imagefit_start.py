@@ -42,6 +42,27 @@ def test_a_parallelogram_with_cut_corners_gives_its_pose():
     assert returned_polygon(pose[0], cube, pose[1]).n_edges == 4
 
 
+
+def test_spurious_near_copies_of_the_long_edges_are_left_out():
+    # Light beyond an acute corner (a second round trip, docs/optics.md) bends the threshold
+    # hull: the initial lines of the noise-free render at (100, 35, -20) deg, l = 12.1 mm,
+    # defocus on (1536^2 px of 0.02 mm) are the four true ones plus two near-copies of the
+    # long edges (0 and 180 deg, 10 deg off) that hold most of the boundary, while the true
+    # long edges keep 0.05 mm each. The shortest pair is then the true one; the start must
+    # find the pair whose four remaining lines fit.
+    cube = CubeCorner()
+    R = rotation_matrix(*np.deg2rad((100.0, 35.0, -20.0)))
+    a6 = np.deg2rad([190.0113, 180.0, 254.6892, 10.0113, 0.0, 74.6892])
+    o6 = np.array([8.5448, 8.9284, 1.0323, 8.5459, 7.9316, 6.2216])
+    pose = _start_pose(a6, o6, cube)
+    assert pose is not None
+    # The four true lines are ~0.01 mm off (a blurred threshold hull; 0.06 deg measured): a
+    # start within 0.2 deg (depths then move by l * 3.5e-3 = 0.04 mm, a hundredth of the
+    # depth of focus), not the ~10 deg a spurious line would bring.
+    err = float(np.rad2deg(geodesic_error(R, pose[0])))
+    assert err < 0.2, err
+    assert returned_polygon(pose[0], cube, pose[1]).n_edges == 4
+
 def test_outlier_pixels_are_left_out():
     # Light the model does not hold (a bright spot at a vertex, as the renderer's higher-order
     # paths make at acute corners) would bend the lines; the fit leaves it out and refits.
