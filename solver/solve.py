@@ -405,6 +405,23 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     return None if best is None else best[1:]
 
 
+#: Largest angle (deg) between an initial line and the nearest edge line of the start pose's
+#: forward polygon for the initial lines to stand as the start.
+START_LINE_TOL_DEG = 2.0
+
+
+def _lines_agree(angle: ArrayLike, vertices: NDArray) -> bool:
+    """Whether every initial line lies within :data:`START_LINE_TOL_DEG` of an edge line of the
+    forward polygon ``vertices``: a hull that missed a short edge of a hexagon (0.18 mm at
+    sample 7 of optics_check) puts a spurious line there, 40 deg off, which the pose of the
+    other four lines does not see, and the fit started from it does not converge."""
+    from solver.imagefit.lines import lines_of_polygon
+
+    fwd, _ = lines_of_polygon(vertices)
+    d = np.angle(np.exp(1j * (np.asarray(angle, float)[:, None] - fwd[None, :])))
+    return bool(np.all(np.min(np.abs(d), axis=1) < np.deg2rad(START_LINE_TOL_DEG)))
+
+
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         quantization_step: float, dark: ArrayLike | None = None,
                         cube: CubeCorner | None = None, ghost: bool = True
@@ -448,7 +465,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         return fit(start)
     R0, t0 = pose
     poly = returned_polygon(R0, cube, t0)
-    if poly.n_edges != len(start[0]):
+    if poly.n_edges != len(start[0]) or not _lines_agree(start[0], poly.vertices):
         start = (*lines_of_polygon(poly.vertices), *start[2:])
     if system.defocus and not system.coherent:
         from solver.imagefit.defocus import face_defocus

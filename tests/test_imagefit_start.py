@@ -85,3 +85,21 @@ def test_outlier_pixels_are_left_out():
     # The spot's blurred light beyond the 4 px exclusion radius: its PSF tail at 4 px is
     # ~1e-3 of its peak (Airy tail 4 / (pi v^3)), so the lines move by < 1e-3 px.
     assert np.max(d) / grid.pixel_mm < 1e-3, np.max(d) / grid.pixel_mm
+
+
+def test_a_hull_line_far_from_the_start_pose_is_not_kept():
+    # Sample 7 of optics_check ((99.0, 31.1, 51.6) deg, l = 12.1 mm): the hexagon's two short
+    # edges (0.18 mm) were missed by the hull and replaced by lines 40 deg off; the other four
+    # give the pose, whose forward polygon has six edges too, so only the lines' directions
+    # tell that the initial lines must be replaced by the forward ones.
+    from solver.solve import _lines_agree
+
+    cube = CubeCorner()
+    R = rotation_matrix(*np.deg2rad((98.96, 31.07, 51.57)))
+    v = returned_polygon(R, cube).vertices
+    ang, _ = lines_of_polygon(v)
+    assert len(ang) == 6
+    assert _lines_agree(ang + np.deg2rad(1.0), v)  # within the 2 deg tolerance
+    bad = ang.copy()
+    bad[np.argmin(np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1))] += np.deg2rad(40.0)
+    assert not _lines_agree(bad, v)
