@@ -42,6 +42,27 @@ def test_a_parallelogram_with_cut_corners_gives_its_pose():
     assert returned_polygon(pose[0], cube, pose[1]).n_edges == 4
 
 
+
+def test_spurious_near_copies_of_the_long_edges_are_left_out():
+    # Light beyond an acute corner (a second round trip, docs/optics.md) bends the threshold
+    # hull: the initial lines of the noise-free render at (100, 35, -20) deg, l = 12.1 mm,
+    # defocus on (1536^2 px of 0.02 mm) are the four true ones plus two near-copies of the
+    # long edges (0 and 180 deg, 10 deg off) that hold most of the boundary, while the true
+    # long edges keep 0.05 mm each. The shortest pair is then the true one; the start must
+    # find the pair whose four remaining lines fit.
+    cube = CubeCorner()
+    R = rotation_matrix(*np.deg2rad((100.0, 35.0, -20.0)))
+    a6 = np.deg2rad([190.0113, 180.0, 254.6892, 10.0113, 0.0, 74.6892])
+    o6 = np.array([8.5448, 8.9284, 1.0323, 8.5459, 7.9316, 6.2216])
+    pose = _start_pose(a6, o6, cube)
+    assert pose is not None
+    # The four true lines are ~0.01 mm off (a blurred threshold hull; 0.06 deg measured): a
+    # start within 0.2 deg (depths then move by l * 3.5e-3 = 0.04 mm, a hundredth of the
+    # depth of focus), not the ~10 deg a spurious line would bring.
+    err = float(np.rad2deg(geodesic_error(R, pose[0])))
+    assert err < 0.2, err
+    assert returned_polygon(pose[0], cube, pose[1]).n_edges == 4
+
 def test_outlier_pixels_are_left_out():
     # Light the model does not hold (a bright spot at a vertex, as the renderer's higher-order
     # paths make at acute corners) would bend the lines; the fit leaves it out and refits.
@@ -101,3 +122,21 @@ def test_the_start_polygon_of_an_unevenly_blurred_parallelogram_is_point_symmetr
             dev = np.angle(np.exp(1j * (ang[: k // 2] - ang[k // 2:] + np.pi)))
             # The refitted lines are closer to the true directions than the hull's vertices.
             assert np.max(np.abs(dev)) < START_ANTIPARALLEL_TOL, (sigma_far, a1, ang)
+
+
+def test_a_hull_line_far_from_the_start_pose_is_not_kept():
+    # Sample 7 of optics_check ((99.0, 31.1, 51.6) deg, l = 12.1 mm): the hexagon's two short
+    # edges (0.18 mm) were missed by the hull and replaced by lines 40 deg off; the other four
+    # give the pose, whose forward polygon has six edges too, so only the lines' directions
+    # tell that the initial lines must be replaced by the forward ones.
+    from solver.solve import _lines_agree
+
+    cube = CubeCorner()
+    R = rotation_matrix(*np.deg2rad((98.96, 31.07, 51.57)))
+    v = returned_polygon(R, cube).vertices
+    ang, _ = lines_of_polygon(v)
+    assert len(ang) == 6
+    assert _lines_agree(ang + np.deg2rad(1.0), v)  # within the 2 deg tolerance
+    bad = ang.copy()
+    bad[np.argmin(np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1))] += np.deg2rad(40.0)
+    assert not _lines_agree(bad, v)
