@@ -34,10 +34,13 @@ from solver.raytrace_cube import LOST_CHAMFER, trace_cube
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Main's renders of two absorbing corners (sha256 of the float32 image), before the diffuse
-#: option existed: an absorbing corner must keep these bits.
+#: option existed: an absorbing corner must keep these bits. Renewed when the edge cells were
+#: split along the lines after their last accepted leaf too (tests/test_render_later_lines.py):
+#: the ghost's edges moved up to 4.8e-4 (triangle) and 1.5e-5 (hex) of the peak in a pixel,
+#: towards the sum of the one-slot renders (pixels off it by > 1e-4 of the peak: 134 -> 12).
 ABSORBING_BITS = {
-    "triangle": "97601518e7ee5aa8bf96d8830623b43ad301ad4740ff2a1a7cd812463dbbaf93",
-    "hex": "866a958917ad4d0862a3736a4fdbfd5436219dc422a60306574cdcee3fec567c",
+    "triangle": "defdc9dfee5b4bb6b5e0c7ce95929b5f702520bfed4fbd5c075beea7eacf9ae3",
+    "hex": "2934756aa88ae17c6636fa8853f26d370b3bc920206e3eb8b25bd3e2256004c8",
 }
 ABSORBING = {
     "triangle": CubeCorner(2.0, chamfer_mm=0.12),

@@ -83,9 +83,11 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
     with the entry point (translation), -1 where it moves against it (point reflection).
 
     With ``bound`` (a list), the cells' *boundary lines* are appended to it as
-    ``(gx, gy, h)``: the path (face sequence) of the ray at the cell centre ``w``
+    ``(gx, gy, h, key2)``: the path (face sequence) of the ray at the cell centre ``w``
     stays the same for entry points ``w + delta`` with ``gx dx + gy dy <= h`` as far
-    as the nearest of its constraints goes (see :func:`cornersim.render.refine.split_cells`).
+    as the nearest of its constraints goes (see :func:`cornersim.render.refine.split_cells`),
+    ``key2`` the distance of the nearest other line; for lit cells the constraints up to
+    the last accepted leaf. Then the same four of all the constraints of the chain.
 
     Returns
     -------
@@ -306,6 +308,11 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         # Lit cells: the constraints up to their last accepted leaf (later ones change
         # no accepted leaf); dark cells: all of them.
         bound.extend(dr.select(any_acc, kept[i], best[i]) for i in (1, 2, 3, 4))
+        # All the lines, also those after the last accepted leaf: crossing one of them may
+        # make a later leaf accepted (the primary beyond a glint-only cell's hexagon edge,
+        # the ghost beyond a primary-only one's), :func:`cornersim.render.refine.last_level`
+        # probes the cells that such a line crosses.
+        bound.extend(best[i] for i in (1, 2, 3, 4))
     packed = Packed(sig_bits, _pack(dr, mi, sink, track))
     dr.eval(sig_w, sig_bits, *[c for reg in packed.regs for c in reg], *(bound or []))
     sink.append(packed)

@@ -95,7 +95,16 @@ def last_level(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any
     bound: list = []
     sink: list = []
     _, b_c = trace(dr, mi, optics, scene, grid, xs, ys, size, sink, bound)
-    gx, gy, h, key2 = (np.asarray(a, dtype=np.float64) for a in bound)
+    bits_c = np.asarray(b_c)
+    gx, gy, h, key2, *every = (np.asarray(a, dtype=np.float64) for a in bound)
+    # A later line (after the cell's last accepted leaf) that crosses the cell and changes
+    # its accepted leaves bounds it too: then all of the chain's lines count.
+    later = _later_line(gx, gy, h, key2, *every, bits_c, 0.5 * size)
+    later[later] = _probes_differ(dr, mi, optics, scene, grid, xs_np[later], ys_np[later],
+                                  size, bits_c[later], gx[later], gy[later], h[later], 1.0)
+    stats[f"later_cells_{depth}"] = int(later.sum())
+    for a, b in zip((gx, gy, h, key2), every, strict=True):
+        a[later] = b[later]
     lane_a = collect(dr, mi, sink, np.asarray(b_c), signs=True)
     may_split = depth < CORNER_LEVELS
     l1 = np.abs(gx) + np.abs(gy)
@@ -113,14 +122,21 @@ def last_level(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any
             # The far side must be bounded by the same line alone: the far ray's
             # nearest line, moved to the cell centre, must be the near one turned
             # round, and no other line of its may come within a cell of it.
-            fx, fy, fh, fk2 = (np.asarray(a, dtype=np.float64) for a in bound_b)
+            fx, fy, fh, fk2, *f_every = (np.asarray(a, dtype=np.float64) for a in bound_b)
+            # A later line of the far ray's within a cell of it: corner if it changes the
+            # accepted leaves at a corner of the far side.
+            bits_b = np.asarray(b_b)
+            f_later = _later_line(fx, fy, fh, fk2, *f_every, bits_b, size)
+            f_later[f_later] = _probes_differ(
+                dr, mi, optics, scene, grid, xs_np[split][f_later], ys_np[split][f_later],
+                size, bits_b[f_later], gx[f_later], gy[f_later], h[f_later], -1.0)
             fh = fh - fx * (xs_np[split] - bx) - fy * (ys_np[split] - by)
             fl1 = np.abs(fx) + np.abs(fy) + 1e-300
             al1 = np.abs(gx) + np.abs(gy)
             same = ((np.abs(fx / fl1 + gx / al1) + np.abs(fy / fl1 + gy / al1) < 1e-3)
                     & (np.abs(fh / fl1 + h / al1) < 1e-3 * size))
             crossed = np.abs(fh) < 0.5 * size * fl1
-            bad = (crossed & ~same) | (fk2 < size)
+            bad = (crossed & ~same) | (fk2 < size) | f_later
             corner[split[bad]] = True
     stats[f"last_cells_{depth}"] = int(xs_np.size)
     stats[f"split_cells_{depth}"] = int(split.size)
@@ -153,6 +169,55 @@ def last_level(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any
                              shape).ravel()
         last_level(dr, mi, optics, scene, grid, image, mi.Float(cx), mi.Float(cy), size / q,
                    stats, depth + 1)
+
+
+#: Probes of a cell (:func:`_probes_differ`) sit this fraction of its half-side inside its
+#: corners: a later line that cuts off less of a corner (an area below 5e-7 of the cell) is
+#: not seen.
+PROBE_INSET = 1e-3
+
+
+def _later_line(gx: np.ndarray, gy: np.ndarray, h: np.ndarray, key2: np.ndarray,
+                ax: np.ndarray, ay: np.ndarray, ah: np.ndarray, akey2: np.ndarray,
+                bits: np.ndarray, reach: float) -> np.ndarray:
+    """Lit cells whose lines up to the last accepted leaf (``gx, gy, h, key2``, as
+    :func:`cornersim.render.chain.trace` gives them) miss a later line of all of the chain's
+    (``ax, ay, ah, akey2``) that comes within ``reach`` (L1 distance, mm) of the traced
+    point, and that are not already corners of their own lines."""
+    l1 = np.abs(gx) + np.abs(gy)
+    key = np.where(l1 > 0, np.abs(h) / np.where(l1 > 0, l1, 1.0), np.inf)
+    al1 = np.abs(ax) + np.abs(ay)
+    akey = np.where(al1 > 0, np.abs(ah) / np.where(al1 > 0, al1, 1.0), np.inf)
+    own_corner = (key2 < reach) & (key < reach)
+    nearer = ((akey < key) & (akey < reach)) | ((akey2 < key2) & (akey2 < reach))
+    return (bits != 0) & nearer & ~own_corner
+
+
+def _probes_differ(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any],
+                   cx: np.ndarray, cy: np.ndarray, size: float, bits: np.ndarray,
+                   gx: np.ndarray, gy: np.ndarray, h: np.ndarray, sense: float) -> np.ndarray:
+    """Whether the accepted leaves (signature bits) at any corner of each cell (centre
+    ``cx, cy``, side ``size``, mm) differ from ``bits``.
+
+    Only the corners on one side of the cell's line ``gx dx + gy dy = h`` are probed: the
+    centre's side (``sense = 1``, the side ``<= h`` where ``h >= 0``) or the far one
+    (``sense = -1``). A straight line that crosses a side's part of the square leaves one of
+    the square's corners on that side beyond it, unless it only cuts off a corner of the
+    part at the line (at most a triangle between the two lines, see the report in
+    docs/renderer.md).
+    """
+    if cx.size == 0:
+        return np.zeros(0, bool)
+    f = 0.5 * size * (1.0 - PROBE_INSET)
+    dx = np.array([-f, f, -f, f])[None, :]
+    dy = np.array([f, f, -f, -f])[None, :]
+    turn = np.where(h >= 0, 1.0, -1.0)[:, None] * sense
+    ok = turn * (gx[:, None] * dx + gy[:, None] * dy - h[:, None]) <= 0
+    px, py = (cx[:, None] + dx)[ok], (cy[:, None] + dy)[ok]
+    _, b = trace(dr, mi, optics, scene, grid, mi.Float(px), mi.Float(py), size, [])
+    differs = np.zeros(ok.shape, bool)
+    differs[ok] = np.asarray(b) != np.broadcast_to(bits[:, None], ok.shape)[ok]
+    return differs.any(axis=1)
 
 
 def split_cells(gx: np.ndarray, gy: np.ndarray, h: np.ndarray, xs: np.ndarray,
