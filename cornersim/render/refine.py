@@ -16,6 +16,9 @@ refined:
    ray's face sequence changes, the far side traced by a second ray, and both parts splatted
    as exact polygon images; a cell that two lines cross (a vertex) is subdivided
    ``CORNER_SPLIT`` x ``CORNER_SPLIT`` instead (:func:`last_level`, :func:`split_cells`).
+   A lit cell's lines are those up to its last accepted leaf, unless a later line crosses it
+   and its corners accept other leaves (:func:`_later_line`, :func:`_probes_differ`): then
+   all of them.
 
 Lengths in mm; cell indices count cells of the current level from the level-0 origin.
 """
@@ -203,8 +206,7 @@ def _probes_differ(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str,
     centre's side (``sense = 1``, the side ``<= h`` where ``h >= 0``) or the far one
     (``sense = -1``). A straight line that crosses a side's part of the square leaves one of
     the square's corners on that side beyond it, unless it only cuts off a corner of the
-    part at the line (at most a triangle between the two lines, see the report in
-    docs/renderer.md).
+    part where it meets the cell's line (a triangle between the two lines, not seen).
     """
     if cx.size == 0:
         return np.zeros(0, bool)
