@@ -275,3 +275,89 @@ def test_rendered_offaxis_image_solves_with_its_apex(tmp_path):
     rec0 = json.loads(out.stdout.strip().splitlines()[-1])
     assert rec0["status"] == "error" or (
         geodesic_error(R, np.array(rec0["rotation"])) / RAD_PER_ARCSEC > 10 * sig)
+
+
+#: Lines measured on a rendered image (cornersim render --phi 287.51225549332776 --theta
+#: 11.354396273924399 --gamma -12.23266117940939 --l 3 --tx 0.09622177119972142 --ty
+#: -0.004878708447537078, 0.02 mm, default sensor; benchmarks/bench_lsq_rendered_offaxis.py,
+#: pose 2): angle (rad), offset (mm), covariance of (angle, offset).
+RENDERED_LINES = (
+    [0.3101980901820628, 1.3658076520354625, 2.3959367351880747, 3.451756276691125,
+     4.50735457430161, 5.537523507979433],
+    [2.2087854196192067, 2.2642211135645622, 1.5034096941330026, 2.0303263664040108,
+     2.590232993476468, 2.005294827518915],
+    [[[3.690109153308723e-10, 4.829578771271432e-11],
+      [4.829578771271432e-11, 1.4182558544819734e-10]],
+     [[1.187475582971445e-09, -5.11262636577336e-10],
+      [-5.11262636577336e-10, 4.0879735952429386e-10]],
+     [[1.7237293604974433e-10, -2.2058406320681037e-11],
+      [-2.2058406320681037e-11, 1.1577748235926251e-10]],
+     [[3.853732253056916e-10, 2.3231083677208096e-10],
+      [2.3231083677208096e-10, 2.775075789931165e-10]],
+     [[1.2578769280913308e-09, -5.2638590838088106e-11],
+      [-5.2638590838088106e-11, 1.9595180659692212e-10]],
+     [[1.7346846021112975e-10, -3.517383802372304e-11],
+      [-3.517383802372304e-11, 1.2033790104958003e-10]]],
+)
+
+
+def test_free_apex_fit_converges_where_its_last_steps_only_round_the_cost():
+    # These lines' free-apex fit reaches its minimum (chi2 3.85, 7 dof) in a few steps; the
+    # damped fit used to reject the final sub-tolerance steps (the cost's rounding, ~1e-10
+    # relative, made them look worse) until its damping gave up: NO_CONVERGENCE. Now: OK,
+    # within 5 sigma of the truth, the apex within 5 of its sigma.
+    angles = (287.51225549332776, 11.354396273924399, -12.23266117940939)
+    t_true = np.array([0.09622177119972142, -0.004878708447537078])
+    a, o, c = (np.array(x)[None] for x in RENDERED_LINES)
+    res = invert_lines(LineFeatures.from_arrays(a, o, c), CubeCorner(3.0), None,
+                       scale_mm=0.02, apex_max_mm=0.1)
+    assert res.status[0] == OK
+    R = rotation_matrix(*np.deg2rad(angles))
+    sig = np.sqrt(res.sigma[0, 1] ** 2 + res.sigma[0, 2] ** 2
+                  + (res.sigma[0, 0] * np.sin(np.deg2rad(angles[1]))) ** 2)
+    assert geodesic_error(R, res.R[0]) < 5 * sig
+    z = (res.t_xy[0] - t_true) / np.sqrt(np.diag(res.t_cov[0]))
+    assert np.all(np.abs(z) < 5), z
+
+
+@pytest.mark.slow
+def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path):
+    # The renderer's image of an apex 0.095 mm off the axis with the frame's bottom border
+    # cutting the polygon (cornersim render, default sensor), solved by the CLI: 4 edges
+    # remain; the error within 5 of the free-apex Cramér-Rao bound of this cut frame (on 16
+    # such renders, benchmarks/bench_lsq_rendered_offaxis.py: RMS / bound 0.99 whole, 1.31 cut
+    # with 4-5 edges left, max 1.9; docs/solver.md), the apex within 5 of its sigma.
+    import json
+    import subprocess
+    import sys
+
+    from cornersim.bounds import lit_level, noise_terms
+    from cornersim.sensor import SensorParams
+    from solver.crb import fisher_bound, image_jacobian
+    from solver.image_io import read_exr
+
+    angles, t = (126.6, 23.9, 6.8), (0.023, -0.092)
+    exr = tmp_path / "cut.exr"
+    subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", str(angles[0]),
+                    "--theta", str(angles[1]), "--gamma", str(angles[2]), "--l", "3",
+                    "--pixel-size", "0.03", "--width", "256", "--height", "256", "--tx",
+                    str(t[0]), "--ty", str(t[1]), "--center-x", "-0.24", "--center-y", "-2.91",
+                    "--sensor", "default", "--out", str(exr)],
+                   check=True, capture_output=True, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "solver", "solve", str(exr.with_suffix(".png"))],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    rec = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "cut by the image border" in rec["note"] and rec["edges_used"] >= 4, rec
+    label = json.loads(exr.with_suffix(".json").read_text())
+    R = rotation_matrix(*np.deg2rad(angles))
+    jac = image_jacobian(R, PixelGrid(256, 256, 0.03, -0.24, -2.91), SMALL, t_xy=t,
+                         translation=True)
+    bright = lit_level(read_exr(exr)) * label["sensor"]["electrons_at_unit_irradiance"]
+    crb = fisher_bound(jac, bright, **noise_terms(SensorParams(**label["sensor"]["parameters"])),
+                       free_translation=True)
+    err = geodesic_error(R, np.array(rec["rotation"]))
+    print(f"cut off-axis render: {err / crb.geodesic_rms:.2f} x the free-apex bound")
+    assert err < 5 * crb.geodesic_rms, (err, crb.geodesic_rms)
+    z = (np.array(rec["apex_mm"]) - t) / np.array(rec["apex_sigma_mm"])
+    assert np.all(np.abs(z) < 5), z
