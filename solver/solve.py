@@ -353,6 +353,27 @@ def guarded_record(work: Callable[[], dict], name: str, method: str) -> dict:
         return error_record(name, method, f"internal error: {type(exc).__name__}: {exc}")
 
 
+def image_grid(image: ArrayLike, options: SolveOptions, quantization_step: float | None
+               ) -> tuple[NDArray, PixelGrid, float]:
+    """An image as a 2-D array, its pixel grid and its quantisation step (DN).
+
+    ``quantization_step`` None means 1 DN for integer images, 0 for float images.
+
+    Raises
+    ------
+    SolverError
+        When the image is not a non-empty 2-D array.
+    """
+    img = np.asarray(image)
+    if img.ndim != 2 or img.size == 0:
+        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
+    if quantization_step is None:
+        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
+                     options.center_y)
+    return img, grid, quantization_step
+
+
 def measure_array(image: ArrayLike, options: SolveOptions,
                   quantization_step: float | None = None,
                   dark: ArrayLike | None = None) -> PolygonMeasurement:
@@ -363,13 +384,7 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     SolverError
         When the image cannot be measured.
     """
-    img = np.asarray(image)
-    if img.ndim != 2 or img.size == 0:
-        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
-    if quantization_step is None:
-        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
-    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
-                     options.center_y)
+    img, grid, quantization_step = image_grid(image, options, quantization_step)
     if options.optics is not None:
         return measure_with_optics(img, grid, options.optics, quantization_step, dark,
                                    options.cube)

@@ -12,6 +12,7 @@ chamfers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from itertools import combinations
 
 import numpy as np
@@ -63,9 +64,19 @@ def strips_coverage(vertices: ArrayLike, strips: list[tuple[NDArray, float, floa
     ndarray, shape (H, W)
         Fraction of each pixel inside the polygon and outside every strip.
     """
-    poly = np.asarray(vertices, float)
     args = (grid.width, grid.height, grid.pixel_mm, (grid.center_x, grid.center_y))
-    total = coverage(poly, *args)
+    return coverage_less_strips(vertices, strips, lambda piece: coverage(piece, *args))
+
+
+def coverage_less_strips(vertices: ArrayLike, strips: list[tuple[NDArray, float, float]],
+                         cover: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+                         ) -> NDArray[np.float64]:
+    """``cover`` of the convex polygon ``vertices`` less the union of strips
+    ``|normal . w - offset| < half_width``, by inclusion-exclusion over the strips'
+    intersections; ``cover(polygon)`` is the pixels' coverage of a convex polygon (any
+    pixel set: a grid or a sparse list)."""
+    poly = np.asarray(vertices, float)
+    total = cover(poly)
     for r in range(1, len(strips) + 1):
         for combo in combinations(strips, r):
             piece = poly
@@ -75,7 +86,7 @@ def strips_coverage(vertices: ArrayLike, strips: list[tuple[NDArray, float, floa
                 piece = clip_half_plane(piece, -nrm, -(off - h))
             if len(piece) < 3 or _area(piece) <= 1e-15:
                 continue
-            total += (-1.0) ** r * coverage(piece, *args)
+            total = total + (-1.0) ** r * cover(piece)
     return np.clip(total, 0.0, 1.0)
 
 

@@ -22,7 +22,6 @@ from solver.edge_lines.polygon import nearest_centroid_root
 from solver.edge_lines.solve import roots_batch
 from solver.errors import SolverError
 from solver.forward_lines import dark_lines
-from solver.pixel_grid import PixelGrid
 
 if TYPE_CHECKING:
     from solver.solve import SolveOptions
@@ -89,16 +88,12 @@ def band_residual_mm(bm: BandMeasurement, R: ArrayLike, cube: CubeCorner,
 def measure_bands_array(image: ArrayLike, options: SolveOptions,
                         quantization_step: float | None = None, dark: ArrayLike | None = None):
     """The dark bands of one image (:func:`solver.edge_lines.bands.measure_bands`)."""
-    img = np.asarray(image)
-    if img.ndim != 2 or img.size == 0:
-        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
-    if quantization_step is None:
-        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    from solver.solve import image_grid
+
+    img, grid, quantization_step = image_grid(image, options, quantization_step)
     pixels = img.astype(np.float64)
     if dark is not None:
         pixels = pixels - np.asarray(dark, dtype=np.float64)
-    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
-                     options.center_y)
     return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
                          quantization_step=quantization_step)
 

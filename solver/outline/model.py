@@ -13,14 +13,13 @@ Lengths in mm (world xy); angles in radians.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import combinations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
-from solver.edge_lines.band_image import clip_half_plane
+from solver.edge_lines.band_image import coverage_less_strips
 from solver.forward_cut import returned_region
 from solver.forward_lines import dark_lines
 from solver.pixel_grid import PixelGrid
@@ -121,28 +120,11 @@ def polygon_coverage_at(vertices: ArrayLike, pix: SparsePixels) -> NDArray[np.fl
     return np.clip(out / (p * p), 0.0, 1.0)
 
 
-def _area(poly: NDArray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
 def strips_coverage_at(boundary: ArrayLike, strips: list[tuple[NDArray, float, float]],
                        pix: SparsePixels) -> NDArray[np.float64]:
     """Coverage of the listed pixels by the convex region less the union of strips
     ``|normal . w - offset| < half_width`` (inclusion-exclusion over their intersections)."""
-    poly = np.asarray(boundary, float)
-    total = polygon_coverage_at(poly, pix)
-    for r in range(1, len(strips) + 1):
-        for combo in combinations(strips, r):
-            piece = poly
-            for nrm, off, h in combo:
-                nrm = np.asarray(nrm, float)
-                piece = clip_half_plane(piece, nrm, off + h)
-                piece = clip_half_plane(piece, -nrm, -(off - h))
-            if len(piece) < 3 or _area(piece) <= 1e-15:
-                continue
-            total += (-1.0) ** r * polygon_coverage_at(piece, pix)
-    return np.clip(total, 0.0, 1.0)
+    return coverage_less_strips(boundary, strips, lambda piece: polygon_coverage_at(piece, pix))
 
 
 def pose_rotation(x: float, y: float, gamma: float) -> NDArray[np.float64]:

@@ -127,20 +127,14 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
                          quantization_step: float | None = None,
                          dark: ArrayLike | None = None) -> dict:
     """The ``"ok"`` record of one image of a round- or hex-cut corner (raises SolverError)."""
-    from solver.solve import _ok_record, join_notes
+    from solver.solve import _ok_record, image_grid, join_notes
 
-    img = np.asarray(image)
-    if img.ndim != 2 or img.size == 0:
-        raise SolverError(f"image must be a non-empty 2-D array, got shape {img.shape}")
-    if quantization_step is None:
-        quantization_step = 1.0 if np.issubdtype(img.dtype, np.integer) else 0.0
+    img, grid, quantization_step = image_grid(image, options, quantization_step)
     pixels = img.astype(np.float64)
     if dark is not None:
         pixels = pixels - np.asarray(dark, dtype=np.float64)
     if not np.all(np.isfinite(pixels)):
         raise SolverError("image has non-finite pixel values (NaN or inf)")
-    grid = PixelGrid(img.shape[1], img.shape[0], options.pixel_mm, options.center_x,
-                     options.center_y)
     cube = options.cube
     f, bands = fit_image(pixels, grid, options, quantization_step)
     p, cov = f.params, f.cov
