@@ -22,14 +22,13 @@ import argparse
 import json
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.crb import fisher_bound, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import chamfered_coverage
 from solver.edge_lines.band_solve import measure_bands_array
-from solver.edge_lines.model import model_line_angles, wrap_line_angle
+from solver.edge_lines.model import line_angle_bound
 from solver.forward import returned_polygon
 from solver.metrics import geodesic_error
 from solver.pixel_grid import PixelGrid
@@ -60,22 +59,6 @@ def sensor(cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """12-bit DN image of a coverage map."""
     e = rng.poisson(BRIGHT_E * cov) + rng.normal(0.0, READ_E, cov.shape)
     return np.clip(np.rint(e / GAIN + BLACK), 0, FULL).astype(np.uint16)
-
-
-def band_angle_bound(R: np.ndarray, n: float, cov_alpha: np.ndarray,
-                     step: float = 1e-6) -> float:
-    """RMS geodesic bound (radians) of the pose from three line angles of covariance
-    ``cov_alpha`` (by increasing line angle modulo pi, as the bands' are sorted)."""
-    a0 = model_line_angles(R, n)
-    order = np.argsort(np.mod(a0 + 0.5 * np.pi, np.pi))  # by normal angle, as the bands
-    J = np.empty((3, 3))
-    for k in range(3):
-        dw = step * np.eye(3)[k]
-        ap = model_line_angles(Rotation.from_rotvec(dw).as_matrix() @ R, n)
-        am = model_line_angles(Rotation.from_rotvec(-dw).as_matrix() @ R, n)
-        J[:, k] = wrap_line_angle(ap - am)[order] / (2 * step)
-    Jinv = np.linalg.inv(J)
-    return float(np.sqrt(np.trace(Jinv @ cov_alpha @ Jinv.T)))
 
 
 def main() -> None:
@@ -115,7 +98,7 @@ def main() -> None:
                 rec = solve_array(img, o, quantization_step=1.0)
                 errors[key].append(geodesic_error(R, np.array(rec["rotation"]))
                                    if rec["status"] == "ok" else np.nan)
-        band_bounds.append(band_angle_bound(R, cube.n, np.mean(covs, axis=0)))
+        band_bounds.append(line_angle_bound(R, cube.n, np.mean(covs, axis=0)))
 
     def rms(x):
         return float(np.sqrt(np.nanmean(np.square(x))) * ARCSEC_PER_RAD)
