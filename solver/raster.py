@@ -46,17 +46,25 @@ def _quadrant_area(
     for (xa, ya), (xb, yb) in zip(vertices, np.roll(vertices, -1, axis=0), strict=True):
         if xa == xb:
             continue  # vertical edges add nothing to the integral over dX
-        direction = 1.0 if xb > xa else -1.0
-        lo, hi = (xa, xb) if xb > xa else (xb, xa)
-        slope = (yb - ya) / (xb - xa)
-        end = np.clip(xs, lo, hi)  # integrate over [lo, min(hi, x)]
-        length = end - lo  # (1, a)
-        y_lo = ya + slope * (lo - xa)
-        y_end = ya + slope * (end - xa)
-        integral_y = 0.5 * (y_lo + y_end) * length  # (1, a)
-        excess = _positive_part_integral(y_lo - ys, y_end - ys, length)  # (b, a)
-        total -= direction * (integral_y - excess)
+        total += edge_term(xa, ya, xb, yb, xs, ys)
     return total
+
+
+def edge_term(xa: ArrayLike, ya: ArrayLike, xb: ArrayLike, yb: ArrayLike, x: ArrayLike,
+              y: ArrayLike) -> NDArray[np.float64]:
+    """The term of the edge ``(xa, ya) -> (xb, yb)`` (``xa != xb``) in the quadrant area
+    ``F(x, y) = -sum over edges of integral_{X <= x} min(Y(X), y) dX``; every argument
+    broadcasts (one edge on a grid of corners, or one edge per listed pixel corner)."""
+    direction = np.where(xb > xa, 1.0, -1.0)
+    lo, hi = np.minimum(xa, xb), np.maximum(xa, xb)
+    slope = (yb - ya) / (xb - xa)
+    end = np.clip(x, lo, hi)  # integrate over [lo, min(hi, x)]
+    length = end - lo
+    y_lo = ya + slope * (lo - xa)
+    y_end = ya + slope * (end - xa)
+    integral_y = 0.5 * (y_lo + y_end) * length
+    excess = _positive_part_integral(y_lo - y, y_end - y, length)
+    return -direction * (integral_y - excess)
 
 
 def coverage(

@@ -23,7 +23,7 @@ from solver.edge_lines.band_image import coverage_less_strips
 from solver.forward_cut import returned_region
 from solver.forward_lines import dark_lines
 from solver.pixel_grid import PixelGrid
-from solver.raster import _positive_part_integral
+from solver.raster import edge_term
 
 #: Directions round ``B`` of the model's boundary polyline: its chord error (the forward
 #: model's ``tolerance_mm``) is ~5e-5 mm for a 5 mm circle, ~0.002 px at 0.03 mm pixels.
@@ -64,20 +64,6 @@ class SparsePixels:
         return self.grid.pixel_to_world(np.stack([self.u + 0.5, self.v + 0.5], -1))
 
 
-def _edge_terms(xa, ya, xb, yb, x, y):
-    """One edge's term of the quadrant area ``F(x, y)`` (:mod:`solver.raster`), elementwise."""
-    direction = np.where(xb > xa, 1.0, -1.0)
-    lo, hi = np.minimum(xa, xb), np.maximum(xa, xb)
-    slope = (yb - ya) / (xb - xa)
-    end = np.clip(x, lo, hi)
-    length = end - lo
-    y_lo = ya + slope * (lo - xa)
-    y_end = ya + slope * (end - xa)
-    integral_y = 0.5 * (y_lo + y_end) * length
-    excess = _positive_part_integral(y_lo - y, y_end - y, length)
-    return -direction * (integral_y - excess)
-
-
 def polygon_coverage_at(vertices: ArrayLike, pix: SparsePixels) -> NDArray[np.float64]:
     """Exact fraction of each listed pixel covered by the convex ccw polygon ``vertices``.
 
@@ -114,8 +100,8 @@ def polygon_coverage_at(vertices: ArrayLike, pix: SparsePixels) -> NDArray[np.fl
     y1 = g.center_y - (pix.v[idx] - g.height / 2) * p - origin[1]
     y0 = y1 - p
     xa, ya, xb, yb = va[e_rep, 0], va[e_rep, 1], vb[e_rep, 0], vb[e_rep, 1]
-    cell = (_edge_terms(xa, ya, xb, yb, x1, y1) - _edge_terms(xa, ya, xb, yb, x0, y1)
-            - _edge_terms(xa, ya, xb, yb, x1, y0) + _edge_terms(xa, ya, xb, yb, x0, y0))
+    cell = (edge_term(xa, ya, xb, yb, x1, y1) - edge_term(xa, ya, xb, yb, x0, y1)
+            - edge_term(xa, ya, xb, yb, x1, y0) + edge_term(xa, ya, xb, yb, x0, y0))
     out = np.bincount(idx, weights=cell, minlength=len(pix.u))
     return np.clip(out / (p * p), 0.0, 1.0)
 
