@@ -525,22 +525,25 @@ def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",
                 quantization_step: float | None = None,
                 dark: ArrayLike | None = None) -> dict:
     """Solve one image given as an array (H, W); returns its record (never raises)."""
+    return guarded_record(lambda: _solve_pixels(image, options, name, quantization_step, dark),
+                          name, options.method)
+
+
+def _solve_pixels(image: ArrayLike, options: SolveOptions, name: str,
+                  quantization_step: float | None, dark: ArrayLike | None) -> dict:
+    """The ``"ok"`` record of one image by the path ``options`` choose: the outline fit (round
+    and hex cuts), the dark bands (edge lines from bands), else the polygon's measurement and
+    its inversion (raises SolverError)."""
     if outline_path(options):
         from solver.outline.solve import solve_outline_record
 
-        return guarded_record(
-            lambda: solve_outline_record(image, options, name, quantization_step, dark),
-            name, options.method)
+        return solve_outline_record(image, options, name, quantization_step, dark)
     if options.method == "edge-lines" and options.band_lines:
         from solver.edge_lines.band_solve import solve_bands_record
 
-        return guarded_record(
-            lambda: solve_bands_record(image, options, name, quantization_step, dark),
-            name, options.method)
-    return guarded_record(
-        lambda: solve_measurement(measure_array(image, options, quantization_step, dark),
-                                  options, name),
-        name, options.method)
+        return solve_bands_record(image, options, name, quantization_step, dark)
+    return solve_measurement(measure_array(image, options, quantization_step, dark), options,
+                             name)
 
 
 def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -> dict:
@@ -584,18 +587,7 @@ def solve_file(path: str | os.PathLike, options: SolveOptions) -> dict:
     def work() -> dict:
         img, dark = _read_file(name, options)
         try:
-            if outline_path(options):
-                from solver.outline.solve import solve_outline_record
-
-                return solve_outline_record(img.pixels, options, name, img.quantization_step,
-                                            dark)
-            if options.method == "edge-lines" and options.band_lines:
-                from solver.edge_lines.band_solve import solve_bands_record
-
-                return solve_bands_record(img.pixels, options, name, img.quantization_step,
-                                          dark)
-            m = measure_array(img.pixels, options, img.quantization_step, dark)
-            return solve_measurement(m, options, name)
+            return _solve_pixels(img.pixels, options, name, img.quantization_step, dark)
         except SolverError as exc:
             raise negative_hint(exc, img.pixels) from None
 
