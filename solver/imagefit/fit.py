@@ -103,7 +103,6 @@ def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
         raise SolverError("no returned-light polygon: no bright region")
     big = max(contours, key=cv2.contourArea)
     hull = cv2.convexHull(big)
-    approx = None
     # The first simplification with 4 or 6 corners whose opposite edges are antiparallel (the
     # returned region is point-symmetric): a blurred parallelogram's cut acute corners can
     # leave 5 corners at 1 px, or 6 with two short edges that are not opposite, and 4 from
