@@ -283,8 +283,9 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
                      float(params.center[0]), float(params.center[1]))
     depth = None
     if optics.defocus:
-        depth = defocus_map(grid, k, params.rotation(), CubeCorner(params.l, params.index()),
-                            params.t, optics.focus_mm)
+        # The render's own corner (a hollow one has n = 1, which CubeCorner(l, n) refuses).
+        cube = params.cube if params.cube is not None else CubeCorner(params.l, params.index())
+        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm)
     if not optics.coherent:
         field = irradiance
     elif classes is None:

@@ -237,3 +237,16 @@ def test_coherent_image_matches_the_analytic_polygon_model():
     model = level * np.asarray(model_image(poly.vertices, grid, optics_transfer(system),
                                            system.cutoff, coherent=True))
     assert np.max(np.abs(img - model)) < 0.01 * level
+
+
+def test_a_hollow_corner_goes_through_the_default_optics():
+    # The optics stage's defocus map once built CubeCorner(l, n) from the render, which refuses
+    # n = 1: a hollow corner's default (diffraction) render died with a traceback. It takes the
+    # render's own corner. The power window is test_diffraction_conserves_the_returned_power's
+    # (the PSF's tails carry < 1 % out of a frame with a 0.3 mm margin).
+    hollow = CubeCorner(L_MM, 1.0, hollow=True)
+    params = dataclasses.replace(_params(), cube=hollow, n=None, coating="aluminium")
+    ideal = run_sample(SampleSpec(render=params, optics=None)).irradiance
+    image = run_sample(SampleSpec(render=params)).irradiance
+    assert image.shape == ideal.shape and ideal.sum() > 0
+    assert 0.99 < image.sum() / ideal.sum() <= 1.0 + 1e-6, image.sum() / ideal.sum()

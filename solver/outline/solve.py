@@ -129,6 +129,13 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
     """The ``"ok"`` record of one image of a round- or hex-cut corner (raises SolverError)."""
     from solver.solve import _ok_record, image_grid, join_notes
 
+    if options.optics is not None:
+        # The outline model is the geometric image's exact coverage: through a diffraction-
+        # limited stop its fit is biased (200 arcsec in theta on a round cut, l = 4 mm, NA
+        # 0.0087, 0.03 mm pixels), so it refuses rather than answer wrongly.
+        raise SolverError(f"the {options.cube.cut}-cut outline fit models the geometric image "
+                          "only, and this image is through diffraction optics: render it with "
+                          "--optics ideal (or solve with --optics ideal, accepting the bias)")
     img, grid, quantization_step = image_grid(image, options, quantization_step)
     pixels = img.astype(np.float64)
     if dark is not None:
