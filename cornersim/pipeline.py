@@ -194,11 +194,9 @@ def resolve_optics(params: Any, optics: Any = DEFAULT_OPTICS) -> Any:
     if optics is None or optics == "ideal":
         return None
     if optics == "diffraction":
-        import math
+        from solver.optics import OpticalSystem, na_from_acceptance_deg
 
-        from solver.optics import OpticalSystem
-
-        return OpticalSystem(na=math.sin(math.radians(float(params.acceptance_deg))),
+        return OpticalSystem(na=na_from_acceptance_deg(params.acceptance_deg),
                              wavelength_nm=float(params.spectrum_center_nm()))
     if isinstance(optics, str):
         from cornersim.errors import CornersimError

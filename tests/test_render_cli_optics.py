@@ -32,8 +32,8 @@ def test_diffraction_render_labels_its_optics(tmp_path):
     label = json.loads((tmp_path / "d.json").read_text())
     optics = label["optics"]
     assert optics["model"] == "diffraction"
-    assert (optics["na"], optics["illumination"], optics["defocus"]) == (
-        pytest.approx(0.01, rel=1e-12), "coherent", False)
+    # The --na given is the system's NA exactly: no round trip through an angle.
+    assert (optics["na"], optics["illumination"], optics["defocus"]) == (0.01, "coherent", False)
     assert (optics["focus_mm"], optics["fill_factor"]) == (0.5, 0.8)
     # One stop: the renderer's acceptance is asin(NA).
     assert label["acceptance_deg"] == pytest.approx(math.degrees(math.asin(0.01)), rel=1e-12)

@@ -84,9 +84,10 @@ def optical_system(args: argparse.Namespace, wavelength_nm: float, default_deg: 
     """
     if args.optics == "ideal":
         return None
-    from solver.optics import OpticalSystem, OpticsError
+    from solver.optics import OpticalSystem, OpticsError, na_from_acceptance_deg
 
-    na = math.sin(math.radians(acceptance_deg(args, default_deg)))
+    stop_deg = acceptance_deg(args, default_deg)
+    na = float(args.na) if args.na is not None else na_from_acceptance_deg(stop_deg)
     try:
         return OpticalSystem(na=na, wavelength_nm=float(wavelength_nm),
                              illumination=args.illumination, defocus=args.defocus == "on",

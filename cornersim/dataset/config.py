@@ -265,13 +265,11 @@ def optical_system(config: dict[str, Any]) -> Any:
     """
     if setting(config, "optics", "model") == "ideal":
         return None
-    import math
-
     from cornersim.render import DEFAULT_ACCEPTANCE_DEG
-    from solver.optics import OpticalSystem, OpticsError
+    from solver.optics import OpticalSystem, OpticsError, na_from_acceptance_deg
 
-    na = setting(config, "optics", "na") or math.sin(math.radians(
-        config["render"]["acceptance_deg"] or DEFAULT_ACCEPTANCE_DEG))
+    na = setting(config, "optics", "na") or na_from_acceptance_deg(
+        config["render"]["acceptance_deg"] or DEFAULT_ACCEPTANCE_DEG)
     try:
         return OpticalSystem(
             na=float(na), wavelength_nm=float(config["cube"]["wavelength_nm"]),

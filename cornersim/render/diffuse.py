@@ -68,7 +68,9 @@ class BeamOrder:
 
 def strip_constant(n: float, acceptance_deg: float, albedo: float) -> float:
     """``rho NA^2 / n^2``: the strip's level per unit (viewing transmission x irradiance)."""
-    na = math.sin(math.radians(acceptance_deg))
+    from solver.optics.system import na_from_acceptance_deg
+
+    na = na_from_acceptance_deg(acceptance_deg)
     return float(albedo) * na * na / (float(n) ** 2)
 
 

@@ -13,7 +13,7 @@ _HOMES = {
     "EdgeSpread": "edge", "esf_exact": "edge", "lsf_exact": "edge",
     "DEFAULT_DEPTH_TOL": "expansion", "DepthExpansion": "expansion",
     "depth_expansion": "expansion",
-    "OpticalSystem": "system", "OpticsError": "system",
+    "OpticalSystem": "system", "OpticsError": "system", "na_from_acceptance_deg": "system",
     "coherent_atf": "transfer", "defocus_phase": "transfer", "optics_transfer": "transfer",
     "otf_autocorrelation_fft": "transfer", "otf_grid": "transfer",
     "otf_incoherent_focus": "transfer", "otf_slice": "transfer",

@@ -9,8 +9,26 @@ from dataclasses import dataclass, replace
 
 from solver.errors import SolverError
 
+
+def na_from_acceptance_deg(acceptance_deg: float) -> float:
+    """The object-side numerical aperture of a stop given as an acceptance half-angle.
+
+    Parameters
+    ----------
+    acceptance_deg : float
+        The half-angle of the cone the telecentric stop accepts, degrees (object space, air).
+
+    Returns
+    -------
+    float
+        ``NA = sin(acceptance_deg)``: the one number the renderer's acceptance and the optics
+        share (:attr:`OpticalSystem.acceptance_deg` is the inverse).
+    """
+    return math.sin(math.radians(float(acceptance_deg)))
+
+
 #: Default object-side numerical aperture, ``sin(0.5 deg)``.
-DEFAULT_NA = math.sin(math.radians(0.5))
+DEFAULT_NA = na_from_acceptance_deg(0.5)
 
 #: Default wavelength, nm (He-Ne).
 DEFAULT_WAVELENGTH_NM = 632.8
