@@ -119,6 +119,101 @@ def _wall_distance(cube: CubeCorner, p: NDArray, d: NDArray) -> NDArray:
     return np.maximum(dist, 0.0).min(axis=1)
 
 
+def beam_on_entrance(
+    R: NDArray, cube: CubeCorner, xy: ArrayLike, t: NDArray
+) -> tuple[NDArray, NDArray, NDArray[np.int_]]:
+    """Carry the beam's rays (world ``-z``) through the mount to the entrance plane.
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3)
+        Body-to-world rotation.
+    cube : CubeCorner
+    xy : array_like, shape (N, 2)
+        World xy of each ray, mm.
+    t : ndarray, shape (3,)
+        World position of the apex, mm.
+
+    Returns
+    -------
+    p : ndarray, shape (N, 3)
+        Body-frame point where each ray meets the entrance plane, mm.
+    d : ndarray, shape (N, 3)
+        The rays' (air) direction in the body frame, unit.
+    lost : ndarray of int, shape (N,)
+        ``LOST_MOUNT_IN``, ``LOST_FACE_IN`` (off the clear face) or ``LOST_NONE`` (entered).
+    """
+    xy = np.atleast_2d(np.asarray(xy, float))
+    N = len(xy)
+    lost = np.full(N, LOST_NONE)
+    # Body frame: start points far above the corner, direction -R^T z.
+    start = np.column_stack([xy, np.full(N, t[2] + 10.0 * cube.l + 10.0)])
+    p = (start - t) @ R
+    d = np.tile(-R[2, :], (N, 1))
+    alive = _mount_ok(cube, p, d)
+    lost[~alive] = LOST_MOUNT_IN
+    nw = cube.entrance_normal()
+    off_w = cube.l * nw[2]
+    s = (off_w - p @ nw) / (d @ nw)
+    p = p + s[:, None] * d
+    face_ok = _clear_face(cube, p, cube.face_normals()) & (d @ nw < 0)
+    lost[alive & ~face_ok] = LOST_FACE_IN
+    return p, d, lost
+
+
+def body_planes(cube: CubeCorner) -> tuple[NDArray, NDArray]:
+    """The planes bounding the glass, ``nrm[k] . x <= off[k]`` inside (body frame, mm).
+
+    Returns
+    -------
+    nrm : ndarray, shape (K, 3)
+        Outward unit normals: 0-2 the back faces (``-face_normals()``), 3 the entrance
+        plane, 4-6 the dihedral-edge chamfers (only with ``chamfer_mm > 0``).
+    off : ndarray, shape (K,)
+    """
+    f = cube.face_normals()
+    nw = cube.entrance_normal()
+    planes = [(-f[k], 0.0) for k in range(3)]
+    planes.append((nw, cube.l * nw[2]))
+    if cube.chamfer_mm > 0:
+        for k in range(3):
+            b = f[(k + 1) % 3] + f[(k + 2) % 3]
+            planes.append((-b / np.linalg.norm(b), -cube.chamfer_mm / 2.0))
+    return np.array([pl[0] for pl in planes]), np.array([pl[1] for pl in planes])
+
+
+def next_surface(
+    cube: CubeCorner, p: NDArray, d: NDArray, nrm: NDArray, off: NDArray
+) -> tuple[NDArray, NDArray[np.int_], NDArray[np.bool_]]:
+    """The surface each ray inside the glass meets next (the nearest one it moves towards).
+
+    Parameters
+    ----------
+    cube : CubeCorner
+    p, d : ndarray, shape (N, 3)
+        Body-frame points (inside or on the glass, mm) and unit directions.
+    nrm, off : ndarray
+        :func:`body_planes`.
+
+    Returns
+    -------
+    step : ndarray, shape (N,)
+        Distance to it, mm.
+    hit : ndarray of int, shape (N,)
+        The plane's index in ``nrm`` (meaningless where ``at_wall``).
+    at_wall : ndarray of bool, shape (N,)
+        The cut's wall comes first.
+    """
+    rate = d @ nrm.T
+    dist = np.where(rate > 0, (off - p @ nrm.T) / np.where(rate > 0, rate, 1.0), np.inf)
+    dist = np.maximum(dist, 0.0)
+    wall = _wall_distance(cube, p, d)
+    hit = np.argmin(dist, axis=1)
+    step = dist[np.arange(len(p)), hit]
+    at_wall = wall < step
+    return np.minimum(step, wall), hit, at_wall
+
+
 def trace_cube(
     R: ArrayLike, cube: CubeCorner, xy: ArrayLike, t: ArrayLike = (0.0, 0.0, 0.0)
 ) -> CubeTrace:
@@ -140,34 +235,13 @@ def trace_cube(
     """
     R = np.asarray(R, float)
     t = np.asarray(t, float)
-    xy = np.atleast_2d(np.asarray(xy, float))
-    N = len(xy)
-    lost = np.full(N, LOST_NONE)
-    # Body frame: start points far above the corner, direction -R^T z.
-    start = np.column_stack([xy, np.full(N, t[2] + 10.0 * cube.l + 10.0)])
-    p = (start - t) @ R
-    d = np.tile(-R[2, :], (N, 1))
-    alive = _mount_ok(cube, p, d)
-    lost[~alive] = LOST_MOUNT_IN
-
+    p, d, lost = beam_on_entrance(R, cube, xy, t)
+    N = len(p)
+    alive = lost == LOST_NONE
     nw = cube.entrance_normal()
-    off_w = cube.l * nw[2]
-    s = (off_w - p @ nw) / (d @ nw)
-    p = p + s[:, None] * d
-    face_ok = _clear_face(cube, p, cube.face_normals()) & (d @ nw < 0)
-    lost[alive & ~face_ok] = LOST_FACE_IN
-    alive &= face_ok
     d, _ = _refract(d, nw, 1.0 / cube.n)
-
     f = cube.face_normals()
-    planes = [(-f[k], 0.0) for k in range(3)]  # outward normal, offset: glass is nrm.x <= off
-    planes.append((nw, off_w))
-    if cube.chamfer_mm > 0:
-        for k in range(3):
-            b = f[(k + 1) % 3] + f[(k + 2) % 3]
-            planes.append((-b / np.linalg.norm(b), -cube.chamfer_mm / 2.0))
-    nrm = np.array([pl[0] for pl in planes])
-    off = np.array([pl[1] for pl in planes])
+    nrm, off = body_planes(cube)
     faces = np.full((N, MAX_BOUNCES), -1)
     n_refl = np.zeros(N, dtype=int)
     exit_point = np.full((N, 3), np.nan)
@@ -176,14 +250,7 @@ def trace_cube(
     for _ in range(MAX_BOUNCES + 1):
         if not inside.any():
             break
-        rate = d @ nrm.T
-        dist = np.where(rate > 0, (off - p @ nrm.T) / np.where(rate > 0, rate, 1.0), np.inf)
-        dist = np.maximum(dist, 0.0)
-        wall = _wall_distance(cube, p, d)
-        hit = np.argmin(dist, axis=1)
-        step = dist[np.arange(N), hit]
-        at_wall = wall < step
-        step = np.minimum(step, wall)
+        step, hit, at_wall = next_surface(cube, p, d, nrm, off)
         p = np.where(inside[:, None], p + step[:, None] * d, p)
         gone = inside & (at_wall | (hit >= 4))
         lost[gone] = np.where(at_wall[gone], LOST_WALL, LOST_CHAMFER)
