@@ -97,6 +97,10 @@ class TripTrace:
         Fraction of each ray's power still inside after the last hit followed (0 where the
         ray was lost: absorbed by a chamfer, the cut's wall or the entrance border, or never
         entered).
+    opl : ndarray, shape (L,)
+        Optical path of each leaf, mm: from the world plane ``z = 0`` down to the entry
+        point (signed: the part above ``z = 0`` counts negative), ``n`` times the glass path,
+        and along the exit direction back up to ``z = 0`` (NaN for a leaf not moving up).
     """
 
     ray: NDArray[np.int_]
@@ -109,6 +113,7 @@ class TripTrace:
     history: NDArray[np.int_]
     total: NDArray[np.bool_]
     inside_power: NDArray[np.float64]
+    opl: NDArray[np.float64]
 
     def accepted(self, acceptance_deg: float) -> NDArray[np.bool_]:
         """Leaves within ``acceptance_deg`` of ``+z`` that pass the mount (as the renderer)."""
@@ -150,14 +155,15 @@ def trace_trips(
     nrm, off = body_planes(cube)
     leaves: list[tuple] = []
 
-    def leaf(idx, k, surf, pk, dk, wk):
+    def leaf(idx, k, surf, pk, dk, wk, gk):
         leaves.append((idx, np.full(len(idx), k), np.full(len(idx), surf) if np.isscalar(surf)
-                       else surf, pk, dk, wk))
+                       else surf, pk, dk, wk, gk))
 
     idx = np.flatnonzero(lost == LOST_NONE)
     pk, dk = p[idx], d_air[idx]
     r0 = reflectance(-(dk @ nw), 1.0, n)
-    leaf(idx, 0, ENTRANCE, pk, dk - 2.0 * (dk @ nw)[:, None] * nw, r0)
+    gk = np.zeros(idx.size)  # glass path so far, mm
+    leaf(idx, 0, ENTRANCE, pk, dk - 2.0 * (dk @ nw)[:, None] * nw, r0, gk)
     dk, _ = _refract(dk, nw, 1.0 / n)
     wk = 1.0 - r0
     history = np.full((N, hits), -1)
@@ -167,30 +173,38 @@ def trace_trips(
             break
         step, hit, at_wall = next_surface(cube, pk, dk, nrm, off)
         pk = pk + step[:, None] * dk
+        gk = gk + step
         keep = ~at_wall & (hit <= ENTRANCE)
         on_e = keep & (hit == ENTRANCE)
         keep[on_e] = _clear_face(cube, pk[on_e], f)
-        idx, pk, dk, wk, hit = idx[keep], pk[keep], dk[keep], wk[keep], hit[keep]
+        idx, pk, dk, wk, gk, hit = idx[keep], pk[keep], dk[keep], wk[keep], gk[keep], hit[keep]
         normal = nrm[hit]  # outward
         cos_i = np.sum(dk * normal, axis=1)
         rk = reflectance(cos_i, n, 1.0)
         tir = rk >= 1.0
         d_out, _ = _refract(dk[~tir], -normal[~tir], n)
-        leaf(idx[~tir], k, hit[~tir], pk[~tir], d_out, wk[~tir] * (1.0 - rk[~tir]))
+        leaf(idx[~tir], k, hit[~tir], pk[~tir], d_out, wk[~tir] * (1.0 - rk[~tir]), gk[~tir])
         history[idx, k - 1] = hit
         total[idx, k - 1] = tir
         dk = dk - 2.0 * cos_i[:, None] * normal
         wk = wk * rk
 
-    ray, hit_no, surf, pts, dirs, pw = (np.concatenate(c) for c in zip(*leaves, strict=True))
+    ray, hit_no, surf, pts, dirs, pw, glass = (np.concatenate(c)
+                                               for c in zip(*leaves, strict=True))
     mount = np.ones(len(ray), bool)
     up = dirs[:, 2] > 0.0  # the mount's plane z_b = l + h is only met moving up the body axis
     mount[up] = _mount_ok(cube, pts[up], dirs[up])
     mount[~up] = cube.mount_diameter_mm is None
     inside = np.zeros(N)
     inside[idx] = wk
-    return TripTrace(ray, hit_no, surf, pts @ R.T + t, dirs @ R.T, pw, mount, history, total,
-                     inside)
+    pts, dirs = pts @ R.T + t, dirs @ R.T
+    # Optical path from the world plane z = 0 down to the entry point (signed: negative above
+    # it), through the glass, and along the exit direction back up to z = 0.
+    z_in = (p @ R.T + t)[ray, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        air_out = np.where(dirs[:, 2] > 0.0, -pts[:, 2] / dirs[:, 2], np.nan)
+    opl = -z_in + n * glass + air_out
+    return TripTrace(ray, hit_no, surf, pts, dirs, pw, mount, history, total, inside, opl)
 
 
 def beam_grid(grid: PixelGrid, per_pixel: int) -> tuple[NDArray[np.float64], float]:
