@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -402,9 +402,10 @@ def measure_array(image: ArrayLike, options: SolveOptions,
         # region, which bent the outline where a band meets a short edge (4.5 deg on a
         # rendered l = 3 mm corner at 0.03 mm, past the 4-degree merge of nearly collinear
         # edges: 7 edges found).
-        return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
-                               fill=bands.exclusion_mask(inset_px=1),
-                               exclude=bands.exclusion_mask())
+        m = measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step,
+                            fill=bands.exclusion_mask(inset_px=1),
+                            exclude=bands.exclusion_mask())
+        return replace(m, bands=bands)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
@@ -555,16 +556,17 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
         When the lines do not give a pose.
     """
     cube = options.cube
-    if options.method == "paper":
-        phi, theta, gamma, R = _paper(m, cube)
-        res = _line_residual_mm(m, R, cube) / options.pixel_mm
-        return _ok_record(name, "paper", phi, theta, gamma, R, None, res, m.n_edges)
-    if options.method == "edge-lines":
+    if options.method in ("paper", "edge-lines"):
+        # The seed's methods need six edges: those the dark bands hid are completed.
+        from solver.edge_lines.hidden_edges import complete_measurement
         from solver.edge_lines.polygon import solve_measurement_edge_lines
 
-        phi, theta, gamma, R = solve_measurement_edge_lines(m, cube)
-        res = _line_residual_mm(m, R, cube) / options.pixel_mm
-        return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, m.n_edges)
+        m6, note = complete_measurement(m, cube, options.pixel_mm)
+        solver = _paper if options.method == "paper" else solve_measurement_edge_lines
+        phi, theta, gamma, R = solver(m6, cube)
+        res = _line_residual_mm(m, R, cube) / options.pixel_mm  # the measured edges only
+        return _ok_record(name, options.method, phi, theta, gamma, R, None, res, m.n_edges,
+                          note)
     r = invert_measurements([m], options)
     if not bool(r.ok[0]):
         raise SolverError(failure_text(int(r.status[0]), m, options))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -22,6 +23,9 @@ from solver.measure.edges import (
 from solver.measure.polygon import find_polygon, levels
 from solver.measure.sectors import SectorLevels
 from solver.pixel_grid import PixelGrid
+
+if TYPE_CHECKING:
+    from solver.edge_lines.bands import BandMeasurement
 
 #: Blur sigmas added to the erosion / dilation that picks the bright and dark level areas.
 LEVEL_BLUR_SIGMAS = 4.0
@@ -87,6 +91,8 @@ class PolygonMeasurement:
         Edges of the bright region that are the image border's (a polygon cut by the
         frame), dropped; 0 for a whole polygon. A cut polygon keeps every measurable edge of
         its own (3 or more, not necessarily in opposite pairs) and its ``centroid`` is NaN.
+    bands : solver.edge_lines.bands.BandMeasurement or None
+        A chamfered corner's dark bands, left out of the edge fits (``measure_array``).
     """
 
     edges: list[EdgeFit]
@@ -97,6 +103,7 @@ class PolygonMeasurement:
     noise_bright: float
     noise_dark: float
     frame_edges: int = field(default=0, kw_only=True)
+    bands: BandMeasurement | None = field(default=None, kw_only=True)
 
     @property
     def n_edges(self) -> int:
