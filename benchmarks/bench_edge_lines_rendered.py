@@ -18,7 +18,15 @@ noise, :func:`cornersim.bounds.noise_terms`), with the apex free (how ``lsq`` so
 known (how ``paper`` and ``edge-lines`` solve); for the band lines also the bound from the
 three band angles alone (their fitted covariance, :func:`solver.edge_lines.model.line_angle_bound`),
 for the polygon's lines the first-order error of the seed's construction from the measured
-edges' covariances (:func:`solver.edge_lines.polygon.construction_covariance`).
+edges' covariances (:func:`solver.edge_lines.polygon.construction_covariance`), and for
+``paper`` the error its own estimator makes from the measured edges' noise:
+:data:`PAPER_DRAWS` Monte-Carlo draws of the six lines from their fitted covariances, each
+solved by :func:`solver.seed_method.solve_paper` with a :data:`PAPER_TIGHT_RAD` bisection
+(the seed's 1-arcsec stop is a separate floor), its RMS geodesic distance from the solve of
+the undrawn lines (the labelling may change between draws, as it may between noise draws).
+Hexagons whose two short edges the bands hide (four measured edges) are completed from the
+band lines (:func:`solver.edge_lines.hidden_edges.complete_measurement`) for these bounds,
+as the seed's methods complete them.
 """
 
 from __future__ import annotations
@@ -34,17 +42,20 @@ import numpy as np
 
 from cornersim.bounds import lit_level, noise_terms
 from cornersim.sensor import SensorParams
+from solver.centroid import least_squares_point
 from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.crb import fisher_bound, jacobian_of
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import chamfered_coverage
 from solver.edge_lines.band_solve import measure_bands_array
+from solver.edge_lines.hidden_edges import complete_measurement
 from solver.edge_lines.model import line_angle_bound
 from solver.edge_lines.polygon import construction_covariance
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
 from solver.metrics import geodesic_error
 from solver.pixel_grid import PixelGrid
+from solver.seed_method import solve_paper
 from solver.sidecar import cube_of, label_values
 from solver.solve import SolveOptions, measure_array
 
@@ -52,6 +63,10 @@ RUNS = (("lsq", ["--method", "lsq"]), ("paper", ["--method", "paper"]),
         ("edge-lines (bands)", ["--method", "edge-lines", "--lines", "bands"]),
         ("edge-lines (polygon)", ["--method", "edge-lines", "--lines", "polygon"]))
 MARGIN_PX = 24
+#: Monte-Carlo draws of the measured lines for ``paper``'s noise error, and its bisection's
+#: stopping width (radians; the seed's is 1 arcsec = 4.8e-6 rad).
+PAPER_DRAWS = 200
+PAPER_TIGHT_RAD = 1e-10
 
 
 def render(k: int, angles: np.ndarray, cube: CubeCorner, pixel_mm: float, out: Path) -> Path:
@@ -89,8 +104,9 @@ def solve(paths: list[Path], args: list[str]) -> list[dict]:
 
 
 def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
-    """Free-apex and known-apex image bounds, the band-angle bound and the first-order error
-    of the seed's construction from the measured edges' covariances; geodesic, radians."""
+    """Free-apex and known-apex image bounds, the band-angle bound, the first-order error
+    of the seed's construction from the measured edges' covariances and ``paper``'s error
+    from their noise (:func:`paper_noise`); geodesic, radians."""
     values = label_values(label)
     cube = cube_of(values)
     R = np.asarray(label["R"], float)
@@ -108,10 +124,40 @@ def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
     img = read_image(exr.with_suffix(".png")).pixels
     bm = measure_bands_array(img, opts, 1.0)
     band = line_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
-    m = measure_array(img, opts, 1.0)
-    poly = (line_angle_bound(R, cube.n, construction_covariance(
-        m.line_angles, m.line_offsets, m.line_covs)) if m.n_edges == 6 else np.nan)
-    return free, known, band, poly
+    m4 = measure_array(img, opts, 1.0)
+    m, _ = complete_measurement(m4, cube, values["pixel_mm"])
+    if m.n_edges != 6:
+        return free, known, band, np.nan, np.nan
+    poly = line_angle_bound(R, cube.n, construction_covariance(
+        m.line_angles, m.line_offsets, m.line_covs))
+    seed = np.random.SeedSequence([12, 7, 3, int(label.get("seed", 0))])
+    return free, known, band, poly, paper_noise(m, cube, seed)
+
+
+def _paper_poses(ang: np.ndarray, off: np.ndarray, pairs: list[int], cube: CubeCorner):
+    """``solve_paper`` (bisection to PAPER_TIGHT_RAD) of lines (N, 6), the centroid from the
+    opposite pairs ``pairs`` (i, i + 3), as the measurement finds it; rotations (N, 3, 3)."""
+    p = np.asarray(pairs)
+    cx, cy, _ = least_squares_point(np.cos(ang[:, p]) - np.cos(ang[:, p + 3]),
+                                    np.sin(ang[:, p]) - np.sin(ang[:, p + 3]),
+                                    off[:, p] - off[:, p + 3])
+    dist = off - np.cos(ang) * cx[:, None] - np.sin(ang) * cy[:, None]
+    s = solve_paper(ang, dist, cube, np.stack([cx, cy], -1), tolerance=PAPER_TIGHT_RAD)
+    return rotation_matrix(s.phi, s.theta, s.gamma)
+
+
+def paper_noise(m, cube: CubeCorner, seed: np.random.SeedSequence) -> float:
+    """RMS geodesic error (radians) of ``paper`` from the measured lines' noise: PAPER_DRAWS
+    draws of the six lines from their covariances (independent edges), each solved, against
+    the solve of the lines themselves; the centroid from the measured pairs (a completed
+    edge has no pixels), as the measurement has it."""
+    rng = np.random.default_rng(seed)
+    ang0, off0 = m.line_angles, m.line_offsets
+    pairs = [i for i in range(3) if m.edges[i].n_pixels > 0 and m.edges[i + 3].n_pixels > 0]
+    d = np.stack([rng.multivariate_normal(np.zeros(2), c, PAPER_DRAWS) for c in m.line_covs], 1)
+    R0 = _paper_poses(ang0[None], off0[None], pairs, cube)[0]
+    Rk = _paper_poses(ang0 + d[..., 0], off0 + d[..., 1], pairs, cube)
+    return float(np.sqrt(np.nanmean(geodesic_error(R0, Rk) ** 2)))
 
 
 def main() -> None:
@@ -162,6 +208,7 @@ def main() -> None:
     col = {"lsq": 0, "paper": 1, "edge-lines (bands)": 2, "edge-lines (polygon)": 3}
 
     free, known, band, cons = rms(b[:, 0]), rms(b[:, 1]), rms(b[:, 2]), rms(b[:, 3])
+    paper_noise_rms = rms(b[:, 4])
     result = {
         "images": "cornersim render --chamfer (Mitsuba, ideal optics) + default 12-bit sensor",
         "pixel_mm": args.pixel_size, "l_mm": args.l, "chamfer_mm": args.chamfer,
@@ -178,8 +225,11 @@ def main() -> None:
         "crb_image_known_apex_rms_arcsec": known,
         "crb_band_angles_rms_arcsec": band,
         "construction_sigma_rms_arcsec": cons,
+        "paper_noise_rms_arcsec": paper_noise_rms,
+        "rms_over_paper_noise": {"paper": ratio(err["paper"], b[:, 4])},
         "per_pose_arcsec": {
-            "bounds_free_known_band_construction": (b * ARCSEC_PER_RAD).tolist(),
+            "bounds_free_known_band_construction": (b[:, :4] * ARCSEC_PER_RAD).tolist(),
+            "paper_noise": (b[:, 4] * ARCSEC_PER_RAD).tolist(),
             **{k: (np.asarray(v) * ARCSEC_PER_RAD).tolist() for k, v in err.items()}},
         # Ratios over the poses the method solved (its failures have no error).
         "rms_over_known_apex_bound": {k: ratio(v, b[:, 1]) for k, v in err.items()},
