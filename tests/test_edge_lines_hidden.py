@@ -26,29 +26,31 @@ from solver.solve import SolveOptions, solve_array
 PIXEL_MM = 0.03
 CUBE = CubeCorner(l=12.1, chamfer_mm=0.1, entrance_chamfer_mm=0.1)
 HIDDEN_DEG = ([116.16, 27.99, -30.21], [179.27, 34.45, -54.24])  # benchmark poses 9, 17
+#: A 42-px short pair whose outline the band splits (7 contour edges), so that one edge of
+#: the pair has no fit and the pair is dropped: not the columns alone hide a short pair.
+SPLIT_DEG = [26.04319879765169, 28.85180341593297, 22.034769600363404]
 PARALLELOGRAM_DEG = [116.16, 30.5, -30.21]  # pose 9 tilted past the hexagon's end (29.7 deg)
 ARCSEC = np.pi / 180 / 3600
 
 
 def _lines(angles_deg, cube=CUBE):
-    """The six bordered lines (sorted by normal azimuth), which are edges, the bands."""
+    """The six bordered lines (sorted by normal azimuth), which are edges, the centroid and
+    the bands' centre lines."""
     R = rotation_matrix(*np.deg2rad(angles_deg))
     b = returned_polygon_batch(R, cube.l, cube.n, cube=cube)
     a = np.mod(b.line_angle[0], 2 * np.pi)
     o = np.argsort(a)
     bands = dark_lines(R, cube)
     return (a[o], b.line_offset[0][o], b.active[0][o], b.centroid[0],
-            np.array([d.normal_angle for d in bands]), np.array([d.offset for d in bands]),
-            np.array([d.half_width for d in bands]))
+            np.array([d.normal_angle for d in bands]), np.array([d.offset for d in bands]))
 
 
 def _complete(angles_deg, drop, cube=CUBE, covs=None, band_covs=None):
-    a, o, _, c, ba, bo, bh = _lines(angles_deg, cube)
+    a, o, _, c, ba, bo = _lines(angles_deg, cube)
     keep = [i for i in range(6) if i not in drop]
     covs = np.tile(np.eye(2) * 1e-10, (4, 1, 1)) if covs is None else covs
     band_covs = np.tile(np.eye(3) * 1e-10, (3, 1, 1)) if band_covs is None else band_covs
-    return a, o, complete_hexagon(a[keep], o[keep], covs, c, ba, bo, band_covs, bh, cube,
-                                  PIXEL_MM)
+    return a, o, complete_hexagon(a[keep], o[keep], covs, c, ba, bo, band_covs, cube, PIXEL_MM)
 
 
 def _shortest_pair(angles_deg, cube=CUBE):
@@ -83,11 +85,11 @@ def test_completed_covariance_is_the_spread_of_completions():
     # 200 draws is within 3 x sqrt(2 / 200) = 30 % of the true one.
     angles = HIDDEN_DEG[0]
     drop, _ = _shortest_pair(angles)
-    a, o, _, c, ba, bo, bh = _lines(angles)
+    a, o, _, c, ba, bo = _lines(angles)
     keep = [i for i in range(6) if i not in drop]
     covs = np.tile(np.diag([1e-8, 1e-6]), (4, 1, 1))
     band_covs = np.tile(np.diag([1e-8, 1e-6, 1e-8]), (3, 1, 1))
-    h = complete_hexagon(a[keep], o[keep], covs, c, ba, bo, band_covs, bh, CUBE, PIXEL_MM)
+    h = complete_hexagon(a[keep], o[keep], covs, c, ba, bo, band_covs, CUBE, PIXEL_MM)
     rng = np.random.default_rng(np.random.SeedSequence(1217))
     draws = []
     for _ in range(200):
@@ -95,7 +97,7 @@ def test_completed_covariance_is_the_spread_of_completions():
         do = rng.normal(0, 1e-3, 4)
         dba, dbo = rng.normal(0, 1e-4, 3), rng.normal(0, 1e-3, 3)
         g = complete_hexagon(a[keep] + da, o[keep] + do, covs, c, ba + dba, bo + dbo,
-                             band_covs, bh, CUBE, PIXEL_MM)
+                             band_covs, CUBE, PIXEL_MM)
         draws.append([g.angles[k] for k in h.completed] + [g.offsets[k] for k in h.completed])
     var = np.var(np.array(draws), axis=0, ddof=1)
     want = np.array([h.covs[k][0, 0] for k in h.completed]
@@ -106,12 +108,24 @@ def test_completed_covariance_is_the_spread_of_completions():
 def test_a_true_parallelogram_is_refused():
     # Tilted past the hexagon's end, the polygon has four edges and no hidden ones: the
     # completed lines do not cut it.
-    a, o, active, c, ba, bo, bh = _lines(PARALLELOGRAM_DEG)
+    a, o, active, c, ba, bo = _lines(PARALLELOGRAM_DEG)
     keep = np.flatnonzero(active)
     assert len(keep) == 4
     with pytest.raises(SolverError, match="parallelogram"):
         complete_hexagon(a[keep], o[keep], np.tile(np.eye(2) * 1e-10, (4, 1, 1)), c, ba, bo,
-                         np.tile(np.eye(3) * 1e-10, (3, 1, 1)), bh, CUBE, PIXEL_MM)
+                         np.tile(np.eye(3) * 1e-10, (3, 1, 1)), CUBE, PIXEL_MM)
+
+
+def test_a_long_pair_missing_is_refused():
+    # The bands hide only the shortest pair; with a long pair missing instead (not what the
+    # bands do), the completion comes back longer than the measured short edges: refused.
+    a, o, _, c, ba, bo = _lines(HIDDEN_DEG[0])
+    short, _ = _shortest_pair(HIDDEN_DEG[0])
+    long_pair = [(short[0] + 1) % 6, (short[0] + 4) % 6]
+    keep = [i for i in range(6) if i not in long_pair]
+    with pytest.raises(SolverError, match="not shorter than the measured"):
+        complete_hexagon(a[keep], o[keep], np.tile(np.eye(2) * 1e-10, (4, 1, 1)), c, ba, bo,
+                         np.tile(np.eye(3) * 1e-10, (3, 1, 1)), CUBE, PIXEL_MM)
 
 
 def _image(angles_deg):
@@ -134,7 +148,7 @@ def _image(angles_deg):
 FLOOR_ARCSEC = {"paper": 0.53 + 0.3, "edge-lines": 0.4}
 
 
-@pytest.mark.parametrize("angles", HIDDEN_DEG)
+@pytest.mark.parametrize("angles", [*HIDDEN_DEG, SPLIT_DEG])
 @pytest.mark.parametrize("method", ["paper", "edge-lines"])
 def test_seed_methods_solve_hexagons_whose_short_edges_the_bands_hide(angles, method):
     R, grid, img = _image(angles)

@@ -20,8 +20,11 @@ face's border moves the edges inward about the face's centre, not about ``C``
 completed ones back in after. The completed edges' covariances are the first-order
 propagation of the four edges' and the bands' (angle, offset) covariances.
 
-A completed edge that does not cut its corner means the polygon is a true parallelogram;
-one longer than a band can hide, that the bands and the edges disagree: both are refused.
+A completed edge that does not cut its corner means the polygon is a true parallelogram; one
+not shorter than the four measured edges, that the bands and the edges disagree (every band
+crosses an opposite pair of edges, and only the shortest pair loses all its columns, or its
+outline, which the band can split where it crosses: a 42-px pair so lost at 0.03 mm):
+both are refused.
 """
 
 from __future__ import annotations
@@ -34,17 +37,12 @@ from numpy.typing import ArrayLike, NDArray
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.polygon import _intersect, border_shift
 from solver.errors import SolverError
-from solver.measure.edges import BAND_HALF_WIDTH_PX, END_TRIM_PX, MIN_EDGE_PX
 from solver.measure.measurement import EdgeFit, PolygonMeasurement, _vertices
 
 #: Largest distance (pixels) of the cut-off corner from its band line: a corner of the
 #: measured edges is on a band to the edges' and band's errors (~0.1 px); the other corners
 #: of a hexagon with hidden edges are a short edge's length (> 5 px) away from every band.
 CORNER_ON_BAND_PX = 3.0
-#: Pixels added to the longest edge a band can hide: whole columns are dropped, and the
-#: corner clearance of the neighbouring edges (:data:`solver.measure.edges.CORNER_CLEARANCE_PX`)
-#: at both ends.
-SLACK_PX = 6.0
 
 
 @dataclass(frozen=True)
@@ -110,7 +108,7 @@ def _complete_lines(ang: NDArray, off: NDArray, band_ang: NDArray, band_off: NDA
 
 def complete_hexagon(angles: ArrayLike, offsets: ArrayLike, covs: ArrayLike,
                      centroid: ArrayLike, band_angles: ArrayLike, band_offsets: ArrayLike,
-                     band_covs: ArrayLike, band_half_widths: ArrayLike, cube: CubeCorner,
+                     band_covs: ArrayLike, cube: CubeCorner,
                      pixel_mm: float, step: float = 1e-7) -> CompletedHexagon:
     """The hexagon of four measured edges whose other two the dark bands hid.
 
@@ -126,8 +124,6 @@ def complete_hexagon(angles: ArrayLike, offsets: ArrayLike, covs: ArrayLike,
         Normal azimuths (radians) and offsets (mm) of the three bands' centre lines.
     band_covs : array_like, shape (3, 2, 2)
         Their (angle, offset) covariances.
-    band_half_widths : array_like, shape (3,)
-        The bands' half widths, mm (how long an edge they can hide).
     cube : CubeCorner
     pixel_mm : float
         Pixel pitch, mm.
@@ -138,7 +134,7 @@ def complete_hexagon(angles: ArrayLike, offsets: ArrayLike, covs: ArrayLike,
     ------
     SolverError
         No corner lies on a band, the completed edges do not cut the polygon (a true
-        parallelogram), or they are longer than the bands could hide.
+        parallelogram), or they are not shorter than the measured edges.
     """
     ang, off = np.asarray(angles, float), np.asarray(offsets, float)
     c = np.asarray(centroid, float)
@@ -171,15 +167,12 @@ def complete_hexagon(angles: ArrayLike, offsets: ArrayLike, covs: ArrayLike,
     if not np.all(lengths > 0):
         raise SolverError("this polygon is a parallelogram: the edges completed from the dark "
                           "bands do not cut it (use --method lsq)")
-    corner = _intersect(ang, o, pair, pair + 1)
-    crossing = int(np.argmin(np.abs(np.cos(ba) * corner[0] + np.sin(ba) * corner[1] - bo)))
-    limit = _hidden_limit_px(six_a, done, float(ba[crossing]),
-                             float(np.asarray(band_half_widths, float)[crossing]), pixel_mm)
-    if np.any(lengths > limit):
+    kept = [_edge_length(six_a, six_o, k) / pixel_mm for k in range(6) if k not in done]
+    if np.any(lengths >= min(kept)):
         raise SolverError(
             f"the edges completed from the dark bands would be {lengths.max():.1f} px long, "
-            f"more than the bands can hide ({limit:.1f} px): the bands and the edges "
-            "disagree (use --method lsq)")
+            f"not shorter than the measured ones ({min(kept):.1f} px): the bands hide only "
+            "a hexagon's shortest pair, so the bands and the edges disagree (use --method lsq)")
     # First-order covariance of the two completed lines from the 4 edges' and 3 bands'.
     x0 = np.concatenate([ang, off, ba, bo])
     J = np.zeros((4, 14))
@@ -213,23 +206,6 @@ def _edge_length(a: NDArray, o: NDArray, k: int) -> float:
     return float(t @ (v[k] - v[k - 1]))
 
 
-def _hidden_limit_px(a: NDArray, done: tuple[int, int], band_angle: float,
-                     half_width: float, pixel_mm: float) -> float:
-    """Longest edge (pixels) the polygon's edge fits can lose to the band (normal azimuth
-    ``band_angle``, half width ``half_width`` mm) that crosses it: the two end trims, the
-    shortest measurable stretch, the stretch along the edge where the band's exclusion strip
-    meets the edge's own pixel band, and :data:`SLACK_PX` for the columns' quantisation."""
-    from solver.edge_lines.bands import EXCLUSION_MARGIN_PX
-
-    out = 0.0
-    strip = 2.0 * (half_width / pixel_mm + EXCLUSION_MARGIN_PX)
-    for k in done:
-        s = max(abs(float(np.sin(a[k] - band_angle))), 1e-3)  # sine of the crossing angle
-        cross = (strip + 2.0 * BAND_HALF_WIDTH_PX * np.sqrt(1.0 - s * s)) / s
-        out = max(out, 2.0 * END_TRIM_PX + MIN_EDGE_PX + cross + SLACK_PX)
-    return float(out)
-
-
 def complete_measurement(m: PolygonMeasurement, cube: CubeCorner, pixel_mm: float
                          ) -> tuple[PolygonMeasurement, str | None]:
     """``m`` itself and no note, or, for a parallelogram measured with the dark bands
@@ -247,7 +223,7 @@ def complete_measurement(m: PolygonMeasurement, cube: CubeCorner, pixel_mm: floa
     bands = m.bands.bands
     h = complete_hexagon(m.line_angles, m.line_offsets, m.line_covs, m.centroid,
                          [b.angle for b in bands], [b.offset for b in bands],
-                         [b.cov for b in bands], [b.half_width for b in bands], cube, pixel_mm)
+                         [b.cov for b in bands], cube, pixel_mm)
     vertices = _vertices(h.angles, h.offsets)
     measured = iter(m.edges)
     edges = []
