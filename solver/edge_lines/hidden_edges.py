@@ -6,7 +6,8 @@ one triangle of the construction (:mod:`solver.edge_lines.polygon`) cuts off a v
 the other, and the band is the line from that vertex through the centroid. The polygon's
 edge fits leave the band's pixels out (:func:`solver.measure.measure_polygon`'s
 ``exclude``), so a short edge (about 20 px at 0.03 mm, l = 12.1 mm, theta near 30 deg) loses
-every column and the measurement keeps four edges: a parallelogram to the seed's methods.
+every column, or the band splits its outline, and the measurement keeps four edges: a
+parallelogram to the seed's methods.
 
 The missing pair follows from the four edges and the bands. With edges ``i`` and ``i + 1``
 of the four meeting at the cut-off vertex ``C`` of one triangle (``C`` lies on a band line,
@@ -40,8 +41,9 @@ from solver.errors import SolverError
 from solver.measure.measurement import EdgeFit, PolygonMeasurement, _vertices
 
 #: Largest distance (pixels) of the cut-off corner from its band line: a corner of the
-#: measured edges is on a band to the edges' and band's errors (~0.1 px); the other corners
-#: of a hexagon with hidden edges are a short edge's length (> 5 px) away from every band.
+#: measured edges is on a band to the edges' and band's errors (0.001 px on the renders of
+#: bench_edge_lines_rendered poses 9 and 17); the parallelogram's other two corners are about
+#: a short edge's length or more from every band (56 and 142 px there).
 CORNER_ON_BAND_PX = 3.0
 
 
