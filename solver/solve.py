@@ -386,6 +386,14 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     """
     img, grid, quantization_step = image_grid(image, options, quantization_step)
     if options.optics is not None:
+        if options.cube.chamfer_mm > 0:  # the dark bands' light put back through the optics
+            from solver.edge_lines.band_light import measure_chamfered_with_optics
+
+            pixels = np.asarray(img, dtype=np.float64)
+            if dark is not None:
+                pixels = pixels - np.asarray(dark, dtype=np.float64)
+            return measure_chamfered_with_optics(pixels, grid, options.optics,
+                                                 quantization_step, options.cube)
         return measure_with_optics(img, grid, options.optics, quantization_step, dark,
                                    options.cube)
     if options.sector_levels:

@@ -34,14 +34,22 @@ def atf_circular(fx, fy, na, wavelength=WAVELENGTH_MM):
 
 
 def diffraction_image(vertices, grid: PixelGrid, na: float, coherent: bool = False,
-                      fft_size: int = 4096, fine: int = FINE):
+                      fft_size: int = 4096, fine: int = FINE, strips=None):
     """Noise-free unit-level image of a polygon through a circular pupil (independent route).
 
     ``fft_size`` fine samples make the (periodic) FFT's period; ``fine`` sub-pixels per pixel.
+    ``strips``: dark strips ``(normal, offset, half_width)`` taken out of the polygon (a
+    chamfered corner's bands, :func:`solver.edge_lines.band_image.coverage_less_strips`).
     """
     W, H, p = grid.width, grid.height, grid.pixel_mm
     pf = p / fine
-    cov = coverage(vertices, W * fine, H * fine, pf, (grid.center_x, grid.center_y))
+    fine_args = (W * fine, H * fine, pf, (grid.center_x, grid.center_y))
+    if strips:
+        from solver.edge_lines.band_image import coverage_less_strips
+
+        cov = coverage_less_strips(vertices, strips, lambda piece: coverage(piece, *fine_args))
+    else:
+        cov = coverage(vertices, *fine_args)
     n = max(fft_size, sfft.next_fast_len(2 * max(W, H) * fine, real=True))
     buf = np.zeros((n, n))
     buf[:H * fine, :W * fine] = cov

@@ -68,15 +68,12 @@ def strips_coverage(vertices: ArrayLike, strips: list[tuple[NDArray, float, floa
     return coverage_less_strips(vertices, strips, lambda piece: coverage(piece, *args))
 
 
-def coverage_less_strips(vertices: ArrayLike, strips: list[tuple[NDArray, float, float]],
-                         cover: Callable[[NDArray[np.float64]], NDArray[np.float64]]
-                         ) -> NDArray[np.float64]:
-    """``cover`` of the convex polygon ``vertices`` less the union of strips
-    ``|normal . w - offset| < half_width``, by inclusion-exclusion over the strips'
-    intersections; ``cover(polygon)`` is the pixels' coverage of a convex polygon (any
-    pixel set: a grid or a sparse list)."""
+def strip_pieces(vertices: ArrayLike, strips: list[tuple[NDArray, float, float]]):
+    """The convex pieces of the inclusion-exclusion of the convex polygon ``vertices`` less
+    the union of strips ``|normal . w - offset| < half_width``: ``(sign, piece)`` for every
+    non-empty intersection of the polygon with ``r >= 1`` strips, ``sign = (-1)^r``, so that
+    ``1_poly + sum sign 1_piece`` is the polygon less the strips."""
     poly = np.asarray(vertices, float)
-    total = cover(poly)
     for r in range(1, len(strips) + 1):
         for combo in combinations(strips, r):
             piece = poly
@@ -86,7 +83,20 @@ def coverage_less_strips(vertices: ArrayLike, strips: list[tuple[NDArray, float,
                 piece = clip_half_plane(piece, -nrm, -(off - h))
             if len(piece) < 3 or _area(piece) <= 1e-15:
                 continue
-            total = total + (-1.0) ** r * cover(piece)
+            yield (-1.0) ** r, piece
+
+
+def coverage_less_strips(vertices: ArrayLike, strips: list[tuple[NDArray, float, float]],
+                         cover: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+                         ) -> NDArray[np.float64]:
+    """``cover`` of the convex polygon ``vertices`` less the union of strips
+    ``|normal . w - offset| < half_width``, by inclusion-exclusion over the strips'
+    intersections (:func:`strip_pieces`); ``cover(polygon)`` is the pixels' coverage of a
+    convex polygon (any pixel set: a grid or a sparse list)."""
+    poly = np.asarray(vertices, float)
+    total = cover(poly)
+    for sign, piece in strip_pieces(poly, strips):
+        total = total + sign * cover(piece)
     return np.clip(total, 0.0, 1.0)
 
 

@@ -94,6 +94,11 @@ def measure_bands_array(image: ArrayLike, options: SolveOptions,
     pixels = img.astype(np.float64)
     if dark is not None:
         pixels = pixels - np.asarray(dark, dtype=np.float64)
+    if options.optics is not None:  # with the polygon's light in their model (its bias off)
+        from solver.edge_lines.band_light import chamfered_optics
+
+        return chamfered_optics(pixels, grid, options.optics, quantization_step,
+                                options.cube)[0]
     return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
                          quantization_step=quantization_step)
 

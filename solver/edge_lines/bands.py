@@ -391,8 +391,13 @@ def measure_bands(image: NDArray, grid: PixelGrid, half_width_mm: float | None =
             cv3 = flip @ cv3 @ flip
         bands.append(BandFit(ang, off, p * h, cv3, ak, ck, npx, chi2))
     bands.sort(key=lambda bf: bf.angle)
+    return BandMeasurement(bands, lines_centroid(bands), hull, grid, blur_sigma_px, a, b)
+
+
+def lines_centroid(bands: list[BandFit]) -> NDArray[np.float64]:
+    """Least-squares intersection of the bands' centre lines, weighted by their offset
+    variances, mm (:attr:`BandMeasurement.centroid`)."""
     A = np.array([bf.normal for bf in bands])
     wts = 1.0 / np.array([max(bf.cov[1, 1], 1e-30) for bf in bands])
-    centroid = np.linalg.solve((A * wts[:, None]).T @ A,
-                               (A * wts[:, None]).T @ np.array([bf.offset for bf in bands]))
-    return BandMeasurement(bands, centroid, hull, grid, blur_sigma_px, a, b)
+    return np.linalg.solve((A * wts[:, None]).T @ A,
+                           (A * wts[:, None]).T @ np.array([bf.offset for bf in bands]))

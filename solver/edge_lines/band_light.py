@@ -1,0 +1,216 @@
+"""A chamfered corner through diffraction optics: the light its dark bands take, put back.
+
+The optical fit of the polygon (:mod:`solver.imagefit`) models a uniform convex polygon (and
+its first ghost) through the optics. A chamfered corner's region is that polygon less three
+dark bands (:mod:`solver.edge_lines.bands`), and through the optics each band's darkness
+spreads past its edges with the pupil's long tails (the incoherent line spread falls only as
+``1/x^2``): where a band meets the polygon's outline, at a vertex, it bends the edges' light.
+
+Rather than leave those pixels out (the tails reach every pixel near a vertex), the bands are
+measured first (:func:`solver.edge_lines.bands.measure_bands` with the system's pixel edge
+spread), and the light they take is computed through the same optics and added back:
+
+    restored = pixels + c * A[ 1_(P & (B1 | B2 | B3)) ],
+
+``A`` the optics' noise-free pixel image of a region (:class:`solver.imagefit.model.OpticalModel`,
+incoherent light, with the tilted face's defocus), ``P`` the polygon, ``B_k`` the fitted
+strips, ``c`` the bands' fitted depth (image units; ``c = a`` for absorbing chamfers) and the
+union by inclusion-exclusion (:func:`solver.edge_lines.band_image.strip_pieces`). The polygon
+is first the bands' region hull, then the fitted polygon (a second pass, with the defocus of
+the first pass's pose). What is left: the bands' model error (strips, not the exact band
+ends within ~``chamfer_mm`` of the outline; docs/cube_corners.md) times the optics' spread;
+the first ghost's own bands, left dark (the ghost is ~0.2 % of the level at n = 1.51,
+:func:`solver.imagefit.ghost.first_ghost`, against a pixel's shot noise of ~2 %); and the
+restored band pixels' noise, which is the dark level's, not the bright level's the fit
+assumes there (a weighting, not a bias).
+
+Coherent light is refused: fields add, so darkness cannot be added back as intensity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.cube_corner import CubeCorner
+from solver.edge_lines.band_image import strip_pieces
+from solver.edge_lines.bands import BandMeasurement, lines_centroid, measure_bands
+from solver.errors import SolverError
+from solver.measure.measurement import PolygonMeasurement
+from solver.optics.system import OpticalSystem
+from solver.pixel_grid import PixelGrid
+
+#: The polygon's vertices (pixels) may move this much in the last pass of putting the bands'
+#: light back (docs of :func:`chamfered_optics`): 5e-5 px moves the pose by ~0.02 arcsec at
+#: l = 2 mm, well below its noise.
+RESTORE_TOL_PX = 5e-5
+#: Most passes of putting the light back on the fitted polygon.
+MAX_RESTORE_PASSES = 4
+#: Pixels past the region's bounding box on which the bands' light is put back: the line
+#: spread's tail of a 0.2 mm band is below 1e-4 of the level there at the default optics.
+RESTORE_MARGIN_PX = 48
+
+
+def measure_bands_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: OpticalSystem,
+                         quantization_step: float = 0.0) -> BandMeasurement:
+    """The three dark bands fitted with the system's pixel-integrated edge spread (in focus)
+    as the strip's edges, the fitted pixels' margins widened by its Gaussian-equivalent
+    blur."""
+    if system.coherent:
+        raise SolverError("chamfered corners through coherent optics are not modelled (a "
+                          "band's field interferes with the polygon's); image with incoherent "
+                          "light or ideal optics")
+    from solver.optics import EdgeSpread
+
+    return measure_bands(pixels, grid, blur_sigma_px=system.gaussian_sigma_mm / grid.pixel_mm,
+                         esf=EdgeSpread(system), quantization_step=quantization_step)
+
+
+def _ccw(vertices: ArrayLike) -> NDArray[np.float64]:
+    v = np.asarray(vertices, float)
+    x, y = v[:, 0], v[:, 1]
+    return v if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0 else v[::-1]
+
+
+def band_light(bands: BandMeasurement, polygon: ArrayLike, grid: PixelGrid,
+               system: OpticalSystem, region: tuple[int, int, int, int],
+               defocus=None) -> NDArray[np.float64]:
+    """The image (region's shape) of the light the bands take from ``polygon``, per unit of
+    the bands' depth: ``A[1_(P & union of bands)]``.
+
+    Parameters
+    ----------
+    bands : BandMeasurement
+    polygon : array_like, shape (k, 2)
+        The returned polygon, world mm (either orientation).
+    grid : PixelGrid
+    system : OpticalSystem
+        Incoherent.
+    region : (u0, v0, width, height)
+        Pixels modelled.
+    defocus : solver.imagefit.defocus.FaceDefocus, optional
+        The tilted face's depth; in focus when None.
+    """
+    from solver.imagefit.lines import lines_of_polygon
+    from solver.imagefit.model import OpticalModel
+    from solver.optics import optics_transfer
+
+    poly = _ccw(polygon)
+    model = OpticalModel(grid, region, optics_transfer(system), system.cutoff,
+                         fill=system.fill_factor, defocus=defocus)
+    strips = [(bf.normal, bf.offset, bf.half_width) for bf in bands.bands]
+    out = np.zeros((region[3], region[2]))
+    for sign, piece in strip_pieces(poly, strips):
+        out -= sign * model.unit_image(*lines_of_polygon(_ccw(piece)))
+    return out
+
+
+def _region_of(polygon: NDArray[np.float64], grid: PixelGrid) -> tuple[int, int, int, int]:
+    uv = grid.world_to_pixel(polygon)
+    u0 = max(int(np.floor(uv[:, 0].min())) - RESTORE_MARGIN_PX, 0)
+    v0 = max(int(np.floor(uv[:, 1].min())) - RESTORE_MARGIN_PX, 0)
+    u1 = min(int(np.ceil(uv[:, 0].max())) + RESTORE_MARGIN_PX, grid.width)
+    v1 = min(int(np.ceil(uv[:, 1].max())) + RESTORE_MARGIN_PX, grid.height)
+    return u0, v0, u1 - u0, v1 - v0
+
+
+def restored(pixels: NDArray[np.float64], bands: BandMeasurement, polygon: ArrayLike,
+             grid: PixelGrid, system: OpticalSystem, defocus=None) -> NDArray[np.float64]:
+    """``pixels`` with the bands' light (:func:`band_light`, times their mean fitted depth)
+    added back on the polygon's bounding box plus :data:`RESTORE_MARGIN_PX`."""
+    poly = _ccw(polygon)
+    region = _region_of(poly, grid)
+    u0, v0, w, h = region
+    depth = float(np.mean([bf.contrast for bf in bands.bands]))
+    out = np.array(pixels, dtype=np.float64, copy=True)
+    out[v0:v0 + h, u0:u0 + w] += depth * band_light(bands, poly, grid, system, region,
+                                                    defocus)
+    return out
+
+
+def _less_bias(bands: BandMeasurement, seen: BandMeasurement) -> BandMeasurement:
+    """``bands`` less the bias ``seen - bands`` (the bands measured on the model image of
+    ``bands``): angle, offset and half-width; covariances and levels kept."""
+    out = []
+    for b, s in zip(bands.bands, seen.bands, strict=True):
+        d_ang = float(np.angle(np.exp(2j * (s.angle - b.angle)))) / 2.0  # angles mod pi
+        if abs(d_ang) > 0.25 * np.pi:
+            raise SolverError("the dark bands of the model image do not match the measured "
+                              "ones")
+        out.append(replace(b, angle=b.angle - d_ang, offset=b.offset - (s.offset - b.offset),
+                           half_width=b.half_width - (s.half_width - b.half_width)))
+    return replace(bands, bands=out, centroid=lines_centroid(out))
+
+
+def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: OpticalSystem,
+                     quantization_step: float, cube: CubeCorner
+                     ) -> tuple[BandMeasurement, PolygonMeasurement]:
+    """The dark bands and the polygon of a chamfered corner's image through ``system``.
+
+    1. Bands (:func:`measure_bands_optics`); their light put back on their region's hull;
+       the optical fit of the whole polygon (:func:`solver.solve.measure_with_optics`).
+    2. The bands' bias: the strip model of a band ignores the polygon's edges, whose light
+       falls off as ``1/x`` into the region (about 1 arcsec of band angle at l = 2 mm). The
+       model image of what was measured (the polygon with its ghost, less the bands, through
+       the optics with the pose's defocus) is measured the same way, and the difference
+       from its input taken off the bands (first order in the bias).
+    3. Their light put back again, on the fitted polygon, with the defocus; the polygon fitted
+       again, until its vertices move less than :data:`RESTORE_TOL_PX` (the band ends are
+       the polygon's edges: a vertex off by ``d`` puts back light off by ``d`` times a band's
+       width there, and the next fit takes about a sixth of the error back).
+
+    Raises
+    ------
+    SolverError
+        Coherent light; the bands or the polygon cannot be measured.
+    """
+    from solver.imagefit.ghost import first_ghost
+    from solver.imagefit.lines import lines_of_polygon
+    from solver.imagefit.model import OpticalModel
+    from solver.invert import invert_lines
+    from solver.optics import optics_transfer
+    from solver.solve import features_of, measure_with_optics
+
+    bands = measure_bands_optics(pixels, grid, system, quantization_step)
+    hull = grid.pixel_to_world(bands.hull_uv)
+    m = measure_with_optics(restored(pixels, bands, hull, grid, system), grid, system,
+                            quantization_step, None, cube)
+    pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
+    if not bool(pose.ok[0]):
+        return bands, m
+    R = pose.R[0]
+    poly = _ccw(m.vertices)
+    defocus = None
+    if system.defocus:
+        from solver.imagefit.defocus import face_defocus
+
+        defocus = face_defocus(*lines_of_polygon(poly), R, cube, system)
+    gh = first_ghost(R, cube)
+    whole = (0, 0, grid.width, grid.height)
+    polygon_image = OpticalModel(grid, whole, optics_transfer(system), system.cutoff,
+                                 fill=system.fill_factor, ghost_shift=gh.shift,
+                                 defocus=defocus).unit_image(*lines_of_polygon(poly),
+                                                             ghost=gh.level)
+    depth = float(np.mean([bf.contrast for bf in bands.bands]))
+    model = (m.dark + m.bright * polygon_image
+             - depth * band_light(bands, poly, grid, system, whole, defocus))
+    bands = _less_bias(bands, measure_bands_optics(model, grid, system, quantization_step))
+    for _ in range(MAX_RESTORE_PASSES):
+        again = restored(pixels, bands, m.vertices, grid, system, defocus)
+        m_new = measure_with_optics(again, grid, system, quantization_step, None, cube)
+        if len(m_new.vertices) != len(m.vertices):
+            return bands, m_new
+        moved = float(np.max(np.abs(m_new.vertices - m.vertices))) / grid.pixel_mm
+        m = m_new
+        if moved < RESTORE_TOL_PX:
+            break
+    return bands, m
+
+
+def measure_chamfered_with_optics(pixels: NDArray[np.float64], grid: PixelGrid,
+                                  system: OpticalSystem, quantization_step: float,
+                                  cube: CubeCorner) -> PolygonMeasurement:
+    """The polygon of :func:`chamfered_optics`."""
+    return chamfered_optics(pixels, grid, system, quantization_step, cube)[1]
