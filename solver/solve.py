@@ -84,9 +84,11 @@ class SolveOptions:
         sign is ambiguous.
     optics : solver.optics.OpticalSystem or None
         The imaging optics of the camera: the polygon is then measured by the whole-polygon
-        fit through the system's transfer function (:mod:`solver.imagefit`), in focus (the
-        defocus across the face is not yet in the solver's model: docs/optics.md). None: the
-        geometric edge model (box pixels, optionally ``blur_sigma_px``).
+        fit through the system's transfer function (:mod:`solver.imagefit`), with the tilted
+        face's defocus where ``optics.defocus`` (incoherent light; docs/optics.md); a
+        chamfered corner's dark bands are fitted first and their light put back
+        (:mod:`solver.edge_lines.band_light`). None: the geometric edge model (box pixels,
+        optionally ``blur_sigma_px``).
     blur_sigma_px : float
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
