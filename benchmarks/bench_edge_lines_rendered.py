@@ -1,18 +1,23 @@
 """The solve methods on RENDERED images of a chamfered corner, each beside its bound.
 
 Run: ``.venv/bin/python benchmarks/bench_edge_lines_rendered.py [--poses N] [--pixel-size MM]
-[--chamfer MM] [--theta-max DEG] [--out DIR]``. Prints one JSON object (docs/solver.md,
-"Edge lines", rendered table); about 40 s per pose on the shared 2 cores.
+[--chamfer MM] [--theta-max DEG] [--optics ideal|diffraction] [--out DIR]``. Prints one
+JSON object (docs/solver.md, "Edge lines", rendered table); about 40 s per pose on the shared
+2 cores (ideal optics; several times that with diffraction).
 
-Images: ``cornersim render --chamfer MM --sensor default`` (Mitsuba, ideal optics, the
-default 12-bit sensor, seed = pose index), l = 12.1 mm, n = 1.51, the chamfer also the
+Images: ``cornersim render --chamfer MM --sensor default`` (Mitsuba, ideal optics, or with
+``--optics diffraction`` the render's default diffraction optics: incoherent light at
+NA = sin 0.5 deg, defocus across the tilted face; the default 12-bit sensor, seed = pose
+index), l = 12.1 mm, n = 1.51, the chamfer also the
 entrance face's border (the render's default), apex on the axis; each frame fits its polygon
 with a 24-pixel margin. Random hexagons, theta in [5, ``--theta-max``] deg (only poses whose
 returned polygon is a hexagon). Every image is solved by the real CLI, ``python -m solver
 solve`` (the pixel size, centre and corner from the sidecar label), with ``--method lsq``
 (free apex, the default), ``paper``, ``edge-lines --lines bands`` and ``edge-lines --lines
 polygon``; the EXR (noise-free irradiance) too, for each method's model floor. Bounds: the
-Cramér-Rao bound of the whole chamfered image (the polygon less its bands as strips,
+Cramér-Rao bound of the whole chamfered image (with diffraction optics: validate's bound,
+the polygon through the label's optics without the bands, :func:`cornersim.bounds.label_bound`;
+else the polygon less its bands as strips,
 :func:`solver.edge_lines.band_image.chamfered_coverage`, box pixels, the sample's sensor
 noise, :func:`cornersim.bounds.noise_terms`), with the apex free (how ``lsq`` solves) and
 known (how ``paper`` and ``edge-lines`` solve); for the band lines also the bound from the
@@ -32,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cornersim.bounds import lit_level, noise_terms
+from cornersim.bounds import FREE_APEX, KNOWN_APEX, label_bound, lit_level, noise_terms
 from cornersim.sensor import SensorParams
 from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.crb import fisher_bound, jacobian_of
@@ -44,6 +49,7 @@ from solver.edge_lines.polygon import construction_covariance
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
 from solver.metrics import geodesic_error
+from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
 from solver.sidecar import cube_of, label_values
 from solver.solve import SolveOptions, measure_array
@@ -54,7 +60,8 @@ RUNS = (("lsq", ["--method", "lsq"]), ("paper", ["--method", "paper"]),
 MARGIN_PX = 24
 
 
-def render(k: int, angles: np.ndarray, cube: CubeCorner, pixel_mm: float, out: Path) -> Path:
+def render(k: int, angles: np.ndarray, cube: CubeCorner, pixel_mm: float, out: Path,
+           optics: str = "ideal") -> Path:
     """Render pose ``k`` with the CLI into ``out/k.exr`` (+ ``.png``, ``.json``)."""
     poly = returned_polygon(rotation_matrix(*np.deg2rad(angles)), cube)
     lo, hi = poly.vertices.min(0), poly.vertices.max(0)
@@ -67,7 +74,8 @@ def render(k: int, angles: np.ndarray, cube: CubeCorner, pixel_mm: float, out: P
         old = json.loads(label.read_text())  # reuse a render of the same pose and camera
         same = (np.allclose([old["angles_deg"][a] for a in ("phi", "theta", "gamma")], angles,
                             rtol=0, atol=1e-12) and old["pixel_mm"] == pixel_mm
-                and old["cube"]["chamfer_mm"] == cube.chamfer_mm and old["l_mm"] == cube.l)
+                and old["cube"]["chamfer_mm"] == cube.chamfer_mm and old["l_mm"] == cube.l
+                and old.get("optics", {}).get("model", "ideal") == optics)
         if same:
             return exr
     cmd = [sys.executable, "-m", "cornersim", "render", "--phi", repr(float(angles[0])),
@@ -75,7 +83,7 @@ def render(k: int, angles: np.ndarray, cube: CubeCorner, pixel_mm: float, out: P
            "--l", repr(cube.l),
            "--chamfer", repr(cube.chamfer_mm), "--pixel-size", repr(pixel_mm),
            "--width", str(W), "--height", str(H), "--center-x", repr(float(c[0])),
-           "--center-y", repr(float(c[1])), "--optics", "ideal", "--sensor", "default",
+           "--center-y", repr(float(c[1])), "--optics", optics, "--sensor", "default",
            "--seed", str(k), "--out", str(exr)]
     subprocess.run(cmd, check=True, capture_output=True)
     return exr
@@ -96,15 +104,21 @@ def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
     R = np.asarray(label["R"], float)
     grid = PixelGrid(int(label["width"]), int(label["height"]), values["pixel_mm"],
                      values["center_x"], values["center_y"])
-    jac = jacobian_of(lambda Rk, t: chamfered_coverage(Rk, cube, grid, t), R, cube.l,
-                      translation=True)
-    block = label["sensor"]
-    bright = lit_level(read_exr(exr)) * float(block["electrons_at_unit_irradiance"])
-    noise = noise_terms(SensorParams(**block["parameters"]))
-    free = fisher_bound(jac, bright, **noise, free_translation=True).geodesic_rms
-    known = fisher_bound(jac, bright, **noise).geodesic_rms
+    level = lit_level(read_exr(exr))
+    system = OpticalSystem(**values["optics"]) if values.get("optics") else None
+    if system is None:
+        jac = jacobian_of(lambda Rk, t: chamfered_coverage(Rk, cube, grid, t), R, cube.l,
+                          translation=True)
+        block = label["sensor"]
+        bright = level * float(block["electrons_at_unit_irradiance"])
+        noise = noise_terms(SensorParams(**block["parameters"]))
+        free = fisher_bound(jac, bright, **noise, free_translation=True).geodesic_rms
+        known = fisher_bound(jac, bright, **noise).geodesic_rms
+    else:  # validate's: the polygon through the optics, without the bands (a lower bound)
+        free, known = (label_bound(label, level, apex=a)["sigma"]["geodesic"]
+                       for a in (FREE_APEX, KNOWN_APEX))
     opts = SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
-                        center_y=values["center_y"], cube=cube)
+                        center_y=values["center_y"], cube=cube, optics=system)
     img = read_image(exr.with_suffix(".png")).pixels
     bm = measure_bands_array(img, opts, 1.0)
     band = line_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
@@ -122,6 +136,8 @@ def main() -> None:
     ap.add_argument("--l", type=float, default=12.1, help="apex to entrance face, mm")
     ap.add_argument("--chamfer", type=float, default=0.1, help="chamfer width, mm")
     ap.add_argument("--theta-max", type=float, default=45.0, help="deg")
+    ap.add_argument("--optics", choices=("ideal", "diffraction"), default="ideal",
+                    help="the renders' optics (default ideal)")
     ap.add_argument("--out", type=Path, help="keep the renders here (default: a temp dir); "
                     "renders of the same pose and camera already there are reused")
     args = ap.parse_args()
@@ -136,7 +152,8 @@ def main() -> None:
                            rng.uniform(-60, 60)])
         if returned_polygon(rotation_matrix(*np.deg2rad(angles)), cube).n_edges == 6:
             poses.append(angles.tolist())
-    exrs = [render(k, np.array(a, float), cube, args.pixel_size, out) for k, a in enumerate(poses)]
+    exrs = [render(k, np.array(a, float), cube, args.pixel_size, out, args.optics)
+            for k, a in enumerate(poses)]
     labels = [json.loads(p.with_suffix(".json").read_text()) for p in exrs]
     pngs = [p.with_suffix(".png") for p in exrs]
     b = np.array([bounds(lab, p) for lab, p in zip(labels, exrs, strict=True)])
@@ -163,7 +180,8 @@ def main() -> None:
 
     free, known, band, cons = rms(b[:, 0]), rms(b[:, 1]), rms(b[:, 2]), rms(b[:, 3])
     result = {
-        "images": "cornersim render --chamfer (Mitsuba, ideal optics) + default 12-bit sensor",
+        "images": f"cornersim render --chamfer --optics {args.optics} (Mitsuba) + default "
+                  "12-bit sensor",
         "pixel_mm": args.pixel_size, "l_mm": args.l, "chamfer_mm": args.chamfer,
         "poses_deg": poses,
         "rms_geodesic_arcsec": {k: rms(v) for k, v in err.items()},
