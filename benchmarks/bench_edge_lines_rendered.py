@@ -48,6 +48,7 @@ from solver.edge_lines.model import line_angle_bound
 from solver.edge_lines.polygon import construction_covariance
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
+from solver.errors import SolverError
 from solver.metrics import geodesic_error
 from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
@@ -120,11 +121,14 @@ def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
     opts = SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],
                         center_y=values["center_y"], cube=cube, optics=system)
     img = read_image(exr.with_suffix(".png")).pixels
-    bm = measure_bands_array(img, opts, 1.0)
-    band = line_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
-    m = measure_array(img, opts, 1.0)
-    poly = (line_angle_bound(R, cube.n, construction_covariance(
-        m.line_angles, m.line_offsets, m.line_covs)) if m.n_edges == 6 else np.nan)
+    try:  # the measured bands' and edges' covariances (NaN where the image is not measured)
+        bm = measure_bands_array(img, opts, 1.0)
+        band = line_angle_bound(R, cube.n, np.diag([b.cov[0, 0] for b in bm.bands]))
+        m = measure_array(img, opts, 1.0)
+        poly = (line_angle_bound(R, cube.n, construction_covariance(
+            m.line_angles, m.line_offsets, m.line_covs)) if m.n_edges == 6 else np.nan)
+    except SolverError:
+        band = poly = np.nan
     return free, known, band, poly
 
 
