@@ -46,9 +46,9 @@ from solver.edge_lines.band_image import chamfered_coverage
 from solver.edge_lines.band_solve import measure_bands_array
 from solver.edge_lines.model import line_angle_bound
 from solver.edge_lines.polygon import construction_covariance
+from solver.errors import SolverError
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
-from solver.errors import SolverError
 from solver.metrics import geodesic_error
 from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
