@@ -291,15 +291,43 @@ def _paper(m: PolygonMeasurement, cube: CubeCorner):
     return phi, theta, gamma, R
 
 
-def _line_residual_mm(m: PolygonMeasurement, R: NDArray, cube: CubeCorner) -> float:
-    """RMS offset distance between the measured lines and the nearest model lines, mm."""
+def _line_residuals(m: PolygonMeasurement, R: NDArray, cube: CubeCorner
+                    ) -> NDArray[np.float64] | None:
+    """``(k, 2)``: angle (rad) and offset (mm) of each measured line less the nearest model
+    line's at ``R`` (None where the pose has no polygon)."""
     border = cube if cube.entrance_chamfer_mm > 0 else None  # the slabs narrowed by it
     b = returned_polygon_batch(R, cube.l, cube.n, cube=border)
     if not b.valid[0]:
-        return float("nan")
-    d = np.abs(np.angle(np.exp(1j * (m.line_angles[:, None] - b.line_angle[0][None]))))
-    j = np.argmin(d, axis=1)
-    return float(np.sqrt(np.mean((m.line_offsets - b.line_offset[0][j]) ** 2)))
+        return None
+    d = np.angle(np.exp(1j * (m.line_angles[:, None] - b.line_angle[0][None])))
+    j = np.argmin(np.abs(d), axis=1)
+    return np.stack([d[np.arange(len(j)), j], m.line_offsets - b.line_offset[0][j]], -1)
+
+
+def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float
+                   ) -> float:
+    """The RMS line residual (px) of a pose from ``paper`` or the polygon's edge lines, which
+    are not least-squares fits of the lines; raises the misfit of the lsq inversion's test
+    (:data:`solver.invert.result.MISFIT_CHI2` per degree of freedom of the lines'
+    ``(angle, offset)`` residuals against their covariances, ``2 k - 3`` of them, and an RMS
+    offset residual above :data:`solver.invert.result.MISFIT_MIN_MM_FRACTION` of a pixel):
+    a pose whose model polygon is not the measured one is not an answer."""
+    from solver.invert.result import MISFIT_CHI2, MISFIT_MIN_MM_FRACTION
+
+    r = _line_residuals(m, R, cube)
+    if r is None:
+        raise SolverError(STATUS_TEXT[MISFIT])
+    rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
+    chi2 = 0.0
+    for res, cov in zip(r, m.line_covs, strict=True):
+        try:
+            chi2 += float(res @ np.linalg.solve(cov, res))
+        except np.linalg.LinAlgError:
+            chi2 = np.inf
+    dof = max(2 * len(r) - 3, 1)
+    if chi2 / dof > MISFIT_CHI2 and rms_px > MISFIT_MIN_MM_FRACTION:
+        raise SolverError(STATUS_TEXT[MISFIT])
+    return rms_px
 
 
 #: Median reduced chi^2 of the edge fits above which the edges are not box-pixel edges. A
@@ -567,13 +595,13 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
     cube = options.cube
     if options.method == "paper":
         phi, theta, gamma, R = _paper(m, cube)
-        res = _line_residual_mm(m, R, cube) / options.pixel_mm
+        res = check_line_fit(m, R, cube, options.pixel_mm)
         return _ok_record(name, "paper", phi, theta, gamma, R, None, res, m.n_edges)
     if options.method == "edge-lines":
         from solver.edge_lines.polygon import solve_measurement_edge_lines
 
         phi, theta, gamma, R = solve_measurement_edge_lines(m, cube)
-        res = _line_residual_mm(m, R, cube) / options.pixel_mm
+        res = check_line_fit(m, R, cube, options.pixel_mm)
         return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, m.n_edges)
     r = invert_measurements([m], options)
     if not bool(r.ok[0]):
