@@ -8,9 +8,16 @@ where the image depends on it, ``gamma`` (:func:`solver.crb.crb_image` works on 
 vector, whose Fisher matrix is singular for a round cut without dark lines: its outline is the
 same at every roll), the levels ``A``, ``B`` and optionally the apex position ``t``.
 
-Only pixels the pose can move have derivatives: those the region's or a band's boundary
-crosses (and their neighbours); every other pixel is fully lit or dark and informs the levels
-alone, in closed form. Derivatives are central differences (steps as :mod:`solver.crb`).
+Through diffraction-limited incoherent optics (``system``) the unit image is instead the
+frame's image of :class:`solver.outline.optics.OpticsFrame` (the coverage on the renderer's
+finer grid through the OTF with the tilted face's defocus, pixel-integrated, with the first
+ghost return): the model the solver fits then. Every pixel of the frame has derivatives
+(the light's tails); the apex derivatives are the spectrum's (exact, no differences).
+
+Geometric image: only pixels the pose can move have derivatives: those the region's or a
+band's boundary crosses (and their neighbours); every other pixel is fully lit or dark and
+informs the levels alone, in closed form. Derivatives are central differences (steps as
+:mod:`solver.crb`).
 """
 
 from __future__ import annotations
@@ -85,7 +92,7 @@ def moving_pixels(R: ArrayLike, cube: CubeCorner, grid: PixelGrid,
 def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
             dark_e: float = 0.0, read_noise_e: float = 0.0, quant_step_e: float = 0.0,
             t_xy: ArrayLike | None = None, free_translation: bool = False,
-            step: float = CRB_STEP) -> CutCRB:
+            step: float = CRB_STEP, system=None) -> CutCRB:
     """Cramér–Rao bound of the observable angles of ``cube`` at ``R`` imaged on ``grid``.
 
     Parameters
@@ -105,6 +112,8 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
         Treat ``t`` as unknown, as the solver does by default.
     step : float
         Central-difference step, radians (and ``step * l`` mm for ``t``).
+    system : solver.optics.OpticalSystem, optional
+        Incoherent diffraction-limited optics (None: the geometric image).
 
     Returns
     -------
@@ -114,6 +123,9 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
     t0 = np.zeros(2) if t_xy is None else np.asarray(t_xy, float)
     angles = np.array(angles_from_rotation(R))
     names = ("phi", "theta", "gamma") if image_depends_on_roll(cube) else ("phi", "theta")
+    if system is not None:
+        return _crb_optics(R, grid, bright_e, cube, dark_e, read_noise_e, quant_step_e, t0,
+                           free_translation, step, system, angles, names)
     moving, cov = moving_pixels(R, cube, grid, t0)
     pix = SparsePixels.of_mask(grid, moving)
 
@@ -148,6 +160,12 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
     F[ia, ib] += n_lit * w_lit
     F[ib, ia] += n_lit * w_lit
     F[ib, ib] += n_lit * w_lit + n_dark * w_dark
+    return _bound(F, names, angles, free_translation)
+
+
+def _bound(F: NDArray, names: tuple[str, ...], angles: NDArray,
+           free_translation: bool) -> CutCRB:
+    """The :class:`CutCRB` of the Fisher matrix ``F`` over ``(angles, A, B[, t])``."""
     inv = np.linalg.inv(F)
     k = len(names)
     cov_a = inv[:k, :k]
@@ -157,3 +175,29 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
         sigma[0] = np.nan
     sig_t = np.sqrt(np.maximum(np.diag(inv[k + 2:, k + 2:]), 0.0)) if free_translation else None
     return CutCRB(sigma, cov_a, names, sig_t, F)
+
+
+def _crb_optics(R, grid, bright_e, cube, dark_e, read_noise_e, quant_step_e, t0,
+                free_translation, step, system, angles, names) -> CutCRB:
+    """:func:`crb_cut` through ``system``: every pixel of the frame, the optics' unit image."""
+    from solver.outline.optics import OpticsFrame
+
+    frame = OpticsFrame(grid, cube, system, R, t0)
+
+    def unit(a: NDArray) -> NDArray:
+        return frame.unit_image(rotation_matrix(*a), t0).ravel()
+
+    spec = frame.spectrum(R, t0)
+    c = frame.image(spec).ravel()
+    cols = []
+    for k in range(len(names)):
+        e = np.zeros(3)
+        e[k] = step
+        cols.append(bright_e * (unit(angles + e) - unit(angles - e)) / (2 * step))
+    cols += [c, np.ones_like(c)]
+    if free_translation:
+        cols += [bright_e * frame.image(spec, derivative=k).ravel() for k in range(2)]
+    D = np.stack(cols)
+    noise = dark_e + read_noise_e ** 2 + quant_step_e ** 2 / 12.0
+    w = 1.0 / np.maximum(bright_e * np.maximum(c, 0.0) + noise, MIN_VARIANCE)
+    return _bound((D * w[None, :]) @ D.T, names, angles, free_translation)

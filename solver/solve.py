@@ -517,8 +517,15 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
 
 def outline_path(options: SolveOptions) -> bool:
     """Whether ``lsq`` fits the outline's pixels (:mod:`solver.outline`): round and hex cuts,
-    whose outline is not the ideal corner's hexagon (a round cut's is two elliptical arcs)."""
-    return options.method == "lsq" and options.cube.cut in ("round", "hex")
+    whose outline is not the ideal corner's hexagon (a round cut's is two elliptical arcs),
+    and a chamfered corner through incoherent optics (the whole-polygon optics fit,
+    :mod:`solver.imagefit`, has no dark bands; the outline's optics model has them)."""
+    if options.method != "lsq":
+        return False
+    if options.cube.cut in ("round", "hex"):
+        return True
+    system = options.optics
+    return options.cube.chamfer_mm > 0 and system is not None and not system.coherent
 
 
 def solve_array(image: ArrayLike, options: SolveOptions, name: str = "<array>",

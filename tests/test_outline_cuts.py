@@ -185,14 +185,5 @@ def test_known_apex_small_tilt_starts_from_the_centroid():
     assert rec["apex_mm"] == [0.0, 0.0] and rec["apex_sigma_mm"] is None
 
 
-def test_an_image_through_diffraction_optics_is_refused_not_biased():
-    # The outline model is the geometric image's coverage; through the default stop it was 200
-    # arcsec off in theta (round cut, l = 4 mm, 0.03 mm pixels) while reporting "ok". It must
-    # refuse, naming the cause and the fix.
-    from solver.optics import OpticalSystem
-
-    _, cov = _exact(ROUND)
-    rec = solve_array(0.1 + 0.8 * cov, SolveOptions(GRID.pixel_mm, 0.1, 0.0, cube=ROUND,
-                                                    optics=OpticalSystem()))
-    assert rec["status"] == "error" and rec["phi_deg"] is None
-    assert "geometric image only" in rec["error"] and "--optics ideal" in rec["error"]
+# Images through diffraction optics: tests/test_outline_optics.py (the optics' model, its
+# bound, the refusal of coherent light).

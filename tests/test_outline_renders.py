@@ -142,3 +142,35 @@ def test_hex_cut_solves(renders, tmp_path, capsys):
     err = _errors(rec)
     err[2] = np.mod(err[2] + np.pi / 6, np.pi / 3) - np.pi / 6  # the outline's 60-deg symmetry
     assert np.all(np.abs(err) < NOISE_FREE_FRACTION * bound.sigma), (err, bound.sigma)
+
+
+@pytest.mark.slow  # a render (~5 s) and four solves (~5 s each)
+def test_round_cut_through_the_default_optics_solves_within_the_bound(tmp_path, capsys):
+    # The default optics (incoherent, NA sin 0.5 deg, 632.8 nm, defocus across the face) and
+    # the default render (the ghost's round trips in it): the outline fit models both
+    # (solver.outline.optics). Bound: crb_cut through the label's optics. The noise-free
+    # render's error must be a small part of it (measured -0.0009 and -0.017 bounds of phi
+    # and theta, -0.017 and -0.047 arcsec: the renderer's boundary sampling and the smooth
+    # wrap-around of the two periodic windows), each noisy error within 4 bounds.
+    from cornersim.cli import main as cornersim_main
+    from solver.optics import OpticalSystem
+
+    path = tmp_path / "round-optics.exr"
+    small = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02")
+    assert cornersim_main(["render", *POSE, *small, *CUBES["round"], "--out", str(path)]) == 0
+    label = read_label(path.with_suffix(".json"))
+    values = label_values(label)
+    assert label["optics"]["model"] == "diffraction" and values["optics"]["defocus"]
+    system = OpticalSystem(**values["optics"])
+    cube = cube_of({"l": 2.0, "n": 1.51, **values})
+    img = read_image(path).pixels.astype(float)
+    level = float(np.median(img[img > 0.5 * img.max()]))
+    bound = crb_cut(np.array(label["R"]), PixelGrid(128, 128, 0.02), BRIGHT_E, cube,
+                    read_noise_e=READ_E, quant_step_e=GAIN, free_translation=True,
+                    system=system)
+    rec = _solve(path, capsys)
+    assert rec["gamma_deg"] is None and ROLL_UNOBSERVABLE in rec["note"]
+    err = _errors(rec)
+    assert np.all(np.abs(err) < NOISE_FREE_FRACTION * bound.sigma[:2]), (err, bound.sigma)
+    assert level > 0.5
+    _check_noisy(path, tmp_path, capsys, bound, 2)

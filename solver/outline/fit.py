@@ -113,12 +113,15 @@ class OutlineImage:
 
 
 def outline_image(img: NDArray, grid: PixelGrid, bands: NDArray | None = None,
-                  quantization_step: float = 0.0, fit_bands: bool = False) -> OutlineImage:
+                  quantization_step: float = 0.0, fit_bands: bool = False,
+                  frame: bool = False) -> OutlineImage:
     """Threshold the region (halfway between the 1st and 99.5th percentiles), take its convex
     hull (dark bands cut it into pieces), its moments, levels and the ring of pixels.
 
     ``bands`` (H, W) marks the dark bands' pixels: left out of the bright level's estimate,
-    and fitted with the ring (``fit_bands``) or left out of it.
+    and fitted with the ring (``fit_bands``) or left out of it. ``frame``: every pixel of the
+    frame is fitted instead of the ring (the optics' model, :mod:`solver.outline.optics`,
+    whose light's tails reach every pixel).
 
     Raises
     ------
@@ -160,7 +163,11 @@ def outline_image(img: NDArray, grid: PixelGrid, bands: NDArray | None = None,
     xy = grid.pixel_to_world(np.stack([uu + 0.5, vv + 0.5], -1))
     centroid = xy.mean(axis=0)
     cov_xy = np.cov(xy.T) + np.eye(2) * grid.pixel_mm ** 2 / 12.0
-    pix = SparsePixels.of_mask(grid, (ring | keep_out) if fit_bands else (ring & ~keep_out))
+    if frame:
+        fitted = np.ones_like(ring)
+    else:
+        fitted = (ring | keep_out) if fit_bands else (ring & ~keep_out)
+    pix = SparsePixels.of_mask(grid, fitted)
     floor = max(quantization_step ** 2 / 12.0, (1e-6 * (a - b)) ** 2)
     return OutlineImage(pix, img[pix.v, pix.u].astype(float), centroid, cov_xy,
                         len(uu) * grid.pixel_mm ** 2, a, b, s_a, s_b, floor)
@@ -247,9 +254,35 @@ class _Model:
         return c, _bands_residual(self.bands, R, self.cube, p[3:5])
 
 
+class _OpticsModel(_Model):
+    """:class:`_Model` through the optics (:class:`solver.outline.optics.OpticsFrame`): the
+    spectra of the last few rotations are kept, an apex step is their phase shift."""
+
+    def __init__(self, cube: CubeCorner, oi: OutlineImage, bands, frame) -> None:
+        super().__init__(cube, oi, bands)
+        self.frame = frame
+
+    def __call__(self, p: NDArray) -> tuple[NDArray, NDArray]:
+        R = pose_rotation(p[0], p[1], p[2])
+        key = tuple(float(v) for v in p[:3])
+        if key not in self.cache:
+            if len(self.cache) >= self.KEEP:
+                self.cache.pop(next(iter(self.cache)))
+            t = np.array(p[3:5], float)
+            self.cache[key] = (self.frame.spectrum(R, t), t)
+        spec, t = self.cache[key]
+        img = self.frame.image(spec, p[3:5] - t)
+        return img[self.oi.pix.v, self.oi.pix.u], _bands_residual(self.bands, R, self.cube,
+                                                                  p[3:5])
+
+
 def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArray,
-                bands=(), iterations: int = ITERATIONS, strict: bool = True) -> OutlineFit:
+                bands=(), iterations: int = ITERATIONS, strict: bool = True,
+                optics=None) -> OutlineFit:
     """Levenberg-Marquardt from ``start`` (5,) over the ``free`` parameters and the levels.
+
+    ``optics``: a :class:`solver.outline.optics.OpticsFrame`, whose image is the model (``oi``
+    then holds the whole frame, ``outline_image(frame=True)``); None: the geometric coverage.
 
     Raises
     ------
@@ -265,7 +298,8 @@ def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArra
     lam = 1e-3
     dvar = oi.s_bright ** 2 - oi.s_dark ** 2
 
-    evaluate = _Model(cube, oi, bands)
+    evaluate = _Model(cube, oi, bands) if optics is None else _OpticsModel(cube, oi, bands,
+                                                                             optics)
 
     def cost_of(c, rb, a, b, w):
         r = vals - (b + (a - b) * c)
@@ -335,7 +369,8 @@ def fit_outline(oi: OutlineImage, cube: CubeCorner, start: NDArray, free: NDArra
     cov_f *= max(1.0, chi2 / dof)
     cov = np.zeros((5, 5))
     cov[np.ix_(idx, idx)] = cov_f
-    partial = (c > 1e-9) & (c < 1 - 1e-9)
+    edge = 1e-9 if optics is None else 0.02  # blurred: the edges' ramps, not the tails
+    partial = (c > edge) & (c < 1 - edge)
     res_px = float(np.sqrt(np.mean((r[partial] / (a - b)) ** 2))) if partial.any() else 0.0
     R = pose_rotation(p[0], p[1], p[2])
     pieces = len(returned_region(R, cube, p[3:5], 128).corners)

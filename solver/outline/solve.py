@@ -69,7 +69,12 @@ def _angle_cov(p: NDArray, cov: NDArray) -> NDArray:
 
 def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
               quantization_step: float = 0.0) -> tuple[OutlineFit, list]:
-    """The outline fit of one image (dark frame already subtracted) and the bands used."""
+    """The outline fit of one image (dark frame already subtracted) and the bands used.
+
+    The geometric model's fit (the ring of outline pixels) starts; through ``options.optics``
+    (incoherent) the whole frame is then fitted with the optics' image
+    (:mod:`solver.outline.optics`).
+    """
     cube = options.cube
     bands, band_px = [], None
     if cube.chamfer_mm > 0:
@@ -110,7 +115,10 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
                                     strict=False).params.copy()
                 s[2] = scan_roll(oi, cube, s, bands)
                 free[2] = True
-            f = fit_outline(oi_all, cube, s, free)
+            # Through the optics this geometric fit only starts the optics' (strict) one: a
+            # chamfered triangle's blurred bands can keep it from converging (its pose was
+            # 2 deg off in the roll, the optics' fit then 0.08 arcsec from the truth).
+            f = fit_outline(oi_all, cube, s, free, strict=options.optics is None)
         except SolverError as exc:
             error = exc
             continue
@@ -120,6 +128,15 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
             break  # the centroid's start converged
     if best is None:
         raise error
+    system = options.optics
+    if system is not None:  # through the optics: the geometric fit starts the optics' one
+        from solver.outline.optics import OpticsFrame
+
+        p = best.params
+        frame = OpticsFrame(grid, cube, system, pose_rotation(*p[:3]), p[3:5])
+        oi_frame = outline_image(pixels, grid, band_px, quantization_step, fit_bands=True,
+                                 frame=True)
+        best = fit_outline(oi_frame, cube, p, best.free, optics=frame)
     return best, bands
 
 
@@ -129,13 +146,13 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
     """The ``"ok"`` record of one image of a round- or hex-cut corner (raises SolverError)."""
     from solver.solve import _ok_record, image_grid, join_notes
 
-    if options.optics is not None:
-        # The outline model is the geometric image's exact coverage: through a diffraction-
-        # limited stop its fit is biased (200 arcsec in theta on a round cut, l = 4 mm, NA
-        # 0.0087, 0.03 mm pixels), so it refuses rather than answer wrongly.
-        raise SolverError(f"the {options.cube.cut}-cut outline fit models the geometric image "
-                          "only, and this image is through diffraction optics: render it with "
-                          "--optics ideal (or solve with --optics ideal, accepting the bias)")
+    if options.optics is not None and options.optics.coherent:
+        # The model is the coverage through the incoherent OTF (solver.outline.optics): a
+        # coherent image is not linear in the coverage, so it refuses rather than answer
+        # wrongly.
+        raise SolverError(f"the {options.cube.cut}-cut outline fit models incoherent light "
+                          "only, and this image is through coherent optics: solve with "
+                          "--illumination incoherent only if the light is incoherent")
     img, grid, quantization_step = image_grid(image, options, quantization_step)
     pixels = img.astype(np.float64)
     if dark is not None:
