@@ -75,7 +75,14 @@ def dark_line_body(geo: EntranceGeometry, k: int) -> tuple[NDArray, float, float
 
 def dark_lines(R: ArrayLike, cube: CubeCorner, t_xy: ArrayLike | None = None) -> list[DarkLine]:
     """The three dark lines of ``cube`` at rotation ``R`` in the image (ideal faces)."""
-    geo = entrance_geometry(R, cube, t_xy)
+    return geometry_dark_lines(entrance_geometry(R, cube, t_xy), cube)
+
+
+def geometry_dark_lines(geo: EntranceGeometry, cube: CubeCorner) -> list[DarkLine]:
+    """The three dark lines of a trip through ``cube`` whose entry is mapped to the image by
+    ``geo`` (``geo.M``, ``geo.c``) and whose direction inside is ``geo.g = E d``: the
+    :func:`dark_lines` of the beam's own trip; with another ``g`` (a ``dataclasses.replace``)
+    those of another trip that starts on the entrance face (a ghost's face-mirrored one)."""
     delta = cube.chamfer_mm / math.sqrt(2.0)
     Minv = np.linalg.inv(geo.M)
     out = []

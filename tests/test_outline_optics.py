@@ -65,6 +65,30 @@ def test_convex_intersection_is_sutherland_hodgman():
     np.testing.assert_allclose(area(mine), area(ref), rtol=1e-12)
 
 
+def test_sub_grid_coverage_is_the_closed_form_everywhere():
+    # rect_coverage computes the closed form near the boundary only and fills the rest;
+    # strips_loss covers each strip's piece on the pixels it reaches only. Against the closed
+    # form on every pixel (solver.outline.model): equal to rounding (measured 1e-12), for a
+    # round chamfered cut's region less its three bands (exact inclusion-exclusion: three
+    # strips through one point).
+    from solver.outline.model import parts_coverage, polygon_coverage_at, region_parts
+    from solver.outline.optics import _rect_pixels, rect_coverage, strips_loss
+
+    cube = CubeCorner(2.0, cut="round", diameter_mm=2.4, chamfer_mm=0.06)
+    R = rotation_matrix(*np.deg2rad(POSE_DEG))
+    boundary, strips = region_parts(R, np.array(T_XY), cube)
+    assert len(strips) == 3
+    fine = PixelGrid(96 * 5, 96 * 5, 0.008, 0.1, 0.0)
+    uv = fine.world_to_pixel(boundary)
+    rect = (*(np.floor(uv.min(axis=0)).astype(int) - 1), *(np.ceil(uv.max(axis=0)).astype(int) + 1))
+    pix = _rect_pixels(fine, rect[0], rect[2], rect[1], rect[3])
+    np.testing.assert_allclose(rect_coverage(boundary, pix, rect),
+                               polygon_coverage_at(boundary, pix), atol=1e-9)
+    fast = np.clip(rect_coverage(boundary, pix, rect) - strips_loss(boundary, strips, pix, rect),
+                   0, 1)
+    np.testing.assert_allclose(fast, parts_coverage(boundary, strips, pix), atol=1e-9)
+
+
 def test_model_image_is_the_independent_image():
     # Both are the coverage through the same OTF, pixel-integrated; they differ by the
     # periodic windows' wrap-around (a smooth ~2e-5 of the level) and the sampling of the

@@ -30,18 +30,19 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import scipy.fft as sfft
 from numpy.typing import ArrayLike, NDArray
 
 from solver.cube_corner import CubeCorner
+from solver.edge_lines.band_image import clip_half_plane
 from solver.errors import SolverError
 from solver.imagefit.ghost import first_ghost
 from solver.optics import OpticalSystem, depth_expansion
 from solver.optics.depth import defocus_map, face_defocus_mm
 from solver.outline.model import (
     SparsePixels,
-    parts_coverage,
     polygon_coverage_at,
     region_parts,
 )
@@ -96,6 +97,111 @@ def convex_intersection(P: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArr
     return pts[np.argsort(np.arctan2(pts[:, 1] - m[1], pts[:, 0] - m[0]))]
 
 
+def ghost_strips(R: ArrayLike, cube: CubeCorner, t: ArrayLike, shift: ArrayLike
+                 ) -> list[tuple[NDArray, float, float]]:
+    """The dark strips ``(normal, offset, half_width)`` (image mm) of a chamfered corner's first
+    ghost (:mod:`solver.imagefit.ghost`: entry ``P``, trips along ``d``, the face-mirrored
+    ``d_r``, ``d``, exit ``Q``). With ``s`` the ghost's shift, trip 3 enters at ``2B - Q`` (dark
+    where ``Q`` is in the primary's strips ``S``, symmetric about ``B``), trip 2 at ``Q - s``
+    (``Q`` in ``S_r + s``, the strips of a trip along ``d_r`` through ``B'``) and trip 1 at
+    ``2B - Q + s`` (``Q`` in ``S + s``): nine strips."""
+    import dataclasses
+
+    from solver.cube_corner import edge_directions
+    from solver.forward_geometry import entrance_geometry
+    from solver.forward_lines import geometry_dark_lines
+
+    geo = entrance_geometry(R, cube, t)
+    N = geo.normal
+    d_r = -geo.d + 2.0 * float(geo.d @ N) * N
+    mirrored = dataclasses.replace(geo, g=edge_directions() @ d_r)
+    sh = np.asarray(shift, float)
+    out = []
+    for lines, moved in ((geometry_dark_lines(geo, cube), False),
+                         (geometry_dark_lines(geo, cube), True),
+                         (geometry_dark_lines(mirrored, cube), True)):
+        for d in lines:
+            out.append((d.normal, d.offset + (float(d.normal @ sh) if moved else 0.0),
+                        d.half_width))
+    return out
+
+
+def _strip_polygon(nrm: NDArray, off: float, h: float, box: NDArray) -> NDArray:
+    """The strip ``|nrm . w - off| <= h`` within the convex polygon ``box``."""
+    piece = clip_half_plane(box, nrm, off + h)
+    return clip_half_plane(piece, -nrm, -(off - h))
+
+
+def strips_loss(region: NDArray, strips: list, pix: SparsePixels,
+                rect: tuple[int, int, int, int]) -> NDArray[np.float64]:
+    """Coverage of the listed pixels (the rectangle ``rect`` of :func:`rect_coverage`) by
+    the convex ``region`` within the union of thin ``strips``, by inclusion-exclusion to the
+    triple overlaps: exact for the three strips of one trip (they cross at one point); of a
+    ghost's nine, four strips share at most the ~``w^2`` neighbourhood of such a point where
+    two trips' crossings meet. Each piece is covered only on the pixels its strips reach
+    (:func:`solver.outline.model.parts_coverage` covers every piece on every pixel: the same
+    sum, 10x slower on the sub-grid)."""
+    u0, v0, u1, v1 = rect
+    xs, ys = pix.grid.pixel_centers()
+    xs, ys = xs[u0:u1, None], ys[None, v0:v1]  # u-major, as _rect_pixels
+    reach = pix.grid.pixel_mm / np.sqrt(2.0)
+    near = [(np.abs(n[0] * xs + n[1] * ys - off) <= h + reach).ravel() for n, off, h in strips]
+    out = np.zeros(len(pix.u))
+
+    def add(piece, idx, sign, mask, depth):
+        if len(piece) < 3 or not mask.any():
+            return
+        out[mask] += sign * polygon_coverage_at(piece, _subset(pix, mask))
+        if depth == 3:
+            return
+        for j in range(idx[-1] + 1, len(strips)):
+            m = mask & near[j]
+            if m.any():
+                n, off, h = strips[j]
+                add(_strip_polygon(np.asarray(n), off, h, piece), idx + (j,), -sign, m,
+                    depth + 1)
+
+    for i, (n, off, h) in enumerate(strips):
+        if near[i].any():
+            band = convex_intersection(_strip_polygon(np.asarray(n), off, h,
+                                                      _box(region)), region)
+            add(band, (i,), 1.0, near[i], 1)
+    return out
+
+
+def _box(poly: NDArray) -> NDArray:
+    """The bounding rectangle (ccw) of ``poly``, a little larger."""
+    lo, hi = poly.min(axis=0) - 1e-3, poly.max(axis=0) + 1e-3
+    return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+
+def rect_coverage(poly: NDArray, pix: SparsePixels, rect: tuple[int, int, int, int]
+                  ) -> NDArray[np.float64]:
+    """:func:`solver.outline.model.polygon_coverage_at` of the convex ``poly`` on the
+    rectangle's pixels ``pix`` (:func:`_rect_pixels` of ``rect = (u0, v0, u1, v1)``), computed
+    only on the pixels within 2 px of its boundary (a 5 px wide polyline raster); the others
+    are 1 inside (a filled raster with 1/256 px vertices) and 0 outside: the same values, the
+    closed form on ~1/20 of the sub-grid's pixels."""
+    u0, v0, u1, v1 = rect
+    uv = pix.grid.world_to_pixel(poly) - 0.5 - np.array([u0, v0])
+    pts = np.round(uv * 256).astype(np.int32).reshape(-1, 1, 2)
+    fill = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    cv2.fillConvexPoly(fill, pts, 1, lineType=cv2.LINE_8, shift=8)
+    edge = np.zeros_like(fill)
+    cv2.polylines(edge, [pts], True, 1, thickness=5, lineType=cv2.LINE_8, shift=8)
+    out = fill.T.astype(float).ravel()  # u-major, as _rect_pixels
+    band = edge.T.ravel() > 0
+    out[band] = polygon_coverage_at(poly, _subset(pix, band))
+    return out
+
+
+def _subset(pix: SparsePixels, keep: NDArray[np.bool_]) -> SparsePixels:
+    """The pixels ``keep`` of ``pix`` (whose pixels are sorted by column)."""
+    u, v = pix.u[keep], pix.v[keep]
+    count = np.bincount(u, minlength=pix.grid.width)
+    return SparsePixels(pix.grid, u, v, np.arange(u.size), np.cumsum(count) - count, count)
+
+
 def _rect_pixels(grid: PixelGrid, u0: int, u1: int, v0: int, v1: int) -> SparsePixels:
     """The pixels ``u0 <= u < u1``, ``v0 <= v < v1`` of ``grid`` as SparsePixels (by column)."""
     nu, nv = u1 - u0, v1 - v0
@@ -123,8 +229,8 @@ class OpticsFrame:
     ghost : bool
         Add the first ghost return of the uncoated entrance face,
         ``g (H  (H + s))`` (:func:`solver.imagefit.ghost.first_ghost`, the renderer's images
-        have it; not for a hollow corner). Its region is the primary's less nothing: the dark
-        bands it crosses (a chamfer) are left out of it (``g`` ~ 0.2 % of a band's area).
+        have it; not for a hollow corner), less its own dark bands with a chamfer
+        (:func:`ghost_strips`).
 
     Raises
     ------
@@ -213,12 +319,19 @@ class OpticsFrame:
         if u0 < 0 or v0 < 0 or u1 > fine.width or v1 > fine.height:
             raise SolverError("the model's region leaves the frame")
         pix = _rect_pixels(fine, u0, u1, v0, v1)
-        cov = parts_coverage(boundary, strips, pix)
+        rect = (u0, v0, u1, v1)
+        cov = rect_coverage(boundary, pix, rect)
+        if strips:
+            cov = np.clip(cov - strips_loss(boundary, strips, pix, rect), 0.0, 1.0)
         if self.ghost:
             gh = first_ghost(R, self.cube)
             part = convex_intersection(boundary, boundary + gh.shift)
             if len(part) >= 3:
-                cov = cov + gh.level * polygon_coverage_at(part, pix)
+                lit = rect_coverage(part, pix, rect)
+                if strips:  # the ghost's own dark bands
+                    lit -= strips_loss(part, ghost_strips(R, self.cube, t, gh.shift),
+                                       pix, rect)
+                cov = cov + gh.level * lit
         cov = cov.reshape(u1 - u0, v1 - v0).T
         M = self.expansion.order
         terms = [cov]

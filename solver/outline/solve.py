@@ -29,7 +29,14 @@ from solver.conventions import angles_from_rotation
 from solver.errors import SolverError
 from solver.forward_geometry import entrance_geometry
 from solver.invert import AMBIGUOUS_TILT, STATUS_TEXT, THETA_ZERO, theta_from_centroid_radius
-from solver.outline.fit import OutlineFit, fit_outline, outline_image, scan_roll, start_tilt
+from solver.outline.fit import (
+    ITERATIONS,
+    OutlineFit,
+    fit_outline,
+    outline_image,
+    scan_roll,
+    start_tilt,
+)
 from solver.outline.model import pose_rotation, roll_observable
 from solver.pixel_grid import PixelGrid
 
@@ -118,7 +125,9 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
             # Through the optics this geometric fit only starts the optics' (strict) one: a
             # chamfered triangle's blurred bands can keep it from converging (its pose was
             # 2 deg off in the roll, the optics' fit then 0.08 arcsec from the truth).
-            f = fit_outline(oi_all, cube, s, free, strict=options.optics is None)
+            # 8 iterations then: a start (the optics' fit moves it by the blur's bias).
+            f = fit_outline(oi_all, cube, s, free, strict=options.optics is None,
+                            iterations=ITERATIONS if options.optics is None else 8)
         except SolverError as exc:
             error = exc
             continue
