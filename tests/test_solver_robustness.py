@@ -228,3 +228,20 @@ def test_hypothesis_wrong_model_ok_answers_are_self_consistent(phi, theta, gamma
     cov, grid, _ = ideal_image((phi, theta, gamma), SMALL)
     opt = SolveOptions(grid.pixel_mm * pf, grid.center_x, grid.center_y, CubeCorner(l=3.0 * lf))
     _check(solve_array(cov, opt), cov, opt)
+
+
+@pytest.mark.parametrize("method", ["paper", "edge-lines"])
+def test_the_seed_methods_refuse_edges_that_do_not_fit_their_pose(method):
+    # Neither method is a least-squares fit of the lines, so neither saw its own misfit: a
+    # render read as the wrong hexagon gave paper (224.6, 15.0, 10.2) deg for
+    # (294.1, 28.5, 34.9) with a 31 px residual and status "ok". Here l is 10 % too large: no
+    # pose has these six lines (lsq refuses it too). The right l gives residuals < 1e-4 px.
+    cov, grid, _ = ideal_image((30.0, 15.0, 10.0), CubeCorner(l=3.0))
+    for l_mm, ok in ((3.0, True), (3.3, False)):
+        opts = SolveOptions(pixel_mm=grid.pixel_mm, center_x=grid.center_x,
+                            center_y=grid.center_y, cube=CubeCorner(l=l_mm), method=method)
+        rec = solve_array(1000.0 * cov + 10.0, opts)
+        if ok:
+            assert rec["status"] == "ok" and rec["residual_px"] < 1e-4, rec
+        else:
+            assert rec["status"] == "error" and "do not fit" in rec["error"], rec
