@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from solver.cube_corner import CubeCorner
 from solver.pixel_grid import PixelGrid
-from solver.polarization.fresnel import amplitudes
+from solver.polarization.fresnel import unpolarised_reflectance as reflectance
 from solver.raytrace import _refract  # per-ray normals (raytrace_cube's takes one)
 from solver.raytrace_cube import (
     LOST_NONE,
@@ -50,22 +50,6 @@ from solver.raytrace_cube import (
 ENTRANCE = 3
 #: Surface names of a path (:func:`path_label`).
 SURFACE_NAMES = ("B0", "B1", "B2", "E")
-
-
-def reflectance(cos_i: ArrayLike, n1: float, n2: float) -> NDArray[np.float64]:
-    """Unpolarised power reflectance ``(|r_s|^2 + |r_p|^2) / 2`` (1 at total reflection).
-
-    Parameters
-    ----------
-    cos_i : array_like
-        Cosine of the angle of incidence, in [0, 1].
-    n1, n2 : float
-        Index of the medium the light comes from and of the other one.
-    """
-    c = np.asarray(cos_i, float)
-    amp = amplitudes(c, n1, n2)
-    r = 0.5 * (np.abs(amp.rs) ** 2 + np.abs(amp.rp) ** 2)
-    return np.where(n1 * n1 * (1.0 - c * c) >= n2 * n2, 1.0, r)
 
 
 @dataclass(frozen=True)

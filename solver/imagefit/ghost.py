@@ -66,12 +66,9 @@ def fresnel_unpolarised(cos_i: ArrayLike, eta: float) -> NDArray[np.float64]:
     eta : float
         ``n_transmitted / n_incident``.
     """
-    c = np.abs(np.asarray(cos_i, float))
-    sin2_t = (1.0 - c * c) / (eta * eta)
-    cos_t = np.sqrt(np.maximum(1.0 - sin2_t, 0.0))
-    rs = (c - eta * cos_t) / (c + eta * cos_t)
-    rp = (eta * c - cos_t) / (eta * c + cos_t)
-    return np.where(sin2_t >= 1.0, 1.0, 0.5 * (rs * rs + rp * rp))
+    from solver.polarization.fresnel import unpolarised_reflectance
+
+    return unpolarised_reflectance(np.abs(np.asarray(cos_i, float)), 1.0, float(eta))
 
 
 def first_ghost(R: ArrayLike, cube: CubeCorner | None = None) -> Ghost:

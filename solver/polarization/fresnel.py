@@ -79,6 +79,24 @@ def amplitudes(cos_i: ArrayLike, n1: complex, n2: complex) -> Amplitudes:
                       2.0 * n1c * n2c * q1 / dp, q1, q2)
 
 
+
+def unpolarised_reflectance(cos_i: ArrayLike, n1: float, n2: float) -> NDArray[np.float64]:
+    """Unpolarised power reflectance ``(|r_s|^2 + |r_p|^2) / 2`` of :func:`amplitudes`
+    (1 at total reflection).
+
+    Parameters
+    ----------
+    cos_i : array_like
+        Cosine of the angle of incidence, in [0, 1].
+    n1, n2 : float
+        Index of the medium the light comes from and of the other one.
+    """
+    c = np.asarray(cos_i, float)
+    amp = amplitudes(c, n1, n2)
+    r = 0.5 * (np.abs(amp.rs) ** 2 + np.abs(amp.rp) ** 2)
+    return np.where(n1 * n1 * (1.0 - c * c) >= n2 * n2, 1.0, r)
+
+
 def power_transmittance(amp: Amplitudes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Power transmittances ``(Ts, Tp) = q2 / q1 (|ts|^2, |tp|^2)`` of a dielectric interface.
 
