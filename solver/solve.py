@@ -236,15 +236,24 @@ def invert_measurements(measurements: list[PolygonMeasurement],
 
 
 def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
-    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines)."""
+    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines).
+
+    The lines an optical fit marks unresolved (``resolved`` False: a short pair fitted as
+    cuts of the corners, :mod:`solver.imagefit.cuts`) are left out: their linearised
+    covariance does not describe their error, and they hold under 1 % of the pose's
+    information (docs/imagefit.md).
+    """
     N = len(measurements)
     ang = np.full((N, 6), np.nan)
     off = np.full((N, 6), np.nan)
     cov = np.tile(np.eye(2), (N, 6, 1, 1))
+    valid = np.zeros((N, 6), bool)
     for i, m in enumerate(measurements):
         k = m.n_edges
         ang[i, :k], off[i, :k], cov[i, :k] = m.line_angles, m.line_offsets, m.line_covs
-    return LineFeatures.from_arrays(ang, off, cov)
+        resolved = getattr(m, "resolved", None)
+        valid[i, :k] = True if resolved is None else resolved
+    return LineFeatures.from_arrays(ang, off, cov, valid)
 
 
 def solve_features(

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.errors import SolverError
+from solver.imagefit.cuts import UNRESOLVED_FACTOR, LineParameters, unresolved_pair
 from solver.imagefit.lines import ghost_part, intersect, lines_of_polygon, polygon_tags
 from solver.imagefit.model import OpticalModel, Transfer
 from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
@@ -67,6 +68,11 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     ghost : float, (float, float) or None
         The ghost's weight in the model: ``g`` (incoherent) or the fitted ``(u, v)``
         (coherent, :meth:`OpticalModel.unit_image`); None without a ghost.
+    resolved : tuple of bool
+        Per edge (in the order of ``edges``): False for the lines of an unresolved short pair,
+        fitted as cuts of the corners (:mod:`solver.imagefit.cuts`): nuisance parameters whose
+        linearised covariance does not describe their error, left out of the inversion
+        (:func:`solver.solve.features_of`).
     """
 
     line_cov_full: NDArray[np.float64]
@@ -75,6 +81,7 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     iterations: int
     region: tuple[int, int, int, int]
     ghost: float | tuple[float, float] | None = None
+    resolved: tuple[bool, ...] | None = None
 
 
 #: Largest departure from antiparallel (rad) of a start polygon's opposite edges. The
@@ -347,6 +354,16 @@ def measure_polygon_optics(
     th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
     if n_c:
         th[ib + 1:] = 0.0, ghost_level  # the ghost's intensity added (no interference)
+    # An opposite pair of edges shorter than the blur resolves (UNRESOLVED_FACTOR times
+    # max(lambda / NA, p)) is fitted as two cuts of the parallelogram's corners
+    # (solver.imagefit.cuts); their lines are nuisance parameters, left out of the inversion.
+    pair = unresolved_pair(verts, UNRESOLVED_FACTOR * max(2.0 / cutoff_inc, p))
+    par = LineParameters(k, [] if pair is None else [pair, pair + k // 2], p)
+    q = par.from_model(th)
+    if not np.all(np.isfinite(q)):  # not a cut of the corners (a bad start): free lines
+        par = LineParameters(k, [], p)
+        q = th.copy()
+    th, M = par.to_model(q)
     verts_th = verts
     lam = 1e-4
     it = 0
@@ -360,31 +377,34 @@ def measure_polygon_optics(
         converged = False
         while it < max_iter:
             it += 1
-            D = np.diag(np.diag(Hm))
+            # The step in the fit's parameters q, damped in the frame of each line's midpoint.
+            frame = par.damping_frame(th, verts_th)
+            T = M @ frame
+            Hq, gq = T.T @ Hm @ T, T.T @ g
             try:
-                step = np.linalg.solve(Hm + lam * D, g)
+                step = np.linalg.solve(Hq + lam * np.diag(np.diag(Hq)), gq)
             except np.linalg.LinAlgError as exc:
                 raise SolverError("the polygon fit is degenerate") from exc
-            trial = th + step
+            trial_q = q + frame @ step
+            trial, M_t = par.to_model(trial_q)
             # The trial image alone (no derivatives): a rejected step costs one image.
             S_t, _ = evaluate(trial, False)
             w_t = weights(S, th)  # same weights for the comparison
             r_t = y - trial[ib] - trial[ia] * S_t
             chi_t = float(np.sum(w_t * r_t * r_t))
             chi_old = float(np.sum(w_t * r * r))
-            # How far the polygon moves: its vertices' displacement (a short edge's angle
-            # may swing while its vertices hardly move), and the offsets.
+            # How far the polygon moves: its vertices' displacement (each line is fixed by its
+            # two vertices; a short edge's angle may swing while its vertices hardly move).
             try:
                 v_t, _ = intersect(trial[0:2 * k:2], trial[1:2 * k:2], tags, k)
-                move = max(float(np.max(np.abs(v_t - verts_th))),
-                           float(np.max(np.abs(step[1:2 * k:2]))))
+                move = float(np.max(np.abs(v_t - verts_th)))
             except SolverError:
                 move = np.inf
             small = move < tol_px * p
             if _DEBUG:
                 print("LM", it, chi_old, chi_t, lam, move / p)
             if chi_t <= chi_old:
-                th, S = trial, S_t
+                th, S, q, M = trial, S_t, trial_q, M_t
                 verts_th = v_t
                 lam = max(lam / 10.0, 1e-9)
                 if not small:
@@ -435,8 +455,9 @@ def measure_polygon_optics(
     ghost = None
     if ghost_shift is not None:
         ghost = (float(th[ib + 1]), float(th[ib + 2])) if n_c else float(ghost_level)
+    resolved = np.array([i not in par.cuts for i in range(k)])
     return _result(th, cov, chi2, inband[keep > 0], it, region, S[keep > 0], r[keep > 0], grid,
-                   s_b2, gain, var_q, k, ghost, n_c)
+                   s_b2, gain, var_q, k, ghost, n_c, resolved)
 
 
 #: A pixel is an outlier when its residual exceeds this many sigmas and OUTLIER_LEVEL of the
@@ -485,7 +506,8 @@ def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
     return (np.abs(d) <= half).astype(np.float64).ravel()
 
 
-def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost, n_c):
+def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost, n_c,
+            resolved):
     n = inband.size
     ang = np.mod(th[0:2 * k:2], 2 * np.pi)
     off = th[1:2 * k:2]
@@ -518,4 +540,5 @@ def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k,
         dark=float(b), noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
         noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines, chi2=float(chi2),
         dof=int(n - 2 * k - 2 - n_c), iterations=int(it),
-        region=tuple(int(x) for x in region), ghost=ghost)
+        region=tuple(int(x) for x in region), ghost=ghost,
+        resolved=tuple(bool(x) for x in resolved[idx]))
