@@ -275,6 +275,46 @@ def measure_polygon_optics(
     SolverError
         Bad input, no polygon, or the fit does not converge.
     """
+    args = dict(coherent=coherent, fill=fill, quantization_step=quantization_step, noise=noise,
+                margin_px=margin_px, pad_px=pad_px, strips=strips, max_iter=max_iter,
+                tol_px=tol_px, band_px=band_px, ghost_shift=ghost_shift,
+                ghost_level=ghost_level, defocus=defocus)
+    try:
+        return _fit(image, grid, transfer, cutoff, initial, **args)
+    except _Parallelogram as exc:  # the short pair is no cut: the four other lines
+        return _fit(image, grid, transfer, cutoff, exc.start, **args)
+
+
+#: Largest standard error of a cut coordinate (``log`` of a cut vertex's distance from the
+#: corner, :mod:`solver.imagefit.cuts`) for the cut to stand: beyond it the image does not tell
+#: the cut from a sharp corner (measured: 0.01 to 0.03 for cuts of 2.3 to 3.8 px, 0.45 for
+#: 0.8 px, in the benchmark's images), and the fit goes on as a parallelogram.
+CUT_SIGMA_MAX = 1.0
+
+
+class _Parallelogram(SolverError):
+    """The short pair fitted as cuts collapsed (or is not measured): refit the four lines."""
+
+    def __init__(self, start: tuple) -> None:
+        super().__init__("the short edges' cuts collapse")
+        self.start = start
+
+
+def _cuts_measured(Hm: NDArray, M: NDArray, par: LineParameters) -> bool:
+    """Whether every cut coordinate's standard error is below :data:`CUT_SIGMA_MAX`."""
+    try:
+        cq = np.linalg.inv(M.T @ Hm @ M)
+    except np.linalg.LinAlgError:
+        return False
+    sel = np.ravel([[2 * i, 2 * i + 1] for i in par.cuts])
+    var = np.diag(cq)[sel]
+    return bool(np.all(np.isfinite(var)) and np.all(var < CUT_SIGMA_MAX**2))
+
+
+def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_step, noise,
+         margin_px, pad_px, strips, max_iter, tol_px, band_px, ghost_shift, ghost_level,
+         defocus) -> OpticsPolygonMeasurement:
+    """:func:`measure_polygon_optics` from one start (raises :class:`_Parallelogram`)."""
     img = image_on_grid(image, grid)
     H, W = img.shape
     img = img.astype(np.float64)
@@ -363,6 +403,7 @@ def measure_polygon_optics(
     if not np.all(np.isfinite(q)):  # not a cut of the corners (a bad start): free lines
         par = LineParameters(k, [], p)
         q = th.copy()
+    start4 = (np.delete(ang, par.cuts), np.delete(off, par.cuts), a, b, s_d, s_a)
     th, M = par.to_model(q)
     verts_th = verts
     lam = 1e-4
@@ -386,9 +427,13 @@ def measure_polygon_optics(
             except np.linalg.LinAlgError as exc:
                 raise SolverError("the polygon fit is degenerate") from exc
             trial_q = q + frame @ step
-            trial, M_t = par.to_model(trial_q)
-            # The trial image alone (no derivatives): a rejected step costs one image.
-            S_t, _ = evaluate(trial, False)
+            try:
+                trial, M_t = par.to_model(trial_q)
+                # The trial image alone (no derivatives): a rejected step costs one image.
+                S_t, _ = evaluate(trial, False)
+            except SolverError:  # a step out of the convex polygons (parallel edges): rejected
+                lam *= 10.0
+                continue
             w_t = weights(S, th)  # same weights for the comparison
             r_t = y - trial[ib] - trial[ia] * S_t
             chi_t = float(np.sum(w_t * r_t * r_t))
@@ -420,6 +465,8 @@ def measure_polygon_optics(
                 if small:
                     converged = True
                     break
+        if first_stage and par.cuts and not (converged and _cuts_measured(Hm, M, par)):
+            raise _Parallelogram(start4)
         if not converged and first_stage:
             raise SolverError(f"the polygon fit did not converge in {max_iter} iterations")
         # The later stages (new noise weights, outliers left out) start at a converged point:
