@@ -107,3 +107,42 @@ def test_a_near_parallelogram_converges_and_solves_within_its_bound(near_paralle
                                        @ rotation_matrix(*a0).T).as_rotvec() / 1e-7
     sigma = float(np.sqrt(np.trace(J @ r.cov[0] @ J.T)))
     assert 0.9 < sigma / bound < 1.1, sigma / bound
+
+
+@pytest.mark.slow
+def test_cuts_that_collapse_give_the_parallelogram():
+    # A parallelogram (l = 2 mm at (114.76, 41.24, 210.92) deg, edges 100 and 78 px) started as
+    # a hexagon whose acute corners are cut by 1 px: the cuts shrink to nothing (the fit raised
+    # "two consecutive polygon edges are parallel" at the fourth step); the four other lines
+    # are refitted, and agree with the fit started from the four true lines.
+    cube = CubeCorner(2.0, 1.51)
+    R = rotation_matrix(*np.deg2rad([114.76, 41.236, 210.92]))
+    v = _ccw(returned_polygon(R, cube).vertices)
+    assert len(v) == 4
+    lo, hi = v.min(0), v.max(0)
+    W, H = (int(x) + 48 for x in np.ceil((hi - lo) / P_MM))
+    c = np.round(0.5 * (lo + hi) / P_MM) * P_MM
+    grid = PixelGrid(W, H, P_MM, float(c[0]), float(c[1]))
+    mean = BIAS_E + BRIGHT_E * diffraction_image(v, grid, NA, fft_size=2048)
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(5)))
+    img = np.round(rng.poisson(mean) + rng.normal(0.0, READ_E, mean.shape))
+    ang, off = lines_of_polygon(v)
+    nrm = np.stack([np.cos(ang), np.sin(ang)], -1)
+    sharp = int(np.argmax(np.mod(np.diff(np.concatenate([ang, ang[:1]])), 2 * np.pi)))
+    extra_a, extra_o = [], []
+    for j in (sharp, (sharp + 2) % 4):
+        bis = nrm[j] + nrm[(j + 1) % 4]
+        bis /= np.linalg.norm(bis)
+        extra_a.append(np.arctan2(bis[1], bis[0]))
+        extra_o.append(float(bis @ v[j]) - 1.0 * P_MM)
+    tf, fc = transfer(NA, False)
+    start6 = (np.concatenate([ang, extra_a]), np.concatenate([off, extra_o]), BRIGHT_E, BIAS_E,
+              55.0, 55.0)
+    m = measure_polygon_optics(img, grid, tf, fc, quantization_step=1.0, initial=start6,
+                               pad_px=64)
+    ref = measure_polygon_optics(img, grid, tf, fc, quantization_step=1.0,
+                                 initial=(ang, off, BRIGHT_E, BIAS_E, 55.0, 55.0), pad_px=64)
+    assert m.n_edges == 4 and all(m.resolved)
+    # The same start for the refit (the four true lines): the same converged point, to the
+    # fit's tolerance (1e-4 px vertex moves; the lines' sigmas are ~1e-3 px).
+    assert np.max(np.abs(m.vertices - ref.vertices)) / P_MM < 1e-3
