@@ -7,7 +7,12 @@ Model: ``I = b + a S(lines)`` with ``S`` the unit polygon's image through the op
 Levenberg-Marquardt on the weighted residuals, weights ``1 / var`` with the noise model
 ``var = s_b^2 + gain (I - b) + step^2 / 12`` (read plus shot noise, quantisation). The
 Jacobian is analytic: the polygon transform's vertex derivatives times the vertices' line
-derivatives (chain rule), through the same transfer and folding as the image.
+derivatives (chain rule), through the same transfer and folding as the image. Each free line's
+step is damped in the frame of its edge's midpoint; an opposite pair of edges shorter than
+the blur resolves is fitted as cuts of the corners (:mod:`solver.imagefit.cuts`), its lines
+marked unresolved (``resolved``) and left out of the inversion, and refitted as the
+parallelogram of the other four lines where the cuts collapse. Converged when a step moves no
+vertex by more than ``tol_px``.
 
 Initial lines: :func:`solver.measure.measure_polygon` with a generous Gaussian blur, or,
 when it fails, a threshold + convex hull (OpenCV). Noise: unless given, the initial
