@@ -430,6 +430,8 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
             try:
                 step = np.linalg.solve(Hq + lam * np.diag(np.diag(Hq)), gq)
             except np.linalg.LinAlgError as exc:
+                if first_stage and par.cuts:  # a collapsed cut: the parallelogram
+                    raise _Parallelogram(start4) from exc
                 raise SolverError("the polygon fit is degenerate") from exc
             trial_q = q + frame @ step
             try:
