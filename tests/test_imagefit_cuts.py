@@ -3,9 +3,10 @@
 Independent image (tests/_imagefit_images.py: exact coverage on a 4x finer grid, the analytic
 incoherent OTF of a circular pupil, 4 x 4 binning), NA 0.0087 at 632.8 nm, 0.02 mm pixels,
 no ghost in the image nor in the fit. Before the short pair was fitted as cuts of the corners
-(solver.imagefit.cuts), the free-line fit did not converge in 20 iterations here, and where
-it did, the short lines' linearised covariances (correlation -0.99998 of angle and offset)
-failed the inversion's residual test (chi2 113 to 462 for 7 dof in the benchmark).
+(solver.imagefit.cuts), the free-line fit of such images did not converge in 20 iterations
+(benchmark poses 2, 22, 29 of seed 2026) or, as on this image, converged to short lines whose
+linearised covariances (correlation -0.99998 of angle and offset) failed the inversion's
+residual test (EXCESS_RESIDUAL here; chi2 113 to 462 for 7 dof in the benchmark).
 """
 
 import numpy as np
