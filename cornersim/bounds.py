@@ -87,7 +87,8 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True,
         The sample's label (pose ``R``, ``pixel_mm``, ``width``, ``height``,
         ``image_center_mm``, ``l_mm``, ``n``, the ``sensor`` block and, where the image is
         diffraction-limited, the ``optics`` block: the bound is then taken through those
-        optics, in focus, :func:`solver.crb_optics.optics_image_jacobian`).
+        optics, with the face's defocus and, for coherent light, the ghost's phase
+        ``ghost_phase_rad``, :func:`solver.crb_optics.optics_image_jacobian`).
     level : float
         The lit level of the sample's irradiance (:func:`lit_level` of its linear EXR).
     bound : bool
@@ -126,9 +127,12 @@ def label_bound(label: dict[str, Any], level: float, bound: bool = True,
     fields = label_values(label).get("optics")
     system = OpticalSystem(**fields) if fields is not None else None
     t_xy = np.asarray(label.get("t_mm", (0.0, 0.0))[:2], float)
+    block_o = label.get("optics") or {}
+    # The coherent ghost's phase, where it interferes with the primary (the renders' label).
+    phase = block_o.get("ghost_phase_rad") if block_o.get("ghost_interferes") else None
     jac = image_jacobian(np.asarray(label["R"], float), grid,
                          CubeCorner(float(label["l_mm"]), float(label["n"])), t_xy=t_xy,
-                         translation=free, optics=system)
+                         translation=free, optics=system, ghost_phase=phase)
     blur = None if system is not None else blur_sigma_px(block)
     bound = fisher_bound(jac, bright_e, **noise_terms(sensor), blur=blur, free_translation=free)
     return {"bright_e": bright_e, "sigma": bound.sigmas(), "apex": apex}

@@ -177,6 +177,7 @@ def image_jacobian(
     translation: bool = False,
     step: float = CRB_STEP,
     optics: OpticalSystem | None = None,
+    ghost_phase: float | None = None,
 ) -> ImageJacobian:
     """Coverage of a pose and its central-difference derivatives.
 
@@ -195,6 +196,9 @@ def image_jacobian(
     optics : OpticalSystem, optional
         Image through these optics instead of box pixels:
         :func:`solver.crb_optics.optics_image_jacobian` (then ``fisher_bound(blur=None)``).
+    ghost_phase : float, optional
+        With coherent ``optics``: the ghost field's phase (rad) relative to the primary's
+        (:func:`solver.crb_optics.optics_image_jacobian`).
 
     Returns
     -------
@@ -204,7 +208,8 @@ def image_jacobian(
     if optics is not None:
         from solver.crb_optics import optics_image_jacobian
 
-        return optics_image_jacobian(R, grid, cube, optics, t_xy, translation, step)
+        return optics_image_jacobian(R, grid, cube, optics, t_xy, translation, step,
+                                     ghost_phase=ghost_phase)
     cube = cube or CubeCorner()
     return jacobian_of(lambda Rk, t: image_mean(Rk, cube, grid, 1.0, 0.0, t), R, cube.l, t_xy,
                        translation, step)

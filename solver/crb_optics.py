@@ -11,9 +11,14 @@ but the Fisher information needs only the mean and its derivatives, so the same
 gives the bound.
 
 The first ghost return of the uncoated entrance face (:mod:`solver.imagefit.ghost`) is in the
-image as in the fit: ``H  (H + s)`` at the relative level ``g`` (coherent: the field
-intensity added, as the renders do), with ``s`` and ``g`` of each differenced pose. One
-:class:`~solver.imagefit.model.OpticalModel` on the whole grid serves all seven images.
+image as in the fit: ``H  (H + s)`` at the relative level ``g``, with ``s`` and ``g`` of each
+differenced pose. Coherent light: the ghost's field ``sqrt(g) exp(i phi) E_G`` interferes
+with the primary's, ``phi`` the render's ghost phase (the label's ``ghost_phase_rad``), held
+fixed across the differenced poses as the fit holds its free amplitude; without it
+``phi = pi / 2``, which in focus (real fields) is the ghost's intensity added, the mean over
+the phase. The defocused fields (:mod:`solver.imagefit.defocus_coherent`) are complex, so
+the phase then matters. One :class:`~solver.imagefit.model.OpticalModel` on the whole grid
+serves all seven images.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ def optics_image_jacobian(
     step: float = CRB_STEP,
     pad_px: int | None = None,
     ghost: bool = True,
+    ghost_phase: float | None = None,
 ) -> ImageJacobian:
     """Unit image of a pose through ``system`` and its central-difference derivatives.
 
@@ -53,8 +59,8 @@ def optics_image_jacobian(
     cube : CubeCorner or None
         None: the default cube.
     system : OpticalSystem
-        The optics. With ``defocus`` (incoherent light) the image has the tilted face's depth
-        as the solver models it (:mod:`solver.imagefit.defocus`); coherent light in focus.
+        The optics. With ``defocus`` the image has the tilted face's depth as the solver
+        models it (:mod:`solver.imagefit.defocus`, :mod:`solver.imagefit.defocus_coherent`).
     t_xy : array_like, shape (2,), optional
         Apex position, mm (default 0).
     translation : bool
@@ -66,6 +72,9 @@ def optics_image_jacobian(
         :data:`solver.imagefit.model.PAD_PX`).
     ghost : bool
         Include the first ghost return (the renderer's images have it).
+    ghost_phase : float, optional
+        Coherent light: the ghost field's phase relative to the primary's, rad (module
+        docstring; default ``pi / 2``).
 
     Returns
     -------
@@ -73,8 +82,9 @@ def optics_image_jacobian(
         ``coverage`` holds the unit image (the mean of a pixel at unit light, 0..~1).
     """
     cube = cube or CubeCorner()
+    phase = 0.5 * np.pi if ghost_phase is None else float(ghost_phase)
     depth = None
-    if system.defocus and not system.coherent:
+    if system.defocus:
         angle0, offset0 = lines_of_polygon(returned_polygon(R, cube, t_xy).vertices)
         depth = face_defocus(angle0, offset0, R, cube, system, t_xy)
     model = OpticalModel(grid, (0, 0, grid.width, grid.height), optics_transfer(system),
@@ -88,7 +98,11 @@ def optics_image_jacobian(
         if ghost:
             gh = first_ghost(Rk, cube)
             model.ghost_shift = gh.shift
-            weight = (0.0, gh.level) if system.coherent else gh.level
+            weight = gh.level
+            if system.coherent:
+                c = np.sqrt(gh.level) * np.exp(1j * phase)
+                # In focus (u, v) = (Re c, (Im c)^2); defocused (u, w) = (Re c, Im c).
+                weight = (c.real, c.imag if depth is not None else c.imag ** 2)
         return model.unit_image(angle, offset, ghost=weight)
 
     return jacobian_of(unit, R, cube.l, t_xy, translation, step)

@@ -457,9 +457,9 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         ) -> PolygonMeasurement:
     """The whole-polygon measurement through ``system``, with the first ghost.
 
-    With ``system.defocus`` (incoherent light) the model has the tilted face's depth
-    (:mod:`solver.imagefit.defocus`) of the initial pose; coherent light is modelled in
-    focus (docs/imagefit.md: what that costs).
+    With ``system.defocus`` the model has the tilted face's depth of the initial pose
+    (:mod:`solver.imagefit.defocus`; coherent light: :mod:`solver.imagefit.defocus_coherent`,
+    the ghost's amplitude then complex).
 
     The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
     forward model's polygon of that pose has another number of edges than the initial
@@ -496,7 +496,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     poly = returned_polygon(R0, cube, t0)
     if poly.n_edges != len(start[0]) or not _lines_agree(start[0], poly.vertices):
         start = (*lines_of_polygon(poly.vertices), *start[2:])
-    if system.defocus and not system.coherent:
+    if system.defocus:
         from solver.imagefit.defocus import face_defocus
 
         order = np.argsort(np.mod(start[0], 2 * np.pi))

@@ -135,9 +135,10 @@ class OpticalModel:
         Model the ghost return ``H  (H + ghost_shift)`` (world mm,
         :mod:`solver.imagefit.ghost`) too; its weight is :meth:`unit_image`'s ``ghost``.
     defocus : solver.imagefit.defocus.FaceDefocus, optional
-        The tilted face's depth (incoherent light, no ``strips``): the image is blended from
-        the polygon's images at the depth nodes (:mod:`solver.imagefit.defocus`); ``transfer``
-        is then unused.
+        The tilted face's depth (no ``strips``): the image is blended from the polygon's
+        images (incoherent, :mod:`solver.imagefit.defocus`) or fields (coherent,
+        :mod:`solver.imagefit.defocus_coherent`) at the depth nodes; ``transfer`` is then
+        unused.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
@@ -163,9 +164,8 @@ class OpticalModel:
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
         self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
         self.defocus = defocus
-        if defocus is not None and (coherent or strips):
-            raise SolverError("the face's defocus is modelled for incoherent light only, "
-                              "without strips")
+        if defocus is not None and strips:
+            raise SolverError("the face's defocus is modelled without strips")
         tfs = [tf for _, tf in self.strips] if self.strips else [transfer]
         if defocus is not None:
             tfs = [lambda fx, fy: np.ones(np.shape(fx))]
@@ -193,9 +193,18 @@ class OpticalModel:
             self.plan = _fold_plan(kx, ky, self.Mx, self.My)
         self.n_freq = self.fx.size
         self.L = (Lx, Ly)
+        self.cdefocus = None
         if defocus is not None:
             xs, ys = grid.pixel_centers()
             z = defocus.depth(xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None])
+        if defocus is not None and coherent:
+            from solver.imagefit.defocus_coherent import CoherentDefocus
+
+            self.cdefocus = CoherentDefocus(defocus, self.fx, -self.fy, self.field_index,
+                                            (self.m * self.My, self.m * self.Mx),
+                                            self.origin, p / self.m,
+                                            (float(z.min()), float(z.max())))
+        elif defocus is not None:
             nodes, self.blend = defocus.blend(z)
             self.node_weights = [np.asarray(defocus.transfer(zm)(self.fx, -self.fy), complex)
                                  for zm in nodes]
@@ -330,6 +339,9 @@ class OpticalModel:
             field amplitude ``u`` that interferes and an intensity ``v`` that adds (a ghost
             field ``c E_G`` is ``u = Re c``, ``v = (Im c)^2`` when the fields are real, as in
             focus; the renders that add the ghost's intensity are ``u = 0``, ``v = g``).
+            Coherent with ``defocus``: ``(u, w)``, the complex amplitude ``c = u + i w`` in
+            ``I = |E_H + c E_G|^2`` (defocused fields are complex, and ``Im c`` then
+            interferes too; :mod:`solver.imagefit.defocus_coherent`).
 
         Returns
         -------
@@ -343,6 +355,10 @@ class OpticalModel:
         angle = np.asarray(angle, float)
         offset = np.asarray(offset, float)
         spec, dspec, gspec, gdspec = self._spectra(angle, offset, jac)
+        if self.cdefocus is not None:
+            imgs = self._fold(self.cdefocus.intensity_spectra(
+                self, angle, offset, spec, dspec, gspec, gdspec, ghost, jac))
+            return (imgs[0], imgs[1:]) if jac else imgs[0]
         u, v = 0.0, 0.0
         if gspec is not None:
             if self.coherent:
