@@ -40,6 +40,7 @@ from solver.invert import (
     LineFeatures,
     invert_lines,
 )
+from solver.invert.features import curvature_inflated
 from solver.measure import PolygonMeasurement, measure_polygon
 from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
@@ -236,7 +237,9 @@ def invert_measurements(measurements: list[PolygonMeasurement],
 
 
 def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
-    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines)."""
+    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines), their
+    covariances with the second-order offset of a poorly oriented line
+    (:func:`solver.invert.features.curvature_inflated`)."""
     N = len(measurements)
     ang = np.full((N, 6), np.nan)
     off = np.full((N, 6), np.nan)
@@ -244,7 +247,7 @@ def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
     for i, m in enumerate(measurements):
         k = m.n_edges
         ang[i, :k], off[i, :k], cov[i, :k] = m.line_angles, m.line_offsets, m.line_covs
-    return LineFeatures.from_arrays(ang, off, cov)
+    return LineFeatures.from_arrays(ang, off, curvature_inflated(off, cov))
 
 
 def solve_features(

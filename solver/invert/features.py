@@ -74,3 +74,36 @@ def line_weights(
     det = np.where(good, det, 1.0)
     W = np.stack([d / det, -b / det, a / det], 0)
     return np.where(good[None], W, 0.0), good
+
+
+def curvature_inflated(offset: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
+    """Line covariances with the second-order offset of a line's rotation added.
+
+    A line ``(angle, offset)`` that is well placed at one point ``P`` of it but poorly
+    oriented (a short edge: an edge shorter than the point spread leaves its angle to
+    thousands of arcseconds, with ``corr(angle, offset)`` near -1) errs by rotations about
+    ``P``. Its covariance holds that as the straight direction ``d offset = s0 d angle``
+    (``s0 = C_ao / C_aa``), but a rotation by ``delta`` about ``P`` moves the offset by
+    ``s0 sin(delta) - o_P (1 - cos(delta))``, ``o_P`` the distance of ``P`` from the world
+    origin along the normal: the second-order part ``o_P delta^2 / 2`` leaves the straight
+    direction, where the covariance allows only the well-placed point's own error, and a
+    2-sigma rotation (sample 7 of optics_check_coherent: two 3-px edges, 2 to 4 degrees) reads
+    as hundreds of sigma. Here its size at one sigma, ``|o| C_aa / 2``, is added in quadrature
+    to the offset's variance across the pivot (``C_oo``); a line known to 10 arcsec at 5 mm from
+    the origin gains 6e-9 mm: nothing.
+
+    Parameters
+    ----------
+    offset : array_like, shape (...)
+        Line offsets, mm.
+    cov : array_like, shape (..., 2, 2)
+        Covariances of ``(angle, offset)``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+    """
+    cv = np.array(cov, dtype=float)
+    nl = 0.5 * np.abs(np.asarray(offset, float)) * cv[..., 0, 0]
+    cv[..., 1, 1] += np.where(np.isfinite(nl), nl * nl, 0.0)
+    return cv
