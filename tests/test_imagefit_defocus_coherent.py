@@ -79,7 +79,8 @@ def test_defocused_strip_is_the_fourier_series_of_the_defocused_pupil(z_mm):
     assert np.max(np.abs(focus - ref[None, :])) > 1e-2
 
 
-def _tilted_square(theta_deg, focus_mm, cube=CubeCorner(l=2.0)):
+def _tilted_square(theta_deg, focus_mm):
+    cube = CubeCorner(l=2.0)
     R = rotation_matrix(*np.deg2rad((35.0, theta_deg, 0.0)))
     system = OpticalSystem(illumination="coherent", focus_mm=focus_mm)
     B = apex_exit_world(R, cube)[:2]
