@@ -158,7 +158,8 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
     psf = _span([f"{p['psf']} {p['psf_sigma_px']:g} px" if p["psf"] == "gaussian" else p["psf"]
                  for p in params], "s")
     # cornersim.bounds.label_bound images the coverage through a diffraction label's optics.
-    through = (" through the label's optics (in focus)"
+    through = (" through the label's optics (the solver's optical model: the face's defocus"
+               " and the ghost as its fit has them)"
                if any((lb.get("optics") or {}).get("model") == "diffraction" for lb in labels)
                else "")
     return [
