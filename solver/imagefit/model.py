@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from solver.errors import SolverError
+from solver.imagefit.defocus_coherent import CoherentDefocus
 from solver.imagefit.lines import (
     clipped_tags,
     ghost_part,
@@ -135,10 +136,9 @@ class OpticalModel:
         Model the ghost return ``H  (H + ghost_shift)`` (world mm,
         :mod:`solver.imagefit.ghost`) too; its weight is :meth:`unit_image`'s ``ghost``.
     defocus : solver.imagefit.defocus.FaceDefocus, optional
-        The tilted face's depth (no ``strips``): the image is blended from the polygon's
-        images (incoherent, :mod:`solver.imagefit.defocus`) or fields (coherent,
-        :mod:`solver.imagefit.defocus_coherent`) at the depth nodes; ``transfer`` is then
-        unused.
+        The tilted face's depth (no ``strips``): the polygon's images (incoherent,
+        :mod:`solver.imagefit.defocus`) or fields (coherent, :mod:`.defocus_coherent`) at
+        the depth nodes are blended; ``transfer`` is then unused.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
@@ -198,12 +198,9 @@ class OpticalModel:
             xs, ys = grid.pixel_centers()
             z = defocus.depth(xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None])
         if defocus is not None and coherent:
-            from solver.imagefit.defocus_coherent import CoherentDefocus
-
             self.cdefocus = CoherentDefocus(defocus, self.fx, -self.fy, self.field_index,
-                                            (self.m * self.My, self.m * self.Mx),
-                                            self.origin, p / self.m,
-                                            (float(z.min()), float(z.max())))
+                                            (self.m * self.My, self.m * self.Mx), self.origin,
+                                            p / self.m, (float(z.min()), float(z.max())))
         elif defocus is not None:
             nodes, self.blend = defocus.blend(z)
             self.node_weights = [np.asarray(defocus.transfer(zm)(self.fx, -self.fy), complex)
