@@ -40,6 +40,7 @@ from solver.invert import (
     LineFeatures,
     invert_lines,
 )
+from solver.invert.features import curvature_inflated
 from solver.measure import PolygonMeasurement, measure_polygon
 from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
@@ -238,7 +239,9 @@ def invert_measurements(measurements: list[PolygonMeasurement],
 
 
 def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
-    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines).
+    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines), their
+    covariances with the second-order offset of a poorly oriented line
+    (:func:`solver.invert.features.curvature_inflated`).
 
     The lines an optical fit marks unresolved (``resolved`` False: a short pair fitted as
     cuts of the corners, :mod:`solver.imagefit.cuts`) are left out: their linearised
@@ -255,7 +258,7 @@ def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
         ang[i, :k], off[i, :k], cov[i, :k] = m.line_angles, m.line_offsets, m.line_covs
         resolved = getattr(m, "resolved", None)
         valid[i, :k] = True if resolved is None else resolved
-    return LineFeatures.from_arrays(ang, off, cov, valid)
+    return LineFeatures.from_arrays(ang, off, curvature_inflated(off, cov), valid)
 
 
 def solve_features(
@@ -505,9 +508,9 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         ) -> PolygonMeasurement:
     """The whole-polygon measurement through ``system``, with the first ghost.
 
-    With ``system.defocus`` (incoherent light) the model has the tilted face's depth
-    (:mod:`solver.imagefit.defocus`) of the initial pose; coherent light is modelled in
-    focus (docs/imagefit.md: what that costs).
+    With ``system.defocus`` the model has the tilted face's depth of the initial pose
+    (:mod:`solver.imagefit.defocus`; coherent light: :mod:`solver.imagefit.defocus_coherent`,
+    the ghost's amplitude then complex).
 
     The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
     forward model's polygon of that pose has another number of edges than the initial
@@ -544,7 +547,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     poly = returned_polygon(R0, cube, t0)
     if poly.n_edges != len(start[0]) or not _lines_agree(start[0], poly.vertices):
         start = (*lines_of_polygon(poly.vertices), *start[2:])
-    if system.defocus and not system.coherent:
+    if system.defocus:
         from solver.imagefit.defocus import face_defocus
 
         order = np.argsort(np.mod(start[0], 2 * np.pi))
