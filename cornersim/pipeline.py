@@ -213,7 +213,11 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
 
     Ideal optics (``None``) render on the camera's grid (``k = 1``). Diffraction optics render
     the returned light ``k x k`` finer (:func:`cornersim.optics.supersampling_factor`), with the
-    renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both.
+    renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both. The
+    finer render traces the camera's own beam cells (``cell_px = k``: one level-0 cell per
+    camera pixel and ``spp``, the same rays as the ideal render) and splats their footprints,
+    exactly, onto the finer grid: its sub-pixel means are as exact as the camera's, at about the
+    camera render's cost instead of ``k^2`` times it (docs/renderer.md).
 
     Raises
     ------
@@ -238,7 +242,8 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
             "(or the ideal optics)")
     fine = dataclasses.replace(
         params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
-        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg)
+        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg,
+        cell_px=int(params.cell_px) * k)
     return fine, k
 
 

@@ -83,6 +83,8 @@ def test_diffraction_renders_finer_with_the_stop_as_acceptance():
     assert (fine.width, fine.height) == (96 * k, 96 * k)
     assert fine.pixel_mm == pytest.approx(0.05 / k, rel=1e-15)
     assert fine.acceptance_deg == pytest.approx(math.degrees(math.asin(0.0087)), rel=1e-12)
+    # The finer render traces the camera's own beam cells (tests/test_render_cells.py).
+    assert fine.cell_px == k and fine.samples() == params.samples()
 
 
 @pytest.fixture(scope="module")

@@ -80,7 +80,7 @@ def test_a_leaf_of_known_footprint_lands_in_the_right_pixels_with_the_right_weig
 
 
 @pytest.mark.parametrize(("W", "H", "n"), [(64, 48, 40), (8, 6, 600)])
-@pytest.mark.parametrize("cells_per_pixel", [1.0, 2.0, 3.0, 1 / 0.37])
+@pytest.mark.parametrize("cells_per_pixel", [1.0, 2.0, 3.0, 1 / 0.37, 1 / 1.5, 1 / 3.0, 0.23])
 def test_random_leaves_match_the_pixel_overlap_reference(W, H, n, cells_per_pixel):
     # (64, 48, 40): few leaves, np.add.at; (8, 6, 600): many, the shifted bincounts.
     grid = _grid(W, H, 0.25, -1.0, 0.5)
@@ -189,10 +189,29 @@ def test_clipped_splat_puts_the_part_on_the_side_the_exit_sign_says(sgn, pixel):
     np.testing.assert_array_equal(image.reshape(4, 6), want)
 
 
-def test_clipped_splat_without_a_line_is_the_whole_footprint():
+def test_a_footprint_wider_than_a_pixel_lands_with_its_1d_overlaps():
+    # Side 3 px (cells of the camera splatted onto a 3x finer grid) centred at pixel
+    # coordinates (2.75, 2.5): u in [1.25, 4.25] overlaps columns 1..4 by 3/4, 1, 1, 1/4;
+    # v in [1, 4] covers rows 1..3 fully. Power 9 (one unit per pixel covered).
+    grid = _grid(6, 5, 1.0, 0.0, 5.0)
+    image = np.zeros(30)
+    accumulate(image, grid, _leaves(2.75, 5.0 - 2.5, 9.0), None, 3.0)
+    want = np.zeros((5, 6))
+    want[1:4, 1:5] = [0.75, 1.0, 1.0, 0.25]
+    np.testing.assert_array_equal(image.reshape(5, 6), want)
+    # Half of it off the top border: the rows outside the image are dropped.
+    image = np.zeros(30)
+    accumulate(image, grid, _leaves(2.75, 5.0 - 0.5, 9.0), None, 3.0)
+    want = np.zeros((5, 6))
+    want[0:2, 1:5] = [0.75, 1.0, 1.0, 0.25]
+    np.testing.assert_array_equal(image.reshape(5, 6), want)
+
+
+@pytest.mark.parametrize("s", [0.1, 0.4, 0.75])
+def test_clipped_splat_without_a_line_is_the_whole_footprint(s):
+    # s = 0.4 and 0.75 mm are footprints 1.6 and 3 pixels wide.
     grid = _grid(8, 6, 0.25, -1.0, 0.5)
     x, y, value = _random_leaves(np.random.default_rng(8), grid, 30, 0.0)
-    s = 0.1
     a, b = np.zeros(48), np.zeros(48)
     accumulate(a, grid, _leaves(x, y, value), None, s)
     n = x.size
@@ -232,3 +251,18 @@ def test_splat_and_the_render_package_import_without_mitsuba():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == ""
+
+
+def test_clipped_splat_of_a_wide_footprint_keeps_the_side_of_the_line():
+    # A footprint of 2 x 2 pixels covering columns 2-3, rows 1-2, cut along its vertical
+    # midline: the translation keeps columns 2, the point reflection carries it to column 3;
+    # each half holds half the power, a quarter in each of its two pixels.
+    grid = _grid(6, 4, 1.0, 0.0, 4.0)
+    for sgn, col in ((1.0, 2), (-1.0, 3)):
+        image = np.zeros(24)
+        accumulate_clipped(image, grid, np.array([3.0]), np.array([4.0 - 2.0]),
+                           np.array([4.0]), np.array([sgn]), 2.0, np.ones(1), np.zeros(1),
+                           np.zeros(1))
+        want = np.zeros((4, 6))
+        want[1:3, col] = 1.0
+        np.testing.assert_array_equal(image.reshape(4, 6), want)

@@ -48,7 +48,7 @@ def estimate(params: Any) -> dict[str, float]:
     verts = cube_vertices_world(params.rotation(), np.asarray(params.t, float), params.l)
     wx, wy = (float(v) for v in np.ptp(verts[:, :2], axis=0))
     nc = round(float(np.sqrt(params.samples())))
-    sc = params.pixel_mm / nc  # level-0 cell side, mm
+    sc = params.pixel_mm * int(getattr(params, "cell_px", 1)) / nc  # level-0 cell side, mm
     coarse = (wx / sc + 3.0) * (wy / sc + 3.0)
     flagged = FLAGGED_PER_PERIMETER_CELL * 2.0 * (wx + wy) / sc
     r = float(params.refine)

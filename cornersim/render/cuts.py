@@ -164,17 +164,19 @@ def cut_geometry(cube: CubeCorner, R: NDArray, t: NDArray) -> CutGeometry | None
 
 
 def curved_refine(geo: CutGeometry | None, theta_deg: float, pixel_mm: float,
-                  cells_per_pixel: int, refine: int) -> int:
+                  cells_per_pixel: float, refine: int) -> int:
     """The edge-cell refinement that keeps a curved boundary's area error per pixel below
     :data:`CURVED_AREA_TOL` (``refine`` itself when every boundary is straight).
 
     A curved boundary is split along its tangent line in each last-level cell of side
-    ``s = p / (nc refine)``; the curve leaves the tangent by ``kappa t^2 / 2`` at a distance
-    ``t`` from the foot point, and every point of the cell is within ``t <= s sqrt 2`` of it,
-    so a cell's area error is at most ``kappa (s sqrt 2)^3 / 6``. A boundary pixel holds at
-    most ``sqrt 2 p / s + 2`` such cells. The largest curvature in the entry plane is that of
-    a circle of radius ``r`` seen at tilt ``theta``: an ellipse, ``kappa = 1 / (r cos^2
-    theta)``.
+    ``s = p / (c refine)`` (``c``: level-0 cells per pixel along an axis, ``sqrt(spp) /
+    cell_px``, below 1 for cells wider than a pixel); the curve leaves the tangent by
+    ``kappa t^2 / 2`` at a distance ``t`` from the foot point, and every point of the cell is
+    within ``t <= s sqrt 2`` of it, so a cell's area error is at most
+    ``kappa (s sqrt 2)^3 / 6``. A boundary pixel holds at most ``sqrt 2 p / s + 2`` such
+    cells (parts of them when ``s > p``: still a bound). The largest curvature in the entry
+    plane is that of a circle of radius ``r`` seen at tilt ``theta``: an ellipse,
+    ``kappa = 1 / (r cos^2 theta)``.
     """
     rmin = None if geo is None else geo.min_radius
     if rmin is None:

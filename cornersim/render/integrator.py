@@ -33,8 +33,10 @@ exactly wherever all of a cell's light takes the same path. Only cells that stra
 discontinuity (an aperture edge, a TIR boundary, a change in which branches are accepted) are
 approximated, and those are refined adaptively:
 
-1. coarse pass: ``nc x nc`` cells per pixel (``spp = nc^2``, default 1), splat, and a per-cell
-   signature (accepted throughput and the set of accepted leaves);
+1. coarse pass: ``nc x nc`` cells per pixel (``spp = nc^2``, default 1; with the ``cell``
+   property, cells ``cell`` pixels wide over ``nc``: a supersampled render traces the
+   camera's cells, whose footprints the splat spreads over the pixels they cover), splat, and
+   a per-cell signature (accepted throughput and the set of accepted leaves);
 2. a cell is flagged if its signature differs from any of its 8 neighbours. Every cell that a
    straight edge crosses is flagged: the edge passes through the interior of the convex hull
    of the 3 x 3 neighbour centres, so it separates two of them, and the cell differs from the
@@ -114,7 +116,8 @@ def _define_class() -> type:
         ``metal_eta``, ``metal_k`` (the metal's complex index, vacuum-relative), ``ar`` (bool:
         AR-coated entrance face), ``acceptance_deg``, ``round_trips``, ``refine``,
         ``beam_radius`` (1/e^2 radius of a Gaussian beam, mm; 0 = uniform), ``beam_x``,
-        ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`), ``slots``
+        ``beam_y`` (beam axis, mm), ``intersect`` (:data:`DEFAULT_INTERSECT`), ``cell``
+        (level-0 cell side in pixels times ``1 / sqrt(spp)``, default 1), ``slots``
         (optional: comma-separated hit numbers whose leaves alone are recorded, one path
         class of :mod:`cornersim.render.paths`; absent: all), ``polarization`` (optional: the
         Jones constants of :func:`cornersim.render.polarized.to_property`; absent: the scalar
@@ -144,6 +147,9 @@ def _define_class() -> type:
                 cut=_cut(props),
             )
             self.refine = int(props.get("refine", DEFAULT_REFINE))
+            self.cell = int(props.get("cell", 1))
+            if self.cell < 1:
+                raise ValueError(f"cell must be >= 1 pixel, not {self.cell}")
             self.last_stats: dict[str, int] = {}
 
         def to_string(self) -> str:
@@ -162,8 +168,8 @@ def _define_class() -> type:
             W, H, p = grid["W"], grid["H"], grid["p"]
             image = np.zeros(W * H)  # float64 accumulator, summed in a fixed order
 
-            # Level 0: cells of side p / nc aligned with the pixels, over the scene's bbox.
-            sc = p / nc
+            # Level 0: cells of side cell p / nc aligned with the pixels, over the scene's bbox.
+            sc = self.cell * p / nc
             bx0, bx1, by0, by1 = grid["bbox_xy"]
             i0 = int(np.floor((bx0 - grid["x0"]) / sc)) - 1
             i1 = int(np.ceil((bx1 - grid["x0"]) / sc)) + 1

@@ -30,6 +30,8 @@ INTEGRATORS = ("specular", "path")
 DEFAULT_SPP = {"specular": 1, "path": 64}
 #: Largest image side accepted, pixels.
 MAX_SIDE = 16384
+#: Largest beam cell side, pixels (a supersampled render's factor: 4 at the coherent default).
+MAX_CELL_PX = 64
 #: Largest render seed (Mitsuba's samplers take an unsigned 32-bit seed).
 MAX_SEED = 2**32 - 1
 #: Largest edge-cell refinement: a last-level cell of a 0.02 mm pixel is then 20 nm, still
@@ -98,6 +100,11 @@ class RenderParams:
                              integer=True, lo=1, hi=10)
     refine: int = param(float, DEFAULT_REFINE, "edge-cell refinement", power_of_two=True,
                         hi=MAX_REFINE)
+    # Side of a level-0 beam cell in pixels (times 1 / sqrt(spp)): the diffraction optics'
+    # supersampled render (cornersim.pipeline.optics_grid) traces the camera's own cells and
+    # splats them, exactly, onto its k x finer grid (docs/renderer.md).
+    cell_px: int = param(float, 1, "side of a beam cell in pixels (specular)", integer=True,
+                         lo=1, hi=MAX_CELL_PX)
     # Polarisation (issue 14; docs/polarization.md): the CLI strings. All three None: the
     # scalar renderer (Fresnel powers averaged over s and p), bit for bit as before.
     polarization: str | None = param(str, None, "source polarization (none: scalar render)",
@@ -135,6 +142,9 @@ class RenderParams:
             raise CornersimError(
                 f"--spp of the specular integrator must be a perfect square (n x n stratified "
                 f"cells per pixel), got {spp}")
+        if self.integrator == "path" and int(self.cell_px) != 1:
+            raise CornersimError("beam cells larger than a pixel (cell_px) need the specular "
+                                 "integrator")
         if self.integrator == "path" and self.ar_coating:
             raise CornersimError("the stock path integrator has no AR-coated interface; "
                                  "use --integrator specular with --ar-coating")

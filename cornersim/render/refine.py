@@ -39,9 +39,13 @@ DEFAULT_REFINE = 2
 #: above float32 rounding (1e-7) works; 1e-6 keeps clear of it.
 SIGNATURE_TOL = 1e-6
 #: Last-level cells that two boundary lines cross (corners) are split into CORNER_SPLIT^2
-#: sub-cells, up to CORNER_LEVELS times.
+#: sub-cells, up to CORNER_LEVELS times, and further (at most CORNER_LEVELS_WIDE times in
+#: all) while they are wider than 1 / CORNER_SPLIT^2 of a pixel: that only happens for cells
+#: wider than a pixel (``cell_px`` > 1: the optics' supersampled render), whose corner pixels
+#: would otherwise keep up to cell_px^2 times the sampling error of the camera's.
 CORNER_SPLIT = 4
 CORNER_LEVELS = 2
+CORNER_LEVELS_WIDE = 4
 
 
 def refine_cells(dr: Any, mi: Any, optics: Optics, refine: int, scene: Any,
@@ -90,8 +94,9 @@ def last_level(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any
     ray, traced on the far side, gives the leaves of the other part. Each part is
     splatted as the exact image of its polygon (square cut by a line). A cell that a
     second line also crosses (a corner, seen from either ray) is split into
-    ``CORNER_SPLIT^2`` sub-cells instead, ``CORNER_LEVELS`` times at most; after that
-    it keeps a sampling error.
+    ``CORNER_SPLIT^2`` sub-cells instead, ``CORNER_LEVELS`` times at most (more for cells
+    still wider than ``1 / CORNER_SPLIT^2`` px, up to ``CORNER_LEVELS_WIDE``); after that it
+    keeps a sampling error.
     """
     xs_np = np.asarray(xs, dtype=np.float64)
     ys_np = np.asarray(ys, dtype=np.float64)
@@ -109,7 +114,8 @@ def last_level(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any
     for a, b in zip((gx, gy, h, key2), every, strict=True):
         a[later] = b[later]
     lane_a = collect(dr, mi, sink, np.asarray(b_c), signs=True)
-    may_split = depth < CORNER_LEVELS
+    may_split = depth < CORNER_LEVELS or (depth < CORNER_LEVELS_WIDE
+                                          and size > grid["p"] / CORNER_SPLIT ** 2)
     l1 = np.abs(gx) + np.abs(gy)
     corner = (key2 < 0.5 * size) & (np.abs(h) < 0.5 * size * l1) & may_split
     h = np.where(corner, INF, h)  # corners are subdivided, not split

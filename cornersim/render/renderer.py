@@ -59,6 +59,7 @@ def integrator_dict(params: RenderParams) -> dict[str, Any]:
         "ar": bool(params.ar_coating), "acceptance_deg": float(params.acceptance_deg),
         "round_trips": int(params.round_trips),
         "refine": refine,
+        "cell": int(params.cell_px),
         "beam_radius": float(params.beam_radius_mm),
         "beam_x": float(params.beam_center[0]), "beam_y": float(params.beam_center[1]),
         **pol,
@@ -76,9 +77,9 @@ def real_corner(params: RenderParams) -> dict[str, Any]:
     geo = cut_geometry(params.corner(), params.rotation(), np.asarray(params.t, float))
     if geo is None:
         return {}
-    nc = int(round(np.sqrt(params.samples())))
+    cells = np.sqrt(params.samples()) / int(params.cell_px)  # level-0 cells per pixel
     return {"cut": geo.to_json(),
-            "refine": curved_refine(geo, params.theta_deg, params.pixel_mm, nc,
+            "refine": curved_refine(geo, params.theta_deg, params.pixel_mm, cells,
                                     int(params.refine))}
 
 

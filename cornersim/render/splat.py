@@ -44,6 +44,9 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
     if size == 0:
         return
     p, W, H = grid["p"], grid["W"], grid["H"]
+    if float(s) > p * (1.0 + 1e-12):
+        _accumulate_wide(image, grid, px, py, value, sel, float(s) / p)
+        return
     half = 0.5 * float(s) / p
     base = np.empty(size, np.int64)  # pixel index of each footprint's top-left corner
     wts = np.empty((4, size))  # its power on the 2 x 2 pixels from there
@@ -102,6 +105,64 @@ def accumulate(image: np.ndarray, grid: dict[str, Any], leaves: tuple[np.ndarray
 
 #: Leaves per chunk of :func:`accumulate`'s elementwise steps.
 _CHUNK = 1 << 15
+
+
+def _accumulate_wide(image: np.ndarray, grid: dict[str, Any], px: np.ndarray, py: np.ndarray,
+                     value: np.ndarray, sel: np.ndarray | None, S: float) -> None:
+    """:func:`accumulate` for footprints wider than a pixel (side ``S > 1`` pixels): each
+    touches up to ``m x m`` pixels, ``m = ceil(S) + 1``, with the product of its 1-D overlaps.
+
+    A side within 1e-9 px above an integer counts as that integer (float rounding of
+    ``cell_px`` pixels): at most 1e-9 of a footprint's power is then dropped. Chunk by chunk
+    (consecutive leaves lie in few rows), the chunk's weights are summed by one
+    ``np.bincount`` over the span of pixels they reach (``np.add.at`` where that span is much
+    longer than the chunk), in input order, so the image is the same bits on every run.
+    """
+    p, W, H = grid["p"], grid["W"], grid["H"]
+    m = int(np.ceil(S - 1e-9)) + 1
+    size = value.size if sel is None else sel.size
+    step = max(1, _WIDE_CHUNK // (m * m))
+    cells = np.arange(m, dtype=np.float64)[:, None]
+    rows = (np.arange(m) * W)[:, None, None]    # (row offset, column offset, leaf)
+    cols = np.arange(m)[None, :, None]
+    for a in range(0, size, step):
+        b = min(a + step, size)
+        cx, cy, cv = ((px[a:b], py[a:b], value[a:b]) if sel is None else
+                      (px[sel[a:b]], py[sel[a:b]], value[sel[a:b]]))
+        gu = (cx - grid["x0"]) / p - 0.5 * S  # footprint's low edge, pixel units
+        gv = (grid["y_top"] - cy) / p - 0.5 * S
+        u0, v0 = np.floor(gu), np.floor(gv)
+        # 1-D overlaps of [g, g + S] with the pixels u0 + i, over S (the v side times power).
+        ou = np.minimum(u0 + cells + 1.0, gu + S)
+        ou -= np.maximum(u0 + cells, gu)
+        np.clip(ou, 0.0, None, out=ou)
+        ou *= 1.0 / S
+        ov = np.minimum(v0 + cells + 1.0, gv + S)
+        ov -= np.maximum(v0 + cells, gv)
+        np.clip(ov, 0.0, None, out=ov)
+        ov *= cv / S
+        wts = (ov[:, None, :] * ou[None, :, :]).ravel()
+        iu0, iv0 = u0.astype(np.int64), v0.astype(np.int64)
+        idx = ((iv0 * W + iu0)[None, None, :] + rows + cols).ravel()
+        if not (iu0.min() >= 0 and iu0.max() <= W - m and iv0.min() >= 0
+                and iv0.max() <= H - m):  # clip the footprints on the border to the image
+            shape = (m, m, b - a)
+            iu = np.broadcast_to(iu0[None, None, :] + cols, shape).ravel()
+            iv = np.broadcast_to(iv0[None, None, :] + rows // W, shape).ravel()
+            ok = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
+            idx, wts = idx[ok], wts[ok]
+        if idx.size == 0:
+            continue
+        lo = int(idx.min())
+        span = int(idx.max()) - lo + 1
+        if span > 8 * idx.size:
+            np.add.at(image, idx, wts)
+        else:
+            image[lo:lo + span] += np.bincount(idx - lo, weights=wts, minlength=span)
+
+
+#: Footprint weights per chunk of :func:`_accumulate_wide`.
+_WIDE_CHUNK = 1 << 16
 
 
 def _splat(image: np.ndarray, idx: np.ndarray, wts: np.ndarray) -> None:
@@ -163,11 +224,12 @@ def accumulate_clipped(image: np.ndarray, grid: dict[str, Any], cx: np.ndarray,
     au, av, hp = sgn * gx, -sgn * gy, h / p
     u0 = np.floor(cu - 0.5 * S)
     v0 = np.floor(cv - 0.5 * S)
+    m = 2 if S <= 1.0 else int(np.ceil(S - 1e-12)) + 1  # pixels per axis it may touch
     idx, wts = [], []
-    for du in (0, 1):
+    for du in range(m):
         lo_u = np.maximum(u0 + du, cu - 0.5 * S) - cu
         hi_u = np.minimum(u0 + du + 1.0, cu + 0.5 * S) - cu
-        for dv in (0, 1):
+        for dv in range(m):
             lo_v = np.maximum(v0 + dv, cv - 0.5 * S) - cv
             hi_v = np.minimum(v0 + dv + 1.0, cv + 0.5 * S) - cv
             area = halfplane_area(lo_u, hi_u, lo_v, hi_v, au, av, hp)
