@@ -153,7 +153,9 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
             raise CornersimError("irradiance must be >= 0")
     if depth is None or not system.defocus:
         return arr, None, (0.0, 0.0)
-    dep = np.asarray(depth, dtype=np.float64)
+    dep = np.asarray(depth)
+    if dep.dtype not in (np.float32, np.float64):
+        dep = dep.astype(np.float64)
     if dep.shape != arr.shape:
         raise CornersimError(f"depth map shape {dep.shape} differs from image {arr.shape}")
     span = (float(dep.min()), float(dep.max()))     # NaN propagates: one check for both
@@ -216,12 +218,16 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
                    box: tuple[slice, slice] | None = None) -> NDArray:
     """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
 
-    ``s2 = 2 s``. The terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
-    ``g_{m+1} = 2 s g_m - g_{m-1}``, in three zero-padded row buffers. The frame sits at the
-    padded grid's origin (zero padding after it: the periodic copies are as far apart as with a
-    centred frame). The x-transform runs over the frame's rows only (the padding rows are
-    zero), the y-transform over the band's columns only. ``box``: the lit box of ``arr``
-    (:func:`_lit_box`), with ``s2`` already cut to it; None: found here.
+    ``s2 = 2 s``. The frame sits at the padded grid's origin (zero padding after it: the
+    periodic copies are as far apart as with a centred frame). Only the bounding box of the lit
+    sub-pixels is transformed (dark rows and columns add nothing), placed at the origin and
+    zero-padded to the grid by the FFTs (``n=``); its offset ``(r0, c0)`` is the phase
+    ``exp(-2 pi i (q_y r0 / l_y + q_x c0 / l_x))``, applied once to the sum. Row block by row
+    block, the terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
+    ``g_{m+1} = 2 s g_m - g_{m-1}`` (the block's temporaries stay in the cache), and are
+    transformed along x, keeping the band's columns; then each term along y, keeping the
+    band's rows. ``box``: the lit box of ``arr`` (:func:`_lit_box`), with ``s2`` already cut
+    to it; None: found here.
     """
     ly, lx = shape
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
@@ -231,42 +237,39 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
             s2 = s2[box]
     if box is None:
         return np.zeros((rows.size, cols.size), dtype=dtype)
-    # Only the bounding box of the lit sub-pixels is transformed along x (dark rows give
-    # zero spectra); columns keep their positions.
-    r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+    r0, c0 = box[0].start, box[1].start
     arr = arr[box]
-    h = r1 - r0
-    bufs = [np.zeros((h, lx), dtype=arr.dtype) for _ in range(min(order, 3))]
-    bufs[0][:, c0:c1] = arr
-    ybuf = np.zeros((ly, cols.size), dtype=dtype)
+    h = arr.shape[0]
     real = not np.iscomplexobj(arr)
-    acc = None
-    for m in range(order):
-        if m == 1:
-            np.multiply(s2, arr, out=bufs[1][:, c0:c1])
-            bufs[1][:, c0:c1] *= 0.5
-        elif m >= 2:
-            new, cur, prev = (b[:, c0:c1] for b in (bufs[m % 3], bufs[(m - 1) % 3],
-                                                    bufs[(m - 2) % 3]))
-            np.multiply(s2, cur, out=new)
-            np.subtract(new, prev, out=new)
-        g = bufs[m % 3]
-        # Row blocks, so that each block's full spectrum stays small (the same values).
-        for a in range(0, h, _ROW_BLOCK):
-            b = min(a + _ROW_BLOCK, h)
-            if real:
-                ybuf[r0 + a:r0 + b] = sfft.rfft(g[a:b], axis=1, workers=-1)[:, :cols.size]
+    xbuf = np.empty((order, h, cols.size), dtype=dtype)  # x-transforms, band columns
+    for a in range(0, h, _ROW_BLOCK):
+        b = min(a + _ROW_BLOCK, h)
+        prev = cur = None
+        for m in range(order):
+            if m == 0:
+                g = arr[a:b]
+            elif m == 1:
+                g = np.multiply(s2[a:b], cur)
+                g *= 0.5
             else:
-                ybuf[r0 + a:r0 + b] = sfft.fft(g[a:b], axis=1, workers=-1)[:, cols % lx]
-        ybuf[:r0] = 0.0
-        ybuf[r1:] = 0.0
-        y = sfft.fft(ybuf, axis=0, workers=-1, overwrite_x=True)
-        term = y[rows % ly]
+                g = np.multiply(s2[a:b], cur)
+                np.subtract(g, prev, out=g)
+            if real:
+                xbuf[m, a:b] = sfft.rfft(g, n=lx, axis=1, workers=-1)[:, :cols.size]
+            else:
+                xbuf[m, a:b] = sfft.fft(g, n=lx, axis=1, workers=-1)[:, cols % lx]
+            prev, cur = cur, g
+    acc = None
+    at = rows % ly
+    for m in range(order):
+        term = sfft.fft(xbuf[m], n=ly, axis=0, workers=-1)[at]
         term *= coef[m]
         if acc is None:
             acc = term
         else:
             acc += term
+    acc *= np.exp(-2j * math.pi * rows * (r0 / ly)).astype(dtype)[:, None]
+    acc *= np.exp(-2j * math.pi * cols * (c0 / lx)).astype(dtype)[None, :]
     return acc
 
 
@@ -289,8 +292,9 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         Sub-pixels per pixel along each axis; the sub-pitch ``pixel_mm / k`` must be at most
         ``lambda / (4 NA)`` (see :func:`supersampling_factor`).
     depth_mm : array_like, shape (H k, W k), optional
-        Defocus of each sub-pixel, mm (> 0 farther from the lens). Ignored when
-        ``system.defocus`` is False; None images everything in focus.
+        Defocus of each sub-pixel, mm (> 0 farther from the lens), float32 or float64 (the
+        pipeline's map is float32: half the memory). Ignored when ``system.defocus`` is
+        False; None images everything in focus.
     fill_factor : float
         Active area fraction of a pixel, (0, 1]: a centred square of side ``p sqrt(ff)``.
     pad_mm : float, optional

@@ -290,7 +290,8 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
     if optics.defocus:
         # The render's own corner (a hollow one has n = 1, which CubeCorner(l, n) refuses).
         cube = params.cube if params.cube is not None else CubeCorner(params.l, params.index())
-        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm)
+        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm,
+                            dtype=np.float32)
     if not optics.coherent:
         field = irradiance
     elif classes is None:

@@ -206,6 +206,21 @@ def test_defocus_map_follows_the_pixel_grid():
     assert np.allclose(np.diff(z, axis=0), 0.0, atol=1e-12)
 
 
+def test_the_float32_defocus_map_is_the_float64_one_rounded():
+    # The pipeline's map (float32, the row and column terms of the plane added in float32):
+    # float32 rounding of terms up to ~2 max|z| is ~2.4e-7 of max|z|; 1e-6 bounds it, while a
+    # misplaced row or column would be off by a sub-pixel's d tan(theta) ~ 1e-3 mm.
+    from solver.optics import defocus_map
+
+    R = rotation_matrix(*np.deg2rad([30.0, 25.0, 10.0]))
+    cube = CubeCorner(12.1, 1.51)
+    grid = PixelGrid(64, 48, 0.2, 1.5, -0.7)
+    z64 = defocus_map(grid, 3, R, cube, (0.2, -0.1, 0.0), focus_mm=0.4)
+    z32 = defocus_map(grid, 3, R, cube, (0.2, -0.1, 0.0), focus_mm=0.4, dtype=np.float32)
+    assert z32.dtype == np.float32 and z32.shape == z64.shape
+    assert np.abs(z32 - z64).max() < 1e-6 * np.abs(z64).max()
+
+
 def test_optics_system_rejects_bad_focus_and_fill():
     from solver.optics import OpticsError
 

@@ -65,10 +65,20 @@ def face_defocus_mm(x: ArrayLike, y: ArrayLike, R: ArrayLike, cube: CubeCorner,
 
 
 def defocus_map(grid: PixelGrid, k: int, R: ArrayLike, cube: CubeCorner,
-                t: ArrayLike | None = None, focus_mm: float = 0.0) -> NDArray[np.float64]:
+                t: ArrayLike | None = None, focus_mm: float = 0.0,
+                dtype: type = np.float64) -> NDArray:
     """Defocus (mm) at the centre of every sub-pixel of ``grid`` split ``k x k``, shape
-    ``(H k, W k)`` (rows top to bottom, as the image)."""
+    ``(H k, W k)`` (rows top to bottom, as the image).
+
+    The plane is the sum of a row term and a column term (:func:`face_defocus_mm`), each
+    computed in float64; ``dtype=np.float32`` adds them in float32 (half the memory; the
+    defocus is then off by at most ~1e-6 of its largest ``|z|``)."""
     fine = PixelGrid(grid.width * k, grid.height * k, grid.pixel_mm / k, grid.center_x,
                      grid.center_y)
     xs, ys = fine.pixel_centers()
-    return face_defocus_mm(xs[None, :], ys[:, None], R, cube, t, focus_mm)
+    if np.dtype(dtype) == np.float64:
+        return face_defocus_mm(xs[None, :], ys[:, None], R, cube, t, focus_mm)
+    # z(x, y) = z(x, y0) + (z(x0, y) - z(x0, y0)): exact for the plane.
+    row = face_defocus_mm(xs, ys[0], R, cube, t, focus_mm)
+    col = face_defocus_mm(xs[0], ys, R, cube, t, focus_mm) - row[0]
+    return np.add(row.astype(dtype)[None, :], col.astype(dtype)[:, None])
