@@ -16,6 +16,11 @@ deg`` of the default cube (l = 12.1 mm: the entrance face spans about +-5 mm of 
 * ``optics stage``: the optics stage alone (``timing_s["optics"]``: defocus map and
   :func:`cornersim.optics.form_image`).
 
+``meets`` compares the wall-clock medians with the issue's limits (1.5 s total, 0.3 s for the
+optics stage); ``meets_idle_bound`` compares the CPU medians: the timed stages do no I/O and
+never sleep, so on an idle machine the wall time is at most the process CPU time, and a CPU
+median within the limit means an idle run meets it (a bound, not an idle measurement).
+
 Peak memory is the process's maximum resident set size (``ru_maxrss``) after each case (the
 ideal case runs first, so its figure is its own peak), and for the optics stage alone the peak
 of the memory it allocates (``tracemalloc``, which numpy reports to), in one extra sample.
@@ -134,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         "optics_stage_peak_traced_mib": round(optics_peak, 1),
         "supersampled_irradiance_mib": round(input_mib, 1),
         "meets": {f"{name}_le_{lim}s": med(rows[name]) <= lim for name, lim in limits.items()},
+        "meets_idle_bound": {f"{name}_cpu_le_{lim}s": med(cpu[name]) <= lim
+                             for name, lim in limits.items()},
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -152,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{input_mib:.0f} MiB supersampled input")
     for key, ok in result["meets"].items():
         print(f"{key}: {'yes' if ok else 'no'}")
+    for key, ok in result["meets_idle_bound"].items():
+        print(f"{key} (an idle run's wall time is at most this): {'yes' if ok else 'no'}")
     return 0
 
 
