@@ -166,6 +166,8 @@ def _check(field: ArrayLike, depth: ArrayLike | None, system: OpticalSystem, pix
 
 #: Rows per block of the x-transforms in :func:`_band_spectrum`.
 _ROW_BLOCK = 128
+#: FFT threads (``workers``): one; two cost more than they saved (many small calls; docs/optics.md).
+_WORKERS = 1
 
 
 def _band(cut: float, n_pix: int, pixel_mm: float) -> int:
@@ -199,7 +201,7 @@ def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) ->
     h = spec.copy()
     h[:, 1:] *= 2.0
     g = _fold_axis(_fold_axis(h, -by, ny, 0), 0, nx, 1)
-    return sfft.ifft2(g, workers=-1).real / (q * q)
+    return sfft.ifft2(g, workers=_WORKERS).real / (q * q)
 
 
 def _lit_box(arr: NDArray) -> tuple[slice, slice] | None:
@@ -219,15 +221,13 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
     """``sum_m c_m(f) FFT[T_m(s) arr]`` on the band box ``rows x cols`` of the padded grid.
 
     ``s2 = 2 s``. The frame sits at the padded grid's origin (zero padding after it: the
-    periodic copies are as far apart as with a centred frame). Only the bounding box of the lit
-    sub-pixels is transformed (dark rows and columns add nothing), placed at the origin and
-    zero-padded to the grid by the FFTs (``n=``); its offset ``(r0, c0)`` is the phase
-    ``exp(-2 pi i (q_y r0 / l_y + q_x c0 / l_x))``, applied once to the sum. Row block by row
-    block, the terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence itself,
-    ``g_{m+1} = 2 s g_m - g_{m-1}`` (the block's temporaries stay in the cache), and are
-    transformed along x, keeping the band's columns; then each term along y, keeping the
-    band's rows. ``box``: the lit box of ``arr`` (:func:`_lit_box`), with ``s2`` already cut
-    to it; None: found here.
+    periodic copies are as far apart as with a centred frame). Only the lit sub-pixels'
+    bounding box is transformed, at the origin, zero-padded by the FFTs (``n=``); its offset
+    ``(r0, c0)`` is the phase ``exp(-2 pi i (q_y r0 / l_y + q_x c0 / l_x))`` on the sum. Per
+    row block (in the cache) the terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence
+    ``g_{m+1} = 2 s g_m - g_{m-1}`` and are transformed along x into the band's columns; then
+    each term along y into the band's rows. ``box``: the lit box of ``arr``
+    (:func:`_lit_box`), with ``s2`` already cut to it; None: found here.
     """
     ly, lx = shape
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
@@ -255,14 +255,14 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
                 g = np.multiply(s2[a:b], cur)
                 np.subtract(g, prev, out=g)
             if real:
-                xbuf[m, a:b] = sfft.rfft(g, n=lx, axis=1, workers=-1)[:, :cols.size]
+                xbuf[m, a:b] = sfft.rfft(g, n=lx, axis=1, workers=_WORKERS)[:, :cols.size]
             else:
-                xbuf[m, a:b] = sfft.fft(g, n=lx, axis=1, workers=-1)[:, cols % lx]
+                xbuf[m, a:b] = sfft.fft(g, n=lx, axis=1, workers=_WORKERS)[:, cols % lx]
             prev, cur = cur, g
     acc = None
     at = rows % ly
     for m in range(order):
-        term = sfft.fft(xbuf[m], n=ly, axis=0, workers=-1)[at]
+        term = sfft.fft(xbuf[m], n=ly, axis=0, workers=_WORKERS)[at]
         term *= coef[m]
         if acc is None:
             acc = term
@@ -383,9 +383,9 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
         q = int(math.floor(4.0 * max(bc_y / ny, bc_x / nx))) + 1
         big = np.zeros((ny * q, nx * q), dtype=ctype)
         big[np.ix_(_signed(bc_y) % (ny * q), _signed(bc_x) % (nx * q))] = fspec
-        efield = sfft.ifft2(big, workers=-1, overwrite_x=True) * (q * q / (k * k))
+        efield = sfft.ifft2(big, workers=_WORKERS, overwrite_x=True) * (q * q / (k * k))
         inten = (efield.real ** 2 + efield.imag ** 2).astype(rtype, copy=False)
-        full = sfft.rfft2(inten, workers=-1)
+        full = sfft.rfft2(inten, workers=_WORKERS)
         # |E|^2 holds exactly the indices |q| <= 2 b of the field's band b; n q > 4 b keeps
         # them apart from their aliases on the p / q grid.
         bi_y, bi_x = 2 * bc_y, 2 * bc_x
