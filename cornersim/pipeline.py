@@ -211,7 +211,11 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
 
     Ideal optics (``None``) render on the camera's grid (``k = 1``). Diffraction optics render
     the returned light ``k x k`` finer (:func:`cornersim.optics.supersampling_factor`), with the
-    renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both.
+    renderer's acceptance set to the system's stop, ``asin(NA)``: one number for both. The
+    finer render traces the camera's own beam cells (``cell_px = k``: one level-0 cell per
+    camera pixel and ``spp``, the same rays as the ideal render) and splats their footprints,
+    exactly, onto the finer grid: its sub-pixel means are as exact as the camera's, at about the
+    camera render's cost instead of ``k^2`` times it (docs/renderer.md).
 
     Raises
     ------
@@ -236,7 +240,8 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
             "(or the ideal optics)")
     fine = dataclasses.replace(
         params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
-        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg)
+        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg,
+        cell_px=int(params.cell_px) * k)
     return fine, k
 
 
@@ -283,7 +288,8 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
     if optics.defocus:
         # The render's own corner (a hollow one has n = 1, which CubeCorner(l, n) refuses).
         cube = params.cube if params.cube is not None else CubeCorner(params.l, params.index())
-        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm)
+        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm,
+                            dtype=np.float32)
     if not optics.coherent:
         field = irradiance
     elif classes is None:
