@@ -238,3 +238,44 @@ def _check_spectrum(spectrum: object, coherent: bool) -> tuple:
     if abs(math.fsum(weights) - 1.0) > 1e-9:
         raise OpticsError(f"spectrum weights must sum to 1, got {math.fsum(weights)!r}")
     return nodes, weights
+
+
+#: Default supersampling margins: the smallest that keep every edge within 1e-3 px of a
+#: 12x finer grid at the default optics and 0.02 mm pixels (docs/optics.md).
+MARGIN_INCOHERENT = 2.0
+MARGIN_COHERENT = 3.0
+
+
+def supersampling_factor(system: OpticalSystem, pixel_mm: float,
+                         margin: float | None = None) -> int:
+    """Sub-pixels per pixel (each axis) for :func:`form_image`.
+
+    The detected intensity is band-limited to ``2 NA / lambda`` (both illuminations), so the
+    sub-pitch must satisfy Nyquist for it, ``p / k <= lambda / (4 NA)``; ``margin`` (>= 1)
+    tightens that to ``lambda / (4 NA margin)`` so that the geometric edges' content beyond the
+    sub-grid's Nyquist frequency, folded into the band by the sub-pixel sampling, is small:
+
+        k = max(1, ceil(margin * 4 NA p / lambda)).
+
+    Default margin: 2 (incoherent), 3 (coherent: the field's edge is a step, not a smooth
+    ramp, and aliases more). At NA 0.0087, 632.8 nm and p = 0.02 mm (``4 NA p / lambda = 1.10``)
+    this gives k = 3 and 4; against a 12x finer grid a tilted edge then moves by at most
+    4e-4 px (incoherent; k = 2, margins 1 to 1.8: 2.6e-3 px) and 7e-4 px (coherent, field
+    = sub-pixel mean of the amplitude; k = 3: 1.2e-3 px). Tested.
+
+    Parameters
+    ----------
+    system : OpticalSystem
+    pixel_mm : float
+        Pixel pitch in object space, mm (> 0).
+    margin : float, optional
+        Oversampling of the intensity band, >= 1; default by illumination (above).
+    """
+    if margin is None:
+        margin = MARGIN_COHERENT if system.coherent else MARGIN_INCOHERENT
+    if not (math.isfinite(pixel_mm) and pixel_mm > 0):
+        raise OpticsError(f"pixel pitch must be > 0 mm, got {pixel_mm!r}")
+    if not (math.isfinite(margin) and margin >= 1.0):
+        raise OpticsError(f"supersampling margin must be >= 1, got {margin!r}")
+    need = margin * 4.0 * system.na * pixel_mm / system.band_wavelength_mm
+    return max(1, math.ceil(need - 1e-9))

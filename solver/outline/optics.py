@@ -6,7 +6,7 @@ Mitsuba's sub-pixels:
 
 1. the exact coverage of the model's region less its dark bands
    (:func:`solver.outline.model.parts_coverage`) on a grid ``k`` times finer than the pixels,
-   ``k`` from ``lambda / NA`` (:func:`supersampling_factor`, the renderer's rule): the
+   ``k`` from ``lambda / NA`` (:func:`solver.optics.supersampling_factor`, the renderer's rule): the
    sub-pixel means of the geometric image;
 2. the tilted face's defocus at every sub-pixel (:func:`solver.optics.depth.defocus_map`) and
    the transfer interpolated in depth at Chebyshev nodes
@@ -39,7 +39,7 @@ from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import clip_half_plane
 from solver.errors import SolverError
 from solver.imagefit.ghost import first_ghost
-from solver.optics import OpticalSystem, depth_expansion
+from solver.optics import OpticalSystem, depth_expansion, supersampling_factor
 from solver.optics.depth import defocus_map, face_defocus_mm
 from solver.outline.model import (
     SparsePixels,
@@ -48,9 +48,6 @@ from solver.outline.model import (
 )
 from solver.pixel_grid import PixelGrid
 
-#: Oversampling of the intensity band by the sub-pixel grid: ``cornersim.optics``'s
-#: ``MARGIN_INCOHERENT`` (its edges within 4e-4 px of a 12x finer grid, tested there).
-MARGIN = 2.0
 #: Padding of the periodic window, pixels each side. The in-focus PSF holds ``~2 / (pi v)`` of
 #: its energy beyond ``v = k NA r``; copies ``2 pad`` away bring back ~0.4 % of the light at
 #: 64 px of 0.03 mm, smooth over the frame (``1e-4`` of the bright level on the round cut of
@@ -59,13 +56,6 @@ PAD_PX = 64
 #: The depth range of the expansion is the region's at the reference pose widened by this
 #: (mm) each side, so that the fit's poses stay inside it.
 DEPTH_MARGIN_MM = 0.05
-
-
-def supersampling_factor(system: OpticalSystem, pixel_mm: float) -> int:
-    """Sub-pixels per pixel, ``max(1, ceil(MARGIN 4 NA p / lambda))`` (shortest wavelength):
-    the renderer's rule for incoherent light (``cornersim.optics.supersampling_factor``)."""
-    need = MARGIN * 4.0 * system.na * pixel_mm / system.band_wavelength_mm
-    return max(1, math.ceil(need - 1e-9))
 
 
 def convex_intersection(P: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArray[np.float64]:
