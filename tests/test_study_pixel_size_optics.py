@@ -145,9 +145,11 @@ def test_cli_bad_optics_input(args, tmp_path):
 @pytest.mark.slow
 def test_measured_point_goes_through_the_optics():
     # One pose at 0.02 mm on a 2 mm part, rendered through NA 0.0087 and solved with the
-    # solver's optical fit: its bound is the optics-aware one (the bound curve's value at the
-    # same pitch, to the lit levels' difference, < 2 %), well above the box-pixel bound
-    # (the factor ~2.4 of tests/test_crb_optics.py), and every frame is solved.
+    # solver's optical fit: its known-apex bound is the optics-aware one (the bound curve's
+    # value at the same pitch, to the lit levels' difference, < 2 %), well above the box-pixel
+    # bound (the factor ~2.4 of tests/test_crb_optics.py), and every frame is solved. The
+    # bound it is scored against is the free-apex one (what the solver fits): a nuisance
+    # parameter only widens it, by 1.14-1.17 on the optics check (docs/optics.md).
     cfg = ps.StudyConfig(sizes_mm=(0.02,), n=1, l=2.0, optics="diffraction", refine=32,
                          nas=(ps.StudyConfig.measure_na,), bound_sizes_mm=(0.02,), bound_n=1,
                          cameras=(), reference_mm=0.08)
@@ -157,6 +159,8 @@ def test_measured_point_goes_through_the_optics():
     for rule in ps.RULES:
         r = entry["rules"][rule]
         assert r["n"] == 1 and not r["failures"], r["failures"]
-        assert r["crb_arcsec"]["geodesic"] == pytest.approx(na[rule][0], rel=0.02)
-        assert r["crb_arcsec"]["geodesic"] > 1.8 * res["curves"]["box"][rule][0]
+        known = r["crb_known_apex_arcsec"]["geodesic"]
+        assert known == pytest.approx(na[rule][0], rel=0.02)
+        assert known > 1.8 * res["curves"]["box"][rule][0]
+        assert 1.0 <= r["crb_arcsec"]["geodesic"] / known < 1.5
     assert entry["bias"]["n"] == 1

@@ -110,6 +110,7 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         errs: dict[str, list] = {r: [] for r in RULES}
         fails: dict[str, list] = {r: [] for r in RULES}
         bounds: dict[str, list] = {r: [] for r in RULES}
+        bounds_known: dict[str, list] = {r: [] for r in RULES}
         bright: dict[str, list] = {r: [] for r in RULES}
         bias_rows, bias_fail = [], []
         for i, (pose, centre, R) in enumerate(zip(poses, centres, rotations, strict=True)):
@@ -142,10 +143,11 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                     fails[rule].append({"index": i, "error": frame.record["error"]})
                 a_e = level * sensor.electrons_at_unit_irradiance
                 bright[rule].append(a_e)
-                bounds[rule].append(fisher_bound(
-                    jac, a_e, **noise_terms(sensor),
-                    blur=None if system is not None else float(cfg.psf_sigma_px),
-                    free_translation=opts.free_translation).sigmas())
+                for free, into in ((opts.free_translation, bounds), (False, bounds_known)):
+                    into[rule].append(fisher_bound(
+                        jac, a_e, **noise_terms(sensor),
+                        blur=None if system is not None else float(cfg.psf_sigma_px),
+                        free_translation=free).sigmas())
             del sample, img, jac
             done += 1
             el = time.perf_counter() - t0
@@ -160,6 +162,8 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
         }
         for rule in RULES:
             crb = rms_arcsec(bounds[rule], ("phi", "theta", "gamma", "geodesic", "normal"))
+            # The bound curves' convention (solver.crb's default): the apex known.
+            crb_known = rms_arcsec(bounds_known[rule], ("geodesic",))
             rms = rms_arcsec(errs[rule])
             ratio = (rms["geodesic"] / crb["geodesic"]
                      if rms["geodesic"] is not None and crb["geodesic"] else None)
@@ -167,7 +171,8 @@ def pixel_size_study(cfg: StudyConfig, log: Any = None) -> dict[str, Any]:
                 "photons_per_pixel": float(sensors[rule].photons_per_pixel),
                 "bright_electrons": float(np.mean(bright[rule])),
                 "n": len(errs[rule]), "failures": fails[rule],
-                "rms_arcsec": rms, "crb_arcsec": crb, "ratio_geodesic": ratio,
+                "rms_arcsec": rms, "crb_arcsec": crb, "crb_known_apex_arcsec": crb_known,
+                "ratio_geodesic": ratio,
                 "rms_se_arcsec": {"geodesic": rms_se_arcsec(errs[rule])},
             }
         results.append(entry)
