@@ -64,7 +64,8 @@ def test_impossible_renders_are_refused_up_front(tmp_path, extra, words):
 
 def test_the_memory_refusal_gives_the_estimate():
     p = RenderParams(phi_deg=10, theta_deg=20, width=64, height=64, pixel_mm=0.001)
-    with pytest.raises(CornersimError, match=r"about 1\d\d GB .* 2\.79e\+04 x 2\.58e\+04 pixels"):
+    # 7.2e8 cells at 85 bytes (cornersim.render.budget): about 62 GB.
+    with pytest.raises(CornersimError, match=r"about 6\d\.\d GB .* 2\.79e\+04 x 2\.58e\+04 pixels"):
         p.validate()
 
 
@@ -118,15 +119,19 @@ def test_bad_configs_are_one_line(tmp_path, text, words):
 
 @pytest.mark.slow
 def test_the_estimate_matches_the_measured_peak_memory(tmp_path):
-    # A render of 7.4e6 coarse cells (0.01 mm pixels over the 28 mm silhouette), estimated
-    # at 1.4 GB. The estimate's constants reproduce their measurements within ~10 %; the
-    # child's peak also holds Python, Mitsuba and the LLVM JIT (~0.2 GB), hence [0.8, 1.4].
+    # A render of 7.2e6 coarse cells (0.01 mm pixels over the 28 mm silhouette), estimated
+    # at 0.76 GB (measured: 0.94 GB). The estimate's constants reproduce their measurements
+    # within ~10 %; the child's peak also holds Python, Mitsuba and the LLVM JIT (~0.13 GB),
+    # hence [0.8, 1.4].
+    # The estimate is of the geometric render of these parameters: --optics ideal (through
+    # the default optics the render traces the camera's cells on a finer grid).
     p = RenderParams(phi_deg=10, theta_deg=20, width=64, height=64, pixel_mm=0.01)
     est = estimate(p)["bytes"]
     code = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
             "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)")
     r = subprocess.run([sys.executable, "-c", code, sys.executable, "-m", "cornersim", "render",
-                        *POSE, "--pixel-size", "0.01", "--out", str(tmp_path / "x.exr")],
+                        *POSE, "--pixel-size", "0.01", "--optics", "ideal",
+                        "--out", str(tmp_path / "x.exr")],
                        cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
     peak = int(r.stdout.split()[-1])
     assert 0.8 < peak / est < 1.4, (peak, est)

@@ -9,11 +9,13 @@ alone (no Mitsuba) and refuses, with the estimate, a render that would exceed
 :data:`MAX_RENDER_BYTES`, before any memory is taken.
 
 The constants were measured on the llvm variant (pose phi 10, theta 20, l 12.1 mm,
-64 x 64 pixels, peak resident memory): 1.8e6 coarse cells took 0.45 GB and 2.9e7 took
-5.2 GB (about 170 bytes a cell); 9305 level-0 cells were flagged (1.73 per cell length of
-the silhouette's bounding-box perimeter); refine 2, 32 and 128 traced 4.5, 459 and 3487
-last-level cells per flagged one, and refine 32 and 128 took 2.7 and 16 GB (about 500 bytes
-a refined cell). The estimate reproduces these within about 10 %.
+64 x 64 pixels, ideal optics, peak resident memory less the ~0.13 GB of Python, Mitsuba and
+the LLVM JIT): at refine 2, 0.01 / 0.0141 / 0.02 / 0.04 mm pixels (7.2e6 / 3.6e6 / 1.8e6 /
+4.5e5 coarse cells) took 0.94 / 0.57 / 0.37 / 0.21 GB, about 85 bytes a coarse cell; at
+refine 32 and 0.02 mm, 4.4e6 refined cells took 1.85 GB, about 355 bytes a refined cell.
+(An earlier renderer took 170 and 500.) 9305 level-0 cells were flagged (1.73 per cell
+length of the silhouette's bounding-box perimeter); refine 2, 32 and 128 traced 4.5, 459 and
+3487 last-level cells per flagged one.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from cornersim.errors import CornersimError
 #: Largest estimated memory of one specular render, bytes.
 MAX_RENDER_BYTES = 8 * 2**30
 #: Measured bytes per coarse cell and per refined (last-level) cell.
-BYTES_PER_COARSE_CELL = 170
-BYTES_PER_EDGE_CELL = 500
+BYTES_PER_COARSE_CELL = 85
+BYTES_PER_EDGE_CELL = 355
 #: Level-0 cells flagged per cell length of the silhouette's bounding-box perimeter
 #: (measured 1.73: about 3 cells across each edge, the edges shorter than the perimeter).
 FLAGGED_PER_PERIMETER_CELL = 1.8
