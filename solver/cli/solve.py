@@ -191,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
 
     Images whose options are the same are solved together (one vectorised inversion).
     """
-    from solver.solve import error_record, solve_files
+    from solver.records import error_record
+    from solver.solve import solve_files
 
     groups: dict = {}
     records: dict[int, dict] = {}

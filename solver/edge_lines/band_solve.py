@@ -107,9 +107,9 @@ def solve_bands_record(image: ArrayLike, options: SolveOptions, name: str,
                        quantization_step: float | None = None,
                        dark: ArrayLike | None = None) -> dict:
     """``edge-lines`` from the dark bands: the ``"ok"`` record (raises SolverError)."""
-    from solver.solve import _ok_record
+    from solver.records import ok_record
 
     bm = measure_bands_array(image, options, quantization_step, dark)
     phi, theta, gamma, R = solve_bands(bm, options.cube)
     res = band_residual_mm(bm, R, options.cube) / options.pixel_mm
-    return _ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, 3)
+    return ok_record(name, "edge-lines", phi, theta, gamma, R, None, res, 3)

@@ -153,7 +153,8 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
                          quantization_step: float | None = None,
                          dark: ArrayLike | None = None) -> dict:
     """The ``"ok"`` record of one image of a round- or hex-cut corner (raises SolverError)."""
-    from solver.solve import _ok_record, image_grid, join_notes
+    from solver.records import join_notes, ok_record
+    from solver.solve import image_grid
 
     if options.optics is not None and options.optics.coherent:
         # The model is the coverage through the incoherent OTF (solver.outline.optics): a
@@ -196,7 +197,7 @@ def solve_outline_record(image: ArrayLike, options: SolveOptions, name: str,
     if not roll_known:
         notes.append(ROLL_UNOBSERVABLE)
         sigma[2] = np.nan
-    rec = _ok_record(name, options.method, phi, theta, gamma if roll_known else 0.0, R, sigma,
+    rec = ok_record(name, options.method, phi, theta, gamma if roll_known else 0.0, R, sigma,
                      f.residual_px, f.pieces + len(bands), join_notes(*notes), t,
                      np.sqrt(np.maximum(np.diag(cov[3:5, 3:5]), 0.0))
                      if options.free_translation else None)
