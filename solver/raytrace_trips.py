@@ -237,6 +237,7 @@ def path_label(trace: TripTrace, leaf: int) -> str:
     """The path of leaf ``leaf``: the surfaces met inside, ``*`` after a total reflection,
     and the face it left through in brackets, e.g. ``"B1 B0* B2* [E]"``."""
     r, k = int(trace.ray[leaf]), int(trace.hit[leaf])
+    inside = max(k - 1, 0)  # hit 0, the external reflection, met nothing inside
     parts = [SURFACE_NAMES[s] + ("*" if tir else "")
-             for s, tir in zip(trace.history[r, :k - 1], trace.total[r, :k - 1], strict=True)]
+             for s, tir in zip(trace.history[r, :inside], trace.total[r, :inside], strict=True)]
     return " ".join(parts + [f"[{SURFACE_NAMES[int(trace.surface[leaf])]}]"])

@@ -90,10 +90,11 @@ class SolveOptions:
     optics : solver.optics.OpticalSystem or None
         The imaging optics of the camera: the polygon is then measured by the whole-polygon
         fit through the system's transfer function (:mod:`solver.imagefit`), with the tilted
-        face's defocus where ``optics.defocus`` (incoherent light; docs/optics.md); a
-        chamfered corner's dark bands are fitted first and their light put back
-        (:mod:`solver.edge_lines.band_light`). None: the geometric edge model (box pixels,
-        optionally ``blur_sigma_px``).
+        face's defocus where ``optics.defocus`` (docs/optics.md); for ``paper`` and
+        ``edge-lines`` a chamfered corner's dark bands are fitted first and their light put
+        back (:mod:`solver.edge_lines.band_light`; ``lsq`` fits its outline,
+        :func:`outline_path`). None: the geometric edge model (box pixels, optionally
+        ``blur_sigma_px``).
     blur_sigma_px : float
         Gaussian blur of the optics in the edge model, pixels.
     dark_frame : str or None
@@ -255,9 +256,16 @@ def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm
     r = _line_residuals(m, R, cube)
     if r is None:
         raise SolverError(STATUS_TEXT[MISFIT])
+    # The lines and covariances the lsq inversion takes (features_of): unresolved short
+    # pairs left out, poorly oriented lines' covariances with their curvature term.
+    feats = features_of([m])
+    keep = feats.valid[0, :len(r)]
+    r, covs = r[keep], feats.cov[0, :len(r)][keep]
+    if len(r) == 0:
+        raise SolverError(STATUS_TEXT[MISFIT])
     rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
     chi2 = 0.0
-    for res, cov in zip(r, m.line_covs, strict=True):
+    for res, cov in zip(r, covs, strict=True):
         try:
             chi2 += float(res @ np.linalg.solve(cov, res))
         except np.linalg.LinAlgError:
@@ -307,8 +315,9 @@ def measure_array(image: ArrayLike, options: SolveOptions,
             pixels = np.asarray(img, dtype=np.float64)
             if dark is not None:
                 pixels = pixels - np.asarray(dark, dtype=np.float64)
-            return measure_chamfered_with_optics(pixels, grid, options.optics,
-                                                 quantization_step, options.cube)
+            return measure_chamfered_with_optics(
+                pixels, grid, options.optics, quantization_step, options.cube,
+                None if options.free_translation else (0.0, 0.0), options.apex_max_mm)
         return measure_with_optics(img, grid, options.optics, quantization_step, dark,
                                    options.cube)
     if options.sector_levels:
@@ -442,8 +451,9 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
 def outline_path(options: SolveOptions) -> bool:
     """Whether ``lsq`` fits the outline's pixels (:mod:`solver.outline`): round and hex cuts,
     whose outline is not the ideal corner's hexagon (a round cut's is two elliptical arcs),
-    and a chamfered corner through incoherent optics (the whole-polygon optics fit,
-    :mod:`solver.imagefit`, has no dark bands; the outline's optics model has them)."""
+    and a chamfered corner through incoherent optics (the outline's optics model has the
+    bands and their ghost's in the region; ``paper`` and ``edge-lines`` take the polygon of
+    :mod:`solver.edge_lines.band_light`, the bands' light put back)."""
     if options.method != "lsq":
         return False
     if options.cube.cut in ("round", "hex"):

@@ -83,18 +83,20 @@ def test_the_bands_light_put_back_is_the_unchamfered_image():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["lsq", "paper", "edge-lines"])
-def test_every_method_measures_a_chamfered_corner_through_the_optics(chamfered_image, method):
+@pytest.mark.parametrize("method", ["paper", "edge-lines"])
+def test_the_seed_methods_measure_a_chamfered_corner_through_the_optics(chamfered_image,
+                                                                         method):
+    # paper and edge lines take the bands and the polygon of solver.edge_lines.band_light
+    # (lsq fits the outline with its bands, solver.outline: tests/test_outline_optics.py).
     R, grid, img = chamfered_image
     opts = SolveOptions(pixel_mm=PIXEL_MM, center_x=grid.center_x, center_y=grid.center_y,
                         cube=CUBE, method=method, optics=SYSTEM)
     rec = solve_array(img, opts)
     assert rec["status"] == "ok", rec["error"]
     err = float(geodesic_error(R, np.array(rec["rotation"]))) * ARCSEC_PER_RAD
-    # Noise-free, so what is left is model error. The independent route's own floor (its 4x
-    # grid and FFT period) is 0.010 arcsec for lsq on this pose's unchamfered polygon; the
-    # bands' light is put back until the vertices move < 5e-5 px (~0.02 arcsec here). The
-    # seed's double bisection stops at a 1-arcsec bracket (0.5 arcsec). Measured: lsq 0.012,
-    # edge lines 0.021, paper 0.067; without the band-bias correction edge lines were 1.4,
-    # with one pass of putting the light back lsq was 0.14.
-    assert err < (0.5 if method == "paper" else 0.05), err
+    # Noise-free, so what is left is model error. The seed's double bisection stops at a
+    # 1-arcsec bracket (0.5 arcsec; measured 0.067). The bands' bias from the polygon's 1/x
+    # tails is 0.6-1.3 arcsec of band angle here (1.4 arcsec of pose without its correction);
+    # the correction is first order, so a tenth of it may stay (measured: 0.037 arcsec on one
+    # band, 0.073 arcsec of pose).
+    assert err < (0.5 if method == "paper" else 0.15), err

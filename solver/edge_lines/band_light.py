@@ -16,8 +16,9 @@ spread), and the light they take is computed through the same optics and added b
 incoherent light, with the tilted face's defocus), ``P`` the polygon, ``B_k`` the fitted
 strips, ``c`` the bands' fitted depth (image units; ``c = a`` for absorbing chamfers) and the
 union by inclusion-exclusion (:func:`solver.edge_lines.band_image.strip_pieces`). The polygon
-is first the bands' region hull, then the fitted polygon (a second pass, with the defocus of
-the first pass's pose). What is left: the bands' model error (strips, not the exact band
+is first the bands' region hull, then the fitted polygon (with the defocus of the first
+fit's pose; after the bands' bias is taken off, up to :data:`MAX_RESTORE_PASSES` passes,
+:func:`chamfered_optics`). What is left: the bands' model error (strips, not the exact band
 ends within ~``chamfer_mm`` of the outline; docs/cube_corners.md) times the optics' spread;
 the first ghost's own bands, left dark (the ghost is ~0.2 % of the level at n = 1.51,
 :func:`solver.imagefit.ghost.first_ghost`, against a pixel's shot noise of ~2 %); and the
@@ -134,18 +135,29 @@ def _less_bias(bands: BandMeasurement, seen: BandMeasurement) -> BandMeasurement
     """``bands`` less the bias ``seen - bands`` (the bands measured on the model image of
     ``bands``): angle, offset and half-width; covariances and levels kept."""
     out = []
-    for b, s in zip(bands.bands, seen.bands, strict=True):
-        d_ang = float(np.angle(np.exp(2j * (s.angle - b.angle)))) / 2.0  # angles mod pi
-        if abs(d_ang) > 0.25 * np.pi:
+    for b in bands.bands:
+        # The band of the model image nearest in angle (mod pi: a band near 0 may be seen
+        # near pi, its offset then of the other sign).
+        d = [float(np.angle(np.exp(2j * (s.angle - b.angle)))) / 2.0 for s in seen.bands]
+        j = int(np.argmin(np.abs(d)))
+        s, d_ang = seen.bands[j], d[j]
+        if abs(d_ang) > np.deg2rad(3.0):
             raise SolverError("the dark bands of the model image do not match the measured "
                               "ones")
-        out.append(replace(b, angle=b.angle - d_ang, offset=b.offset - (s.offset - b.offset),
+        s_off = s.offset if abs(np.angle(np.exp(1j * (s.angle - b.angle)))) < 0.5 * np.pi \
+            else -s.offset
+        angle, offset = b.angle - d_ang, b.offset - (s_off - b.offset)
+        if not 0.0 <= angle < np.pi:  # back into [0, pi), the line's offset flipping with it
+            angle, offset = float(np.mod(angle, np.pi)), -offset
+        out.append(replace(b, angle=angle, offset=offset,
                            half_width=b.half_width - (s.half_width - b.half_width)))
+    out.sort(key=lambda bf: bf.angle)
     return replace(bands, bands=out, centroid=lines_centroid(out))
 
 
 def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: OpticalSystem,
-                     quantization_step: float, cube: CubeCorner
+                     quantization_step: float, cube: CubeCorner,
+                     t_xy: tuple[float, float] | None = None, apex_max_mm: float = 0.1
                      ) -> tuple[BandMeasurement, PolygonMeasurement]:
     """The dark bands and the polygon of a chamfered corner's image through ``system``.
 
@@ -155,7 +167,9 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
        falls off as ``1/x`` into the region (about 1 arcsec of band angle at l = 2 mm). The
        model image of what was measured (the polygon with its ghost, less the bands, through
        the optics with the pose's defocus) is measured the same way, and the difference
-       from its input taken off the bands (first order in the bias).
+       from its input taken off the bands (first order in the bias). The pose is the first
+       fit's, with the apex free (``t_xy`` None, the mirror pose told by ``apex_max_mm`` as
+       in :mod:`solver.invert`) or at ``t_xy``.
     3. Their light put back again, on the fitted polygon, with the defocus; the polygon fitted
        again, until its vertices move less than :data:`RESTORE_TOL_PX` (the band ends are
        the polygon's edges: a vertex off by ``d`` puts back light off by ``d`` times a band's
@@ -164,12 +178,13 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
     Raises
     ------
     SolverError
-        Coherent light; the bands or the polygon cannot be measured.
+        Coherent light; the bands or the polygon cannot be measured; the first fit's lines
+        give no pose.
     """
     from solver.imagefit.ghost import first_ghost
     from solver.imagefit.lines import lines_of_polygon
     from solver.imagefit.model import OpticalModel
-    from solver.invert import invert_lines
+    from solver.invert import STATUS_TEXT, invert_lines
     from solver.optics import optics_transfer
     from solver.solve import features_of, measure_with_optics
 
@@ -177,16 +192,18 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
     hull = grid.pixel_to_world(bands.hull_uv)
     m = measure_with_optics(restored(pixels, bands, hull, grid, system), grid, system,
                             quantization_step, None, cube)
-    pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
+    pose = invert_lines(features_of([m]), cube, t_xy, scale_mm=grid.pixel_mm,
+                        apex_max_mm=apex_max_mm if t_xy is None else None)
     if not bool(pose.ok[0]):
-        return bands, m
-    R = pose.R[0]
+        raise SolverError("the chamfered corner's polygon, with the dark bands' light put "
+                          "back, gives no pose: " + STATUS_TEXT[int(pose.status[0])])
+    R, t = pose.R[0], pose.t_xy[0]
     poly = _ccw(m.vertices)
     defocus = None
     if system.defocus:
         from solver.imagefit.defocus import face_defocus
 
-        defocus = face_defocus(*lines_of_polygon(poly), R, cube, system)
+        defocus = face_defocus(*lines_of_polygon(poly), R, cube, system, (*t, 0.0))
     gh = first_ghost(R, cube)
     whole = (0, 0, grid.width, grid.height)
     polygon_image = OpticalModel(grid, whole, optics_transfer(system), system.cutoff,
@@ -194,7 +211,7 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
                                  defocus=defocus).unit_image(*lines_of_polygon(poly),
                                                              ghost=gh.level)
     depth = float(np.mean([bf.contrast for bf in bands.bands]))
-    model = (m.dark + m.bright * polygon_image
+    model = (m.dark + (m.bright - m.dark) * polygon_image  # bright: the lit level, absolute
              - depth * band_light(bands, poly, grid, system, whole, defocus))
     bands = _less_bias(bands, measure_bands_optics(model, grid, system, quantization_step))
     for _ in range(MAX_RESTORE_PASSES):
@@ -211,6 +228,8 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
 
 def measure_chamfered_with_optics(pixels: NDArray[np.float64], grid: PixelGrid,
                                   system: OpticalSystem, quantization_step: float,
-                                  cube: CubeCorner) -> PolygonMeasurement:
+                                  cube: CubeCorner, t_xy: tuple[float, float] | None = None,
+                                  apex_max_mm: float = 0.1) -> PolygonMeasurement:
     """The polygon of :func:`chamfered_optics`."""
-    return chamfered_optics(pixels, grid, system, quantization_step, cube)[1]
+    return chamfered_optics(pixels, grid, system, quantization_step, cube, t_xy,
+                            apex_max_mm)[1]

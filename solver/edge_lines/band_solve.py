@@ -98,7 +98,8 @@ def measure_bands_array(image: ArrayLike, options: SolveOptions,
         from solver.edge_lines.band_light import chamfered_optics
 
         return chamfered_optics(pixels, grid, options.optics, quantization_step,
-                                options.cube)[0]
+                                options.cube, None if options.free_translation else (0.0, 0.0),
+                                options.apex_max_mm)[0]
     return measure_bands(pixels, grid, blur_sigma_px=options.blur_sigma_px,
                          quantization_step=quantization_step)
 

@@ -7,7 +7,7 @@ the amplitude transfer ``ATF(f, z) = circ(rho) exp(i W(rho, z))`` of its own dep
 before the square:
 
     E(x) = sum_m L_m(s(z(x))) E_m(x),      E_m = IFFT[ F_poly(f) ATF(f, z_m) ],
-    I(x) = |E(x)|^2   (with the ghost: |E_H + u E_G|^2 + v |E_G|^2, each field blended),
+    I(x) = |E(x)|^2   (with the ghost: |E_H + c E_G|^2, c = u + i w, each field blended),
 
 ``z_m`` the ``M`` Chebyshev nodes of the region's depth range in the variable ``z`` itself (the
 ATF is not even in ``z``; :func:`solver.optics.depth_expansion`, interpolation error below

@@ -72,7 +72,9 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
         ``(u0, v0, width, height)`` of the fitted pixels.
     ghost : float, (float, float) or None
         The ghost's weight in the model: ``g`` (incoherent) or the fitted ``(u, v)``
-        (coherent, :meth:`OpticalModel.unit_image`); None without a ghost.
+        (coherent in focus, :meth:`OpticalModel.unit_image`; defocused, ``(u, w)`` of the
+        complex amplitude ``c = u + i w``, :mod:`solver.imagefit.defocus_coherent`); None
+        without a ghost.
     resolved : tuple of bool
         Per edge (in the order of ``edges``): False for the lines of an unresolved short pair,
         fitted as cuts of the corners (:mod:`solver.imagefit.cuts`): nuisance parameters whose
@@ -397,8 +399,10 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
 
     th = np.empty(P)
     th[0:2 * k:2], th[1:2 * k:2], th[2 * k], th[2 * k + 1] = ang, off, a, b
-    if n_c:
-        th[ib + 1:] = 0.0, ghost_level  # the ghost's intensity added (no interference)
+    if n_c:  # the ghost's intensity added (no interference): in focus (u, v) = (0, g); the
+        # defocused coherent model's c = u + i w has intensity |c|^2, so there w = sqrt(g)
+        w0 = np.sqrt(ghost_level) if coherent and defocus is not None else ghost_level
+        th[ib + 1:] = 0.0, w0
     # An opposite pair of edges shorter than the blur resolves (UNRESOLVED_FACTOR times
     # max(lambda / NA, p)) is fitted as two cuts of the parallelogram's corners
     # (solver.imagefit.cuts); their lines are nuisance parameters, left out of the inversion.

@@ -248,7 +248,8 @@ MARGIN_COHERENT = 3.0
 
 def supersampling_factor(system: OpticalSystem, pixel_mm: float,
                          margin: float | None = None) -> int:
-    """Sub-pixels per pixel (each axis) for :func:`form_image`.
+    """Sub-pixels per pixel (each axis) of an image formed on a finer grid: the renderer's
+    optics stage (``cornersim.optics.form_image``) and the outline fit through the optics.
 
     The detected intensity is band-limited to ``2 NA / lambda`` (both illuminations), so the
     sub-pitch must satisfy Nyquist for it, ``p / k <= lambda / (4 NA)``; ``margin`` (>= 1)

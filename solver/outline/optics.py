@@ -79,7 +79,7 @@ def convex_intersection(P: NDArray[np.float64], Q: NDArray[np.float64]) -> NDArr
         u = (w[..., 0] * q[..., 1] - w[..., 1] * q[..., 0]) / den
         v = (w[..., 0] * r[..., 1] - w[..., 1] * r[..., 0]) / den
     hit = (den != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
-    cross = (a[:, None, :] + u[..., None] * r)[hit]
+    cross = a[:, None, :][np.nonzero(hit)[0], 0] + u[hit][:, None] * r[np.nonzero(hit)[0], 0]
     pts = np.concatenate([P[inside(P, Q)], Q[inside(Q, P)], cross])
     if len(pts) < 3:
         return np.zeros((0, 2))
