@@ -45,6 +45,7 @@ from solver.records import (
     failure_text,
     guarded_record,
     inversion_record,
+    join_notes,
     negative_hint,
     ok_record,
 )
@@ -478,7 +479,21 @@ def _solve_pixels(image: ArrayLike, options: SolveOptions, name: str,
     if outline_path(options):
         from solver.outline.solve import solve_outline_record
 
-        return solve_outline_record(image, options, name, quantization_step, dark)
+        if options.cube.cut in ("round", "hex"):
+            return solve_outline_record(image, options, name, quantization_step, dark)
+        # A chamfered triangle through the optics: the outline fit (the exact region, the
+        # ghost's bands) where it starts; where its start leaves the frame (4 of 10 renders
+        # of benchmarks/bench_edge_lines_rendered.py --optics diffraction --l 4), the polygon
+        # with the bands' light put back (solver.edge_lines.band_light), which solved them.
+        try:
+            return solve_outline_record(image, options, name, quantization_step, dark)
+        except SolverError as exc:
+            rec = solve_measurement(measure_array(image, options, quantization_step, dark),
+                                    options, name)
+            rec["note"] = join_notes(f"the outline fit did not start ({exc}): solved from "
+                                     "the polygon with the dark bands' light put back",
+                                     rec["note"])
+            return rec
     if options.method == "edge-lines" and options.band_lines:
         from solver.edge_lines.band_solve import solve_bands_record
 
