@@ -56,6 +56,25 @@ from solver.imagefit.defocus import FaceDefocus
 from solver.imagefit.polygon_ft import polygon_ft
 from solver.optics import defocus_phase
 
+
+def pupil_field(spec: NDArray[np.complex128], index: NDArray, shape: tuple[int, int],
+                delta2: float) -> NDArray[np.complex128]:
+    """The coherent field on the finer grid ``shape`` (Ny, Nx) of spectrum samples ``spec`` at
+    the flat grid positions ``index`` (the pupil's frequencies), per unit area ``delta2``
+    (the finer grid's cell, mm^2)."""
+    Ny, Nx = shape
+    buf = np.zeros(Ny * Nx, complex)
+    buf[index] = spec
+    return sfft.ifft2(buf.reshape(Ny, Nx), workers=-1, overwrite_x=True) / delta2
+
+
+def band_spectrum(intensity: NDArray[np.float64], index: NDArray,
+                  weight: NDArray) -> NDArray[np.complex128]:
+    """The spectrum of an intensity on the finer grid at the band's frequencies ``index``
+    (flat rfft positions), times ``weight`` (the pixel's transfer and the cell area)."""
+    return sfft.rfft2(intensity, workers=-1).ravel()[index] * weight
+
+
 #: Frequency step (cycles/mm) of the moment spectrum's central difference.
 _H_FREQ = 1e-4
 
@@ -105,10 +124,7 @@ class CoherentDefocus:
         self.line_atf = [defocus.transfer(zl)(fx, fy) for zl in defocus.line_depths]
 
     def _ifft(self, spec: NDArray[np.complex128], delta2: float) -> NDArray[np.complex128]:
-        Ny, Nx = self.shape
-        buf = np.zeros(Ny * Nx, complex)
-        buf[self.index] = spec
-        return sfft.ifft2(buf.reshape(Ny, Nx), workers=-1, overwrite_x=True) / delta2
+        return pupil_field(spec, self.index, self.shape, delta2)
 
     def moment(self, part, kx: NDArray, ky: NDArray, L: tuple[float, float]
                ) -> NDArray[np.complex128]:
@@ -166,8 +182,7 @@ class CoherentDefocus:
                 dspec = dspec + c * gdspec
 
         def intensity_spectrum(j):
-            sp = sfft.rfft2(j, workers=-1).ravel()[model.int_index]
-            return sp * model.int_weight
+            return band_spectrum(j, model.int_index, model.int_weight)
 
         E = self.field(spec, zspec, delta2)
         specs = [intensity_spectrum(np.abs(E) ** 2)]

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
 from solver.errors import SolverError
-from solver.imagefit.defocus_coherent import CoherentDefocus
+from solver.imagefit.defocus_coherent import CoherentDefocus, band_spectrum, pupil_field
 from solver.imagefit.lines import (
     clipped_tags,
     ghost_part,
@@ -293,17 +293,14 @@ class OpticalModel:
         ghost's coherent amplitude ``u`` (``2 Re(E* E_G)``) and its incoherent part ``v``
         (``|E_G|^2``).
         """
-        Nx, Ny = self.m * self.Mx, self.m * self.My
+        shape = (self.m * self.My, self.m * self.Mx)
         delta2 = (self.grid.pixel_mm / self.m) ** 2
 
         def field(s):
-            buf = np.zeros(Ny * Nx, complex)
-            buf[self.field_index] = s
-            return sfft.ifft2(buf.reshape(Ny, Nx), workers=-1, overwrite_x=True) / delta2
+            return pupil_field(s, self.field_index, shape, delta2)
 
         def intensity_spectrum(j):
-            sp = sfft.rfft2(j, workers=-1).ravel()[self.int_index]
-            return sp * self.int_weight
+            return band_spectrum(j, self.int_index, self.int_weight)
 
         E = field(spec)
         EG2 = None
