@@ -245,3 +245,13 @@ def test_the_seed_methods_refuse_edges_that_do_not_fit_their_pose(method):
             assert rec["status"] == "ok" and rec["residual_px"] < 1e-4, rec
         else:
             assert rec["status"] == "error" and "do not fit" in rec["error"], rec
+
+
+def test_a_flat_image_with_one_dark_pixel_is_refused_in_words():
+    # Hypothesis found it: every box finds zero contrast and zero noise, and the refusal's
+    # message divided by the noise (an internal ZeroDivisionError, not a reason).
+    img = np.ones((8, 31))
+    img[4, 2] = 0.0
+    rec = solve_array(img, OPT)
+    assert rec["status"] == "error" and "internal error" not in rec["error"], rec["error"]
+    assert rec["error"].startswith("no returned-light polygon"), rec["error"]

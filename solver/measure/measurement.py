@@ -361,8 +361,9 @@ def _locate(img32: NDArray, blur_sigma_px: float, sector_model: SectorLevels | N
         noise = max(s_a, s_b, 1e-12 * abs(contrast))
         if contrast > 0 and contrast * box >= MIN_CONTRAST_SNR * noise:
             return mask, inner, outer, a, b, s_a, s_b
+        snr = contrast / noise if noise > 0 else 0.0  # noise 0: a flat image, contrast 0
         last = SolverError(f"no returned-light polygon: contrast {contrast:.3g} is only "
-                           f"{contrast / noise:.2f} times the noise")
+                           f"{snr:.2f} times the noise")
     raise last
 
 
