@@ -243,15 +243,24 @@ class _Model:
 
     def __call__(self, p: NDArray) -> tuple[NDArray, NDArray]:
         R = pose_rotation(p[0], p[1], p[2])
+        parts, t = self._kept(p, R)
+        c = parts_coverage(*parts, self.oi.pix, p[3:5] - t)
+        return c, _bands_residual(self.bands, R, self.cube, p[3:5])
+
+    def _pose_data(self, R: NDArray, t: NDArray):
+        """What is kept per rotation: the region's parts at apex ``t``."""
+        return region_parts(R, t, self.cube)
+
+    def _kept(self, p: NDArray, R: NDArray):
+        """``(data, t)`` of the rotation of ``p``: kept from an earlier call (the apex ``t``
+        it was made at), else made now at ``p``'s apex, the oldest of :data:`KEEP` dropped."""
         key = tuple(float(v) for v in p[:3])
         if key not in self.cache:
             if len(self.cache) >= self.KEEP:
                 self.cache.pop(next(iter(self.cache)))
             t = np.array(p[3:5], float)
-            self.cache[key] = (region_parts(R, t, self.cube), t)
-        parts, t = self.cache[key]
-        c = parts_coverage(*parts, self.oi.pix, p[3:5] - t)
-        return c, _bands_residual(self.bands, R, self.cube, p[3:5])
+            self.cache[key] = (self._pose_data(R, t), t)
+        return self.cache[key]
 
 
 class _OpticsModel(_Model):
@@ -262,15 +271,12 @@ class _OpticsModel(_Model):
         super().__init__(cube, oi, bands)
         self.frame = frame
 
+    def _pose_data(self, R: NDArray, t: NDArray):
+        return self.frame.spectrum(R, t)
+
     def __call__(self, p: NDArray) -> tuple[NDArray, NDArray]:
         R = pose_rotation(p[0], p[1], p[2])
-        key = tuple(float(v) for v in p[:3])
-        if key not in self.cache:
-            if len(self.cache) >= self.KEEP:
-                self.cache.pop(next(iter(self.cache)))
-            t = np.array(p[3:5], float)
-            self.cache[key] = (self.frame.spectrum(R, t), t)
-        spec, t = self.cache[key]
+        spec, t = self._kept(p, R)
         img = self.frame.image(spec, p[3:5] - t)
         return img[self.oi.pix.v, self.oi.pix.u], _bands_residual(self.bands, R, self.cube,
                                                                   p[3:5])
