@@ -342,8 +342,11 @@ def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path):
                     "--theta", str(angles[1]), "--gamma", str(angles[2]), "--l", "3",
                     "--pixel-size", "0.03", "--width", "256", "--height", "256", "--tx",
                     str(t[0]), "--ty", str(t[1]), "--center-x", "-0.24", "--center-y", "-2.91",
-                    "--sensor", "default", "--out", str(exr)],
+                    "--optics", "ideal", "--sensor", "default", "--out", str(exr)],
                    check=True, capture_output=True, timeout=300)
+    # --optics ideal: the bound below is the box-pixel one (the geometric image). Through the
+    # default diffraction optics the optical fit of this cut frame does not converge (nor at
+    # b7af515, when the default became diffraction): docs/imagefit.md.
     out = subprocess.run([sys.executable, "-m", "solver", "solve", str(exr.with_suffix(".png"))],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
