@@ -39,6 +39,7 @@ from solver.cube_corner import CubeCorner
 from solver.edge_lines.band_image import strip_pieces
 from solver.edge_lines.bands import BandMeasurement, lines_centroid, measure_bands
 from solver.errors import SolverError
+from solver.imagefit.polygon_ft import signed_area
 from solver.measure.measurement import PolygonMeasurement
 from solver.optics.system import OpticalSystem
 from solver.pixel_grid import PixelGrid
@@ -71,8 +72,12 @@ def measure_bands_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: O
 
 def _ccw(vertices: ArrayLike) -> NDArray[np.float64]:
     v = np.asarray(vertices, float)
-    x, y = v[:, 0], v[:, 1]
-    return v if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0 else v[::-1]
+    return v if signed_area(v) > 0 else v[::-1]
+
+
+def _mean_depth(bands: BandMeasurement) -> float:
+    """The bands' mean fitted depth, image units (``a`` for absorbing chamfers)."""
+    return float(np.mean([bf.contrast for bf in bands.bands]))
 
 
 def band_light(bands: BandMeasurement, polygon: ArrayLike, grid: PixelGrid,
@@ -124,7 +129,7 @@ def restored(pixels: NDArray[np.float64], bands: BandMeasurement, polygon: Array
     poly = _ccw(polygon)
     region = _region_of(poly, grid)
     u0, v0, w, h = region
-    depth = float(np.mean([bf.contrast for bf in bands.bands]))
+    depth = _mean_depth(bands)
     out = np.array(pixels, dtype=np.float64, copy=True)
     out[v0:v0 + h, u0:u0 + w] += depth * band_light(bands, poly, grid, system, region,
                                                     defocus)
@@ -210,7 +215,7 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
                                  fill=system.fill_factor, ghost_shift=gh.shift,
                                  defocus=defocus).unit_image(*lines_of_polygon(poly),
                                                              ghost=gh.level)
-    depth = float(np.mean([bf.contrast for bf in bands.bands]))
+    depth = _mean_depth(bands)
     model = (m.dark + (m.bright - m.dark) * polygon_image  # bright: the lit level, absolute
              - depth * band_light(bands, poly, grid, system, whole, defocus))
     bands = _less_bias(bands, measure_bands_optics(model, grid, system, quantization_step))
