@@ -33,13 +33,21 @@ def ideal_image(angles_deg, cube: CubeCorner | None = None, pixel_mm: float = PI
     cube = cube or CubeCorner()
     R = rotation_matrix(*np.deg2rad(angles_deg))
     poly = returned_polygon(R, cube)
-    lo, hi = poly.vertices.min(0), poly.vertices.max(0)
+    grid = frame_grid(poly.vertices, pixel_mm, margin_px)
+    cov = coverage(poly.vertices, grid.width, grid.height, pixel_mm,
+                   (grid.center_x, grid.center_y))
+    return cov, grid, R
+
+
+def frame_grid(vertices, pixel_mm: float = PIXEL_MM, margin_px: int = 20) -> PixelGrid:
+    """The frame of a polygon (world mm): its bounding box plus ``margin_px`` each side,
+    centred on it at a multiple of the pixel from the world origin."""
+    v = np.asarray(vertices, float)
+    lo, hi = v.min(0), v.max(0)
     centre = np.round((lo + hi) / 2.0 / pixel_mm) * pixel_mm
     W = int(np.ceil((hi[0] - lo[0]) / pixel_mm)) + 2 * margin_px
     H = int(np.ceil((hi[1] - lo[1]) / pixel_mm)) + 2 * margin_px
-    grid = PixelGrid(W, H, pixel_mm, float(centre[0]), float(centre[1]))
-    cov = coverage(poly.vertices, W, H, pixel_mm, centre)
-    return cov, grid, R
+    return PixelGrid(W, H, pixel_mm, float(centre[0]), float(centre[1]))
 
 
 def sensor_image(cov, rng: np.random.Generator):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _imagefit_images import diffraction_image
+from _solver_images import frame_grid
 
 from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.cube_corner import CubeCorner
@@ -23,7 +24,6 @@ from solver.forward_lines import dark_lines
 from solver.imagefit.ghost import first_ghost
 from solver.metrics import geodesic_error
 from solver.optics import OpticalSystem
-from solver.pixel_grid import PixelGrid
 from solver.solve import SolveOptions, solve_array
 
 PIXEL_MM = 0.02
@@ -46,10 +46,7 @@ def _ghost_region(vertices, shift):
 def _pose_and_grid():
     R = rotation_matrix(*np.deg2rad(POSE_DEG))
     v = returned_polygon(R, CUBE).vertices
-    lo, hi = v.min(0), v.max(0)
-    centre = np.round(0.5 * (lo + hi) / PIXEL_MM) * PIXEL_MM
-    W, H = (int(np.ceil(d / PIXEL_MM)) + 60 for d in hi - lo)
-    return R, v, PixelGrid(W, H, PIXEL_MM, *centre)
+    return R, v, frame_grid(v, PIXEL_MM, 30)
 
 
 @pytest.fixture(scope="module")

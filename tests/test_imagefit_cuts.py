@@ -24,9 +24,9 @@ from solver.imagefit.lines import lines_of_polygon
 from solver.invert import AMBIGUOUS_TILT, OK, invert_lines
 from solver.metrics import geodesic_error
 from solver.optics import OpticalSystem
-from solver.pixel_grid import PixelGrid
 from solver.solve import features_of
 from tests._imagefit_images import diffraction_image, hexagon, transfer
+from tests._solver_images import frame_grid
 
 NA, P_MM = 0.0087, 0.02
 BRIGHT_E, BIAS_E, READ_E = 3000.0, 100.0, 5.0
@@ -65,10 +65,7 @@ def near_parallelogram():
     v = _ccw(returned_polygon(R, cube).vertices)
     lengths = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1) / P_MM
     assert len(v) == 6 and 1.0 < lengths.min() < 2.5
-    lo, hi = v.min(0), v.max(0)
-    W, H = (int(x) + 48 for x in np.ceil((hi - lo) / P_MM))
-    c = np.round(0.5 * (lo + hi) / P_MM) * P_MM
-    grid = PixelGrid(W, H, P_MM, float(c[0]), float(c[1]))
+    grid = frame_grid(v, P_MM, 24)
     mean = BIAS_E + BRIGHT_E * diffraction_image(v, grid, NA, fft_size=2048)
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(20261224)))
     img = np.round(rng.poisson(mean) + rng.normal(0.0, READ_E, mean.shape))
@@ -120,10 +117,7 @@ def test_cuts_that_collapse_give_the_parallelogram():
     R = rotation_matrix(*np.deg2rad([114.76, 41.236, 210.92]))
     v = _ccw(returned_polygon(R, cube).vertices)
     assert len(v) == 4
-    lo, hi = v.min(0), v.max(0)
-    W, H = (int(x) + 48 for x in np.ceil((hi - lo) / P_MM))
-    c = np.round(0.5 * (lo + hi) / P_MM) * P_MM
-    grid = PixelGrid(W, H, P_MM, float(c[0]), float(c[1]))
+    grid = frame_grid(v, P_MM, 24)
     mean = BIAS_E + BRIGHT_E * diffraction_image(v, grid, NA, fft_size=2048)
     rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(5)))
     img = np.round(rng.poisson(mean) + rng.normal(0.0, READ_E, mean.shape))
