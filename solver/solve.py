@@ -41,13 +41,19 @@ from solver.invert.features import curvature_inflated
 from solver.measure import PolygonMeasurement, measure_polygon
 from solver.optics import OpticalSystem, optics_transfer
 from solver.pixel_grid import PixelGrid
-from solver.records import (
+from solver.records import (  # the names solver.solve has always had: kept importable here
+    BLURRED_EDGE_CHI2,  # noqa: F401
+    NOTE_STATUSES,  # noqa: F401
+    blur_hint,  # noqa: F401
+    clipped_note,  # noqa: F401
+    error_record,  # noqa: F401
     failure_text,
     guarded_record,
     inversion_record,
     join_notes,
     negative_hint,
     ok_record,
+    status_note,  # noqa: F401
 )
 
 METHODS = ("lsq", "paper", "edge-lines")
