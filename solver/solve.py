@@ -39,7 +39,14 @@ from solver.invert import (
 )
 from solver.invert.features import curvature_inflated
 from solver.measure import PolygonMeasurement, measure_polygon
-from solver.optics import OpticalSystem, optics_transfer
+from solver.optical_measurement import (  # noqa: F401  (importable from here as before)
+    GHOST_SHIFT_TOL_PX,
+    START_LINE_TOL_DEG,
+    _lines_agree,
+    _start_pose,
+    measure_with_optics,
+)
+from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid
 from solver.records import (  # the names solver.solve has always had: kept importable here
     BLURRED_EDGE_CHI2,  # noqa: F401
@@ -66,9 +73,6 @@ LINE_SOURCES = ("bands", "polygon")
 HOLLOW_ON_AXIS = ("--apex-on-axis cannot solve a hollow corner: its returned polygon is centred "
                   "on the apex at every tilt, so a known apex gives no start for the tilt; drop "
                   "--apex-on-axis (the free-apex fit solves it)")
-#: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
-#: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
-GHOST_SHIFT_TOL_PX = 0.05
 
 
 @dataclass(frozen=True)
@@ -346,113 +350,6 @@ def measure_array(image: ArrayLike, options: SolveOptions,
                             exclude=bands.exclusion_mask())
         return replace(m, bands=bands)
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
-
-
-def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
-    """A pose ``(R, t_xy)`` from rough lines, or None.
-
-    A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
-    invert; then each set of four lines (one opposite pair left out) is tried, and of those
-    that invert the one whose lines fit best (least offset residual) is taken. The spurious
-    pair is usually the shortest, but not always: light beyond an acute corner (a higher
-    round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
-    which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
-    """
-    r = solve_features(ang[None], off[None], cube=cube)
-    if bool(r.ok[0]):
-        return r.R[0], r.t_xy[0]
-    if len(ang) != 6:
-        return None
-    order = np.argsort(np.mod(ang, 2 * np.pi))
-    a, o = ang[order], off[order]
-    best = None
-    for pair in range(3):
-        keep = np.array([i for i in range(6) if i % 3 != pair])
-        r = solve_features(a[keep][None], o[keep][None], cube=cube)
-        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
-            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
-    return None if best is None else best[1:]
-
-
-#: Largest angle (deg) between an initial line and the nearest edge line of the start pose's
-#: forward polygon for the initial lines to stand as the start.
-START_LINE_TOL_DEG = 2.0
-
-
-def _lines_agree(angle: ArrayLike, vertices: NDArray) -> bool:
-    """Whether every initial line lies within :data:`START_LINE_TOL_DEG` of an edge line of the
-    forward polygon ``vertices``: a hull that missed a short edge of a hexagon (0.18 mm at
-    sample 7 of optics_check) puts a spurious line there, 40 deg off, which the pose of the
-    other four lines does not see, and the fit started from it does not converge."""
-    from solver.imagefit.lines import lines_of_polygon
-
-    fwd, _ = lines_of_polygon(vertices)
-    d = np.angle(np.exp(1j * (np.asarray(angle, float)[:, None] - fwd[None, :])))
-    return bool(np.all(np.min(np.abs(d), axis=1) < np.deg2rad(START_LINE_TOL_DEG)))
-
-
-def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
-                        quantization_step: float, dark: ArrayLike | None = None,
-                        cube: CubeCorner | None = None, ghost: bool = True
-                        ) -> PolygonMeasurement:
-    """The whole-polygon measurement through ``system``, with the first ghost.
-
-    With ``system.defocus`` the model has the tilted face's depth of the initial pose
-    (:mod:`solver.imagefit.defocus`; coherent light: :mod:`solver.imagefit.defocus_coherent`,
-    the ghost's amplitude then complex).
-
-    The initial lines (:func:`solver.imagefit.fit.initial_lines`) give a pose; where the
-    forward model's polygon of that pose has another number of edges than the initial
-    measurement (a threshold hull cuts the acute corners of a parallelogram into short
-    spurious edges), its lines replace the initial ones. The ghost's shift and level
-    (:func:`solver.imagefit.ghost.first_ghost`) come from that pose; the fit is repeated once
-    when the fitted lines' pose moves the shift by more than :data:`GHOST_SHIFT_TOL_PX`.
-    """
-    from solver.forward import returned_polygon
-    from solver.imagefit.fit import initial_lines, measure_polygon_optics
-    from solver.imagefit.ghost import first_ghost
-    from solver.imagefit.lines import lines_of_polygon
-
-    pixels = np.asarray(img, dtype=np.float64)
-    if dark is not None:
-        pixels = pixels - np.asarray(dark, dtype=np.float64)
-    cube = cube or CubeCorner()
-
-    depth = None
-
-    def fit(start, gh=None):
-        return measure_polygon_optics(
-            pixels, grid, optics_transfer(system), system.cutoff, coherent=system.coherent,
-            fill=system.fill_factor, quantization_step=quantization_step, initial=start,
-            ghost_shift=None if gh is None else gh.shift,
-            ghost_level=0.0 if gh is None else gh.level, defocus=depth)
-
-    start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
-                          else system.cutoff)
-    pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube)
-    if pose is None:
-        return fit(start)
-    R0, t0 = pose
-    poly = returned_polygon(R0, cube, t0)
-    if poly.n_edges != len(start[0]) or not _lines_agree(start[0], poly.vertices):
-        start = (*lines_of_polygon(poly.vertices), *start[2:])
-    if system.defocus:
-        from solver.imagefit.defocus import face_defocus
-
-        order = np.argsort(np.mod(start[0], 2 * np.pi))
-        depth = face_defocus(np.asarray(start[0])[order], np.asarray(start[1])[order], R0,
-                             cube, system, (*t0, 0.0))
-    gh = first_ghost(R0, cube) if ghost else None
-    m = fit(start, gh)
-    if not ghost:
-        return m
-    pose = invert_lines(features_of([m]), cube, (0.0, 0.0), scale_mm=grid.pixel_mm)
-    if bool(pose.ok[0]):
-        gh2 = first_ghost(pose.R[0], cube)
-        moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
-        if moved and getattr(m, "ghost", None) is not None:
-            m = fit(m, gh2)
-    return m
 
 
 def outline_path(options: SolveOptions) -> bool:

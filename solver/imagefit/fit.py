@@ -30,30 +30,31 @@ lines as independent), and :attr:`OpticsPolygonMeasurement.line_cov_full` keeps 
 
 from __future__ import annotations
 
-#: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.errors import SolverError
 from solver.imagefit.cuts import UNRESOLVED_FACTOR, LineParameters, unresolved_pair
-from solver.imagefit.lines import ghost_part, intersect, lines_of_polygon, polygon_tags
+from solver.imagefit.frame_cut import frame_cut, near_edges
+from solver.imagefit.lines import ghost_part, intersect, polygon_tags
 from solver.imagefit.model import OpticalModel, Transfer
-from solver.measure import EdgeFit, PolygonMeasurement, measure_polygon
-from solver.measure.measurement import image_on_grid
+from solver.imagefit.start import (  # noqa: F401  (importable from here as before)
+    START_ANTIPARALLEL_TOL,
+    _initial_hull,
+    initial_lines,
+)
+from solver.measure import EdgeFit, PolygonMeasurement
+from solver.measure.measurement import _vertices, image_on_grid
 from solver.pixel_grid import PixelGrid
 
 _DEBUG = bool(os.environ.get("IMAGEFIT_DEBUG"))
-AIRY_SIGMA = 0.42
 #: Default half-width of the fitted band around the polygon's boundary, pixels (plus five
 #: PSF sigmas): the geometric edge model's band (solver.measure) is 4 px plus three sigmas.
 DEFAULT_BAND_PX = 6.0
-#: The initial edge measurement's blur is this times the Airy core sigma (generous).
-INITIAL_BLUR_FACTOR = 1.5
 
 
 @dataclass(frozen=True)
@@ -89,111 +90,6 @@ class OpticsPolygonMeasurement(PolygonMeasurement):
     region: tuple[int, int, int, int]
     ghost: float | tuple[float, float] | None = None
     resolved: tuple[bool, ...] | None = None
-
-
-#: Largest departure from antiparallel (rad) of a start polygon's opposite edges. The
-#: hull's vertices are contour pixels, so its long edges' directions are off by a degree or
-#: two; a spurious short edge at a cut corner is off by tens of degrees.
-START_ANTIPARALLEL_TOL = np.deg2rad(6.0)
-
-
-def _opposite_edges_antiparallel(vertices: NDArray[np.float64]) -> bool:
-    """Whether each edge of a polygon (k even) is antiparallel to edge ``i + k/2``."""
-    d = np.roll(vertices, -1, axis=0) - vertices
-    k = len(d)
-    ang = np.arctan2(d[:, 1], d[:, 0])
-    dev = np.angle(np.exp(1j * (ang[: k // 2] - ang[k // 2:] - np.pi)))
-    return bool(np.all(np.abs(dev) < START_ANTIPARALLEL_TOL))
-
-
-def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
-    """Lines, levels and noise (dark, bright) from a threshold and the bright region's hull."""
-    lo, hi = np.percentile(img, [1.0, 99.0])
-    if not hi > lo:
-        raise SolverError("no returned-light polygon: the image is flat")
-    mask = (img > 0.5 * (lo + hi)).astype(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        raise SolverError("no returned-light polygon: no bright region")
-    big = max(contours, key=cv2.contourArea)
-    hull = cv2.convexHull(big)
-    # The first simplification with 4 or 6 corners whose opposite edges are antiparallel (the
-    # returned region is point-symmetric): a blurred parallelogram's cut acute corners can
-    # leave 5 corners at 1 px, or 6 with two short edges that are not opposite, and 4 from
-    # 1.5-2 px on. Failing that, the first with 4 or 6 corners.
-    candidates = []
-    for eps in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0):
-        approx = cv2.approxPolyDP(hull, eps, True)[:, 0, :].astype(float)
-        if len(approx) in (4, 6):
-            candidates.append(approx)
-            if _opposite_edges_antiparallel(approx):
-                break
-    else:
-        if not candidates:
-            raise SolverError("the bright region is not a 4- or 6-sided polygon")
-        approx = candidates[0]
-    xy = grid.pixel_to_world(approx + 0.5)
-    x, y = xy[:, 0], xy[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
-        xy = xy[::-1]
-    b = float(np.median(img[mask == 0]))
-    a = float(np.median(img[mask == 1])) - b
-    s = float(1.4826 * np.median(np.abs(img[mask == 0] - b)))
-    angle, offset = lines_of_polygon(xy)
-    # The simplified polygon's vertices are contour pixels (its edges' directions are off by
-    # up to a few degrees): refit each line to the contour points along its middle, twice
-    # (wide, then narrow about the refitted lines' own vertices).
-    pts = grid.pixel_to_world(big[:, 0, :].astype(float) + 0.5)
-    k = len(angle)
-    for width_px, lo in ((8.0, 0.25), (2.0, 0.15)):
-        try:
-            verts, _ = intersect(angle, offset, np.stack([np.arange(k), (np.arange(k) + 1) % k],
-                                                         -1), k)
-        except SolverError:
-            break
-        for i in range(k):
-            p0, p1 = verts[i - 1], verts[i]
-            d = p1 - p0
-            length = float(np.hypot(*d))
-            if length < 4.0 * grid.pixel_mm:
-                continue
-            along = (pts - p0) @ d / length**2
-            dist = np.abs((pts - p0) @ np.array([d[1], -d[0]]) / length)
-            sel = (along > lo) & (along < 1.0 - lo) & (dist < width_px * grid.pixel_mm)
-            if sel.sum() >= 5:
-                q = pts[sel] - pts[sel].mean(0)
-                nrm = np.linalg.svd(q, full_matrices=False)[2][1]
-                if nrm @ np.array([np.cos(angle[i]), np.sin(angle[i])]) < 0:
-                    nrm = -nrm
-                angle[i] = np.mod(np.arctan2(nrm[1], nrm[0]), 2 * np.pi)
-                offset[i] = float(nrm @ pts[sel].mean(0))
-    return angle, offset, a, b, s, s
-
-
-def initial_lines(img: NDArray[np.float64], grid: PixelGrid, cutoff_inc: float) -> tuple:
-    """Initial lines, levels ``a``, ``b`` and noise (dark, bright) of an image.
-
-    ``cutoff_inc`` is the incoherent cutoff ``2 NA / lambda`` (cycles/mm). The tuple
-    ``(angle, offset, a, b, noise_dark, noise_bright)`` may be passed to
-    :func:`measure_polygon_optics` as ``initial``.
-    """
-    hull = _initial_hull(img, grid)
-    sigma_px = INITIAL_BLUR_FACTOR * AIRY_SIGMA / (cutoff_inc * grid.pixel_mm)
-    try:
-        m = measure_polygon(img, grid, blur_sigma_px=float(np.clip(sigma_px, 0.5, 10.0)))
-    except SolverError:
-        return hull
-    if m.n_edges != len(hull[0]):  # the edge measurement lost (or split) an edge
-        return hull
-    # An edge model far from the image (a defocused edge) can settle on a wrong line: keep the
-    # hull's refitted lines where the two disagree by more than a degree or two pixels.
-    ha, ho = np.mod(hull[0], 2 * np.pi), hull[1]
-    for a_m, o_m in zip(np.mod(m.line_angles, 2 * np.pi), m.line_offsets, strict=True):
-        j = int(np.argmin(np.abs(np.angle(np.exp(1j * (ha - a_m))))))
-        if (abs(np.angle(np.exp(1j * (ha[j] - a_m)))) > np.deg2rad(1.0)
-                or abs(ho[j] - o_m) > 2.0 * grid.pixel_mm):
-            return hull
-    return m.line_angles, m.line_offsets, m.bright - m.dark, m.dark, m.noise_dark, m.noise_bright
 
 
 def _centroid(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
@@ -359,9 +255,20 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
     region = (u0, v0, u1 - u0, v1 - v0)
     if ghost_shift is not None and (ghost_level <= 0 or ghost_part(ang, off, ghost_shift) is None):
         ghost_shift = None  # no ghost light, or the region is empty
+    # A polygon cut by the image border (solver.imagefit.frame_cut): the lines the frame
+    # shows are fitted, the others held; the model polygon is clipped to its window.
+    resolve_mm = UNRESOLVED_FACTOR * max(2.0 / cutoff_inc, p)
+    cut = frame_cut(ang, off, grid, resolve_mm)
+    if cut is not None and cut.n_visible < 3:
+        raise SolverError(f"the polygon is cut by the image border: {cut.n_visible} of its "
+                          f"{k} edges show in the frame (3 needed): enlarge or re-centre it")
     model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips,
-                         ghost_shift, defocus)
-    inband = np.flatnonzero(_edge_band(grid, region, ang, off, band_px, cutoff_inc))
+                         ghost_shift, defocus, clip=cut is not None)
+    band = _edge_band(grid, region, ang, off, band_px, cutoff_inc) > 0
+    if cut is not None:  # the held lines' blur carries the start's error: left out
+        band &= ~near_edges(grid, region, verts, ~cut.visible,
+                            _band_half(grid, band_px or 0.0, cutoff_inc))
+    inband = np.flatnonzero(band)
     band_uv = np.stack(np.divmod(inband, u1 - u0), -1)  # (row, column) in the region
     y = img[v0:v1, u0:u1].ravel()[inband]  # only the band's pixels enter the fit
     var_q = quantization_step**2 / 12.0
@@ -406,7 +313,9 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
     # An opposite pair of edges shorter than the blur resolves (UNRESOLVED_FACTOR times
     # max(lambda / NA, p)) is fitted as two cuts of the parallelogram's corners
     # (solver.imagefit.cuts); their lines are nuisance parameters, left out of the inversion.
-    pair = unresolved_pair(verts, UNRESOLVED_FACTOR * max(2.0 / cutoff_inc, p))
+    pair = unresolved_pair(verts, resolve_mm)
+    if pair is not None and cut is not None and not cut.visible[[pair, pair + k // 2]].all():
+        pair = None  # a held line is no cut's
     par = LineParameters(k, [] if pair is None else [pair, pair + k // 2], p)
     q = par.from_model(th)
     if not np.all(np.isfinite(q)):  # not a cut of the corners (a bad start): free lines
@@ -415,6 +324,11 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
     start4 = (np.delete(ang, par.cuts), np.delete(off, par.cuts), a, b, s_d, s_a)
     th, M = par.to_model(q)
     verts_th = verts
+    # The fitted parameters (the held lines' two slots are not).
+    free = np.ones(P, bool)
+    if cut is not None:
+        hidden = np.flatnonzero(~cut.visible)
+        free[2 * hidden] = free[2 * hidden + 1] = False
     lam = 1e-4
     it = 0
     re_noise = noise is None
@@ -430,9 +344,10 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
             # The step in the fit's parameters q, damped in the frame of each line's midpoint.
             frame = par.damping_frame(th, verts_th)
             T = M @ frame
-            Hq, gq = T.T @ Hm @ T, T.T @ g
+            Hq, gq = (T.T @ Hm @ T)[np.ix_(free, free)], (T.T @ g)[free]
+            step = np.zeros(P)
             try:
-                step = np.linalg.solve(Hq + lam * np.diag(np.diag(Hq)), gq)
+                step[free] = np.linalg.solve(Hq + lam * np.diag(np.diag(Hq)), gq)
             except np.linalg.LinAlgError as exc:
                 if first_stage and par.cuts:  # a collapsed cut: the parallelogram
                     raise _Parallelogram(start4) from exc
@@ -509,13 +424,14 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
             break
         Hm, g, chi2, r = normal(th, S, dS)
         max_iter = it + 5
-    cov = np.linalg.inv(Hm)
+    cov = np.zeros((P, P))
+    cov[np.ix_(free, free)] = np.linalg.inv(Hm[np.ix_(free, free)])
     ghost = None
     if ghost_shift is not None:
         ghost = (float(th[ib + 1]), float(th[ib + 2])) if n_c else float(ghost_level)
     resolved = np.array([i not in par.cuts for i in range(k)])
     return _result(th, cov, chi2, inband[keep > 0], it, region, S[keep > 0], r[keep > 0], grid,
-                   s_b2, gain, var_q, k, ghost, n_c, resolved)
+                   s_b2, gain, var_q, k, ghost, n_c, resolved, cut)
 
 
 #: A pixel is an outlier when its residual exceeds this many sigmas and OUTLIER_LEVEL of the
@@ -554,8 +470,7 @@ def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
     u0, v0, w, h = region
     if band_px is None:
         return np.ones(w * h)
-    p = grid.pixel_mm
-    half = band_px * p + 5.0 * 0.47 / cutoff_inc
+    half = _band_half(grid, band_px, cutoff_inc)
     xs, ys = grid.pixel_centers()
     x, y = xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None]
     d = np.full((h, w), -np.inf)
@@ -564,8 +479,16 @@ def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
     return (np.abs(d) <= half).astype(np.float64).ravel()
 
 
+def _band_half(grid: PixelGrid, band_px: float, cutoff_inc: float) -> float:
+    """The edge band's half-width (mm): ``band_px`` pixels plus five PSF sigmas."""
+    return band_px * grid.pixel_mm + 5.0 * 0.47 / cutoff_inc
+
+
 def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost, n_c,
-            resolved):
+            resolved, cut=None):
+    """The measurement of the fitted parameters; of a frame-cut polygon (``cut``) only its
+    fitted lines, ``frame_edges`` the border's sides that cut it, the centroid NaN (as
+    :func:`solver.measure.measure_polygon` reports a cut polygon)."""
     n = inband.size
     ang = np.mod(th[0:2 * k:2], 2 * np.pi)
     off = th[1:2 * k:2]
@@ -585,18 +508,31 @@ def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k,
     nearest = np.argmin(dist, axis=1)
     level = np.maximum(a * S, 0.0)
     wr2 = r * r / (s_b2 + gain * level + var_q + (1e-6 * abs(a)) ** 2)
+    mids = 0.5 * (verts + np.roll(verts, 1, axis=0))
+    lengths = np.linalg.norm(verts - np.roll(verts, 1, axis=0), axis=1)
+    shown = np.ones(k, bool)
+    if cut is not None:  # the fitted lines' edges in the frame
+        shown = cut.visible[idx]
+        seen = frame_cut(ang, off, grid, 0.0)
+        if seen is not None and seen.frame_sides:
+            mids, lengths = seen.midpoints_mm, seen.lengths_mm
     edges = []
-    for i in range(k):
+    for i in np.flatnonzero(shown):
         sel = nearest == i
-        mid = 0.5 * (verts[i - 1] + verts[i])
-        length = float(np.linalg.norm(verts[i] - verts[i - 1]) / p)
         edges.append(EdgeFit(float(ang[i]), float(off[i]), cov_lines[2 * i:2 * i + 2,
                                                                       2 * i:2 * i + 2].copy(),
-                             mid, length, int(sel.sum()), float(wr2[sel].sum())))
-    return OpticsPolygonMeasurement(
-        edges=edges, vertices=verts, centroid=_centroid(ang, off), bright=float(a + b),
-        dark=float(b), noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
-        noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines, chi2=float(chi2),
-        dof=int(n - 2 * k - 2 - n_c), iterations=int(it),
-        region=tuple(int(x) for x in region), ghost=ghost,
-        resolved=tuple(bool(x) for x in resolved[idx]))
+                             mids[i], float(lengths[i] / p), int(sel.sum()),
+                             float(wr2[sel].sum())))
+    keep = np.stack([2 * np.flatnonzero(shown), 2 * np.flatnonzero(shown) + 1], -1).ravel()
+    common = dict(bright=float(a + b), dark=float(b),
+                  noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
+                  noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines[np.ix_(keep, keep)],
+                  chi2=float(chi2), dof=int(n - 2 * shown.sum() - 2 - n_c),
+                  iterations=int(it), region=tuple(int(x) for x in region), ghost=ghost,
+                  resolved=tuple(bool(x) for x in resolved[idx][shown]))
+    if cut is None:
+        return OpticsPolygonMeasurement(edges=edges, vertices=verts,
+                                        centroid=_centroid(ang, off), **common)
+    return OpticsPolygonMeasurement(edges=edges, vertices=_vertices(ang[shown], off[shown]),
+                                    centroid=np.full(2, np.nan), frame_edges=cut.frame_sides,
+                                    **common)

@@ -45,6 +45,7 @@ from scipy import sparse
 from solver.errors import SolverError
 from solver.imagefit.defocus_coherent import CoherentDefocus, band_spectrum, pupil_field
 from solver.imagefit.lines import (
+    clip,
     clipped_tags,
     ghost_part,
     intersect,
@@ -139,13 +140,22 @@ class OpticalModel:
         The tilted face's depth (no ``strips``): the polygon's images (incoherent,
         :mod:`solver.imagefit.defocus`) or fields (coherent, :mod:`.defocus_coherent`) at
         the depth nodes are blended; ``transfer`` is then unused.
+    clip : bool
+        Clip the polygon (and its ghost, and each strip) to the periodic window,
+        :attr:`clip_box` (fixed lines, no parameters): a polygon cut by the image border
+        reaches far past the window, whose periodic copies would overlap it. The light past
+        the window is missing from the model; at the region's border it is the edge spread's
+        tail at ``pad`` pixels (``~0.19 / (cutoff pad p)`` of the level for a circular
+        pupil: 0.2 % at the default 128 pixels of 0.03 mm, NA 0.0087, 632.8 nm), and the
+        fit's bands meet it only where an edge leaves the frame.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
                  cutoff: float, coherent: bool = False, fill: float = 1.0,
                  pad_px: int | None = None,
                  strips: Sequence[tuple[ArrayLike, Transfer]] | None = None,
-                 ghost_shift: ArrayLike | None = None, defocus=None) -> None:
+                 ghost_shift: ArrayLike | None = None, defocus=None, clip: bool = False
+                 ) -> None:
         if not (np.isfinite(cutoff) and cutoff > 0):
             raise SolverError(f"cutoff must be a positive frequency, got {cutoff}")
         if not (0 < fill <= 1):
@@ -161,6 +171,10 @@ class OpticalModel:
         # Local frame: origin at the centre of window pixel (0, 0), eta pointing down (rows).
         origin_uv = np.array([u0 - pad + 0.5, v0 - pad + 0.5])
         self.origin = grid.pixel_to_world(origin_uv)
+        # The window's pixel-edge rectangle, ccw in the world (v points down).
+        box_uv = np.array([[u0 - pad, v0 + h + pad], [u0 + w + pad, v0 + h + pad],
+                           [u0 + w + pad, v0 - pad], [u0 - pad, v0 - pad]], float)
+        self.clip_box = grid.pixel_to_world(box_uv) if clip else None
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
         self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
         self.defocus = defocus
@@ -224,6 +238,9 @@ class OpticalModel:
         k = len(angle)
         flip = np.array([1.0, -1.0])
         strips = [None] if self.strips is None else [sv for sv, _ in self.strips]
+        if self.clip_box is not None:
+            strips = [self.clip_box if sv is None else _intersection(sv, self.clip_box)
+                      for sv in strips]
 
         def local(part):
             if part is None:
@@ -233,13 +250,17 @@ class OpticalModel:
 
         prim = []
         for sv in strips:
+            if sv is not None and len(sv) < 3:  # a strip outside the window
+                prim.append(None)
+                continue
             if sv is None:
                 all_a, all_o, tags = angle, offset, polygon_tags(k)
             else:
                 all_a, all_o, tags = clipped_tags(angle, offset, sv)
             prim.append(local(intersect(all_a, all_o, tags, k) if len(tags) >= 3 else None))
         ghost = [] if self.ghost_shift is None else [
-            local(ghost_part(angle, offset, self.ghost_shift, sv)) for sv in strips]
+            None if sv is not None and len(sv) < 3
+            else local(ghost_part(angle, offset, self.ghost_shift, sv)) for sv in strips]
         return prim, ghost
 
     def _spectra(self, angle, offset, jac: bool):
@@ -379,6 +400,17 @@ class OpticalModel:
             imgs = self._fold(spec[None] if dspec is None else np.concatenate([spec[None],
                                                                                  dspec]))
         return (imgs[0], imgs[1:]) if jac else imgs[0]
+
+
+def _intersection(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The convex ccw polygon ``a`` clipped to the convex ccw polygon ``b`` (world mm)."""
+    ang, off = lines_of_polygon(b)
+    verts, tags = np.asarray(a, float), np.zeros((len(a), 2), int)
+    for i in range(len(ang)):
+        verts, tags = clip(verts, tags, ang[i], off[i], 0)
+        if len(verts) < 3:
+            break
+    return verts
 
 
 def model_image(vertices: ArrayLike, grid: PixelGrid, transfer: Transfer, cutoff: float,

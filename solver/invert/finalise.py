@@ -153,7 +153,7 @@ def finalise(
 def _angle_covariance(x, y, theta, cov_p):
     """Covariance of ``(phi, theta, gamma)`` from that of ``(x, y, gamma, ...)``: ``K C K^T``
     with ``K`` the Jacobian of ``(phi, theta) = (atan2(y, x), hypot(x, y))``, entry by entry."""
-    r2 = np.maximum(theta, 1e-300)
+    r2 = np.maximum(theta, 1e-150)  # r2**2 stays a normal float (no 0 / 0 at theta = 0)
     kx0, ky0 = -y / r2**2, x / r2**2  # d phi / d(x, y)
     kx1, ky1 = x / r2, y / r2  # d theta / d(x, y)
     i00, i01, i02 = cov_p[:, 0, 0], cov_p[:, 0, 1], cov_p[:, 0, 2]

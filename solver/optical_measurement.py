@@ -1,0 +1,173 @@
+"""The polygon of a diffraction-limited image measured through the optics, from a pose's start.
+
+:func:`measure_with_optics` wraps the whole-polygon fit (:mod:`solver.imagefit.fit`): its
+start lines from a rough pose (:func:`_start_pose`), the face's defocus and the first ghost of
+that pose, a polygon cut by the image border started from the whole polygon of the pose of
+its remaining edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver.cube_corner import CubeCorner
+from solver.errors import SolverError
+from solver.invert import LineFeatures, invert_lines
+from solver.measure import PolygonMeasurement
+from solver.optics import OpticalSystem, optics_transfer
+from solver.pixel_grid import PixelGrid
+
+#: Refit with the ghost of the fitted pose when its shift moved more than this (pixels): a
+#: ghost edge off by ``d`` moves the primary's lines by about ``g d`` (``g ~ 0.2 %``).
+GHOST_SHIFT_TOL_PX = 0.05
+
+
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
+    """A pose ``(R, t_xy)`` from rough lines, or None.
+
+    A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
+    invert; then each set of four lines (one opposite pair left out) is tried, and of those
+    that invert the one whose lines fit best (least offset residual) is taken. The spurious
+    pair is usually the shortest, but not always: light beyond an acute corner (a higher
+    round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
+    which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
+    """
+    r = _invert(ang[None], off[None], cube)
+    if bool(r.ok[0]):
+        return r.R[0], r.t_xy[0]
+    if len(ang) != 6:
+        return None
+    order = np.argsort(np.mod(ang, 2 * np.pi))
+    a, o = ang[order], off[order]
+    best = None
+    for pair in range(3):
+        keep = np.array([i for i in range(6) if i % 3 != pair])
+        r = _invert(a[keep][None], o[keep][None], cube)
+        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
+            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
+    return None if best is None else best[1:]
+
+
+#: Largest angle (deg) between an initial line and the nearest edge line of the start pose's
+#: forward polygon for the initial lines to stand as the start.
+START_LINE_TOL_DEG = 2.0
+
+
+def _lines_agree(angle: ArrayLike, vertices: NDArray) -> bool:
+    """Whether every initial line lies within :data:`START_LINE_TOL_DEG` of an edge line of the
+    forward polygon ``vertices``: a hull that missed a short edge of a hexagon (0.18 mm at
+    sample 7 of optics_check) puts a spurious line there, 40 deg off, which the pose of the
+    other four lines does not see, and the fit started from it does not converge."""
+    from solver.imagefit.lines import lines_of_polygon
+
+    fwd, _ = lines_of_polygon(vertices)
+    d = np.angle(np.exp(1j * (np.asarray(angle, float)[:, None] - fwd[None, :])))
+    return bool(np.all(np.min(np.abs(d), axis=1) < np.deg2rad(START_LINE_TOL_DEG)))
+
+
+def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
+                        quantization_step: float, dark: ArrayLike | None = None,
+                        cube: CubeCorner | None = None, ghost: bool = True
+                        ) -> PolygonMeasurement:
+    """The whole-polygon measurement through ``system``, with the first ghost.
+
+    With ``system.defocus`` the model has the tilted face's depth of the initial pose
+    (:mod:`solver.imagefit.defocus`; coherent light: :mod:`solver.imagefit.defocus_coherent`,
+    the ghost's amplitude then complex).
+
+    The initial lines (:func:`solver.imagefit.start.initial_lines`) give a pose; where the
+    forward model's polygon of that pose has another number of edges than the initial
+    measurement (a threshold hull cuts the acute corners of a parallelogram into short
+    spurious edges), its lines replace the initial ones. The ghost's shift and level
+    (:func:`solver.imagefit.ghost.first_ghost`) come from that pose; the fit is repeated once
+    when the fitted lines' pose moves the shift by more than :data:`GHOST_SHIFT_TOL_PX`.
+
+    A polygon cut by the image border: the initial measurement's remaining edges give the pose
+    (the apex free), and the start holds every line of that pose's whole polygon; the fit
+    measures the lines the frame shows (:mod:`solver.imagefit.frame_cut`) and reports them
+    with ``frame_edges``, as the geometric measurement does.
+    """
+    from solver.forward import returned_polygon
+    from solver.imagefit.fit import measure_polygon_optics
+    from solver.imagefit.ghost import first_ghost
+    from solver.imagefit.lines import lines_of_polygon
+    from solver.imagefit.start import CutByFrame, initial_lines
+
+    pixels = np.asarray(img, dtype=np.float64)
+    if dark is not None:
+        pixels = pixels - np.asarray(dark, dtype=np.float64)
+    cube = cube or CubeCorner()
+
+    depth = None
+
+    def fit(start, gh=None):
+        return measure_polygon_optics(
+            pixels, grid, optics_transfer(system), system.cutoff, coherent=system.coherent,
+            fill=system.fill_factor, quantization_step=quantization_step, initial=start,
+            ghost_shift=None if gh is None else gh.shift,
+            ghost_level=0.0 if gh is None else gh.level, defocus=depth)
+
+    try:
+        start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
+                              else system.cutoff)
+    except CutByFrame as exc:  # the whole polygon of the cut one's pose
+        R0, t0 = _cut_start_pose(exc.candidates, cube, grid.pixel_mm)
+        start = (*lines_of_polygon(returned_polygon(R0, cube, t0).vertices), *exc.levels)
+        cut = True
+    else:
+        cut = False
+        pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube)
+        if pose is None:
+            return fit(start)
+        R0, t0 = pose
+        poly = returned_polygon(R0, cube, t0)
+        if poly.n_edges != len(start[0]) or not _lines_agree(start[0], poly.vertices):
+            start = (*lines_of_polygon(poly.vertices), *start[2:])
+    if system.defocus:
+        from solver.imagefit.defocus import face_defocus
+
+        order = np.argsort(np.mod(start[0], 2 * np.pi))
+        depth = face_defocus(np.asarray(start[0])[order], np.asarray(start[1])[order], R0,
+                             cube, system, (*t0, 0.0))
+    gh = first_ghost(R0, cube) if ghost else None
+    m = fit(start, gh)
+    if not ghost:
+        return m
+    from solver.solve import features_of
+
+    pose = invert_lines(features_of([m]), cube, None if cut else (0.0, 0.0),
+                        scale_mm=grid.pixel_mm, partial=cut)
+    if bool(pose.ok[0]):
+        gh2 = first_ghost(pose.R[0], cube)
+        moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
+        if moved and getattr(m, "ghost", None) is not None:
+            # A cut polygon's fit holds only the lines the frame shows: the refit starts from
+            # the whole polygon of the fitted pose.
+            again = m if not cut else (
+                *lines_of_polygon(returned_polygon(pose.R[0], cube, pose.t_xy[0]).vertices),
+                m.bright - m.dark, m.dark, m.noise_dark, m.noise_bright)
+            m = fit(again, gh2)
+    return m
+
+
+def _cut_start_pose(candidates: list, cube: CubeCorner, pixel_mm: float
+                    ) -> tuple[NDArray, NDArray]:
+    """The start pose ``(R, t_xy)`` of a frame-cut polygon: of its remaining edges' candidate
+    lines (:class:`solver.imagefit.start.CutByFrame`), the set whose free-apex inversion fits
+    them best (least offset residual)."""
+    best = None
+    for ang, off in candidates:
+        r = invert_lines(LineFeatures.from_arrays(ang[None], off[None], None, None), cube, None,
+                         scale_mm=pixel_mm, partial=True, misfit_check=False)
+        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
+            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
+    if best is None:
+        raise SolverError("the polygon is cut by the image border and its remaining edges "
+                          "give no start pose")
+    return best[1], best[2]
+
+
+def _invert(ang: NDArray, off: NDArray, cube: CubeCorner):
+    """The apex-on-axis inversion of rough lines (N, m), default covariances."""
+    return invert_lines(LineFeatures.from_arrays(ang, off, None, None), cube, (0.0, 0.0))
