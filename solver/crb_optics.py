@@ -87,9 +87,11 @@ def optics_image_jacobian(
     if system.defocus:
         angle0, offset0 = lines_of_polygon(returned_polygon(R, cube, t_xy).vertices)
         depth = face_defocus(angle0, offset0, R, cube, system, t_xy)
+    # Clipped to its window (a no-op for a polygon inside it): a polygon cut by the frame
+    # reaches past it, and its periodic copies would overlap the frame.
     model = OpticalModel(grid, (0, 0, grid.width, grid.height), optics_transfer(system),
                          system.cutoff, system.coherent, system.fill_factor, pad_px,
-                         defocus=depth)
+                         defocus=depth, clip=True)
 
     def unit(Rk: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
         angle, offset = lines_of_polygon(returned_polygon(Rk, cube, t).vertices)

@@ -199,3 +199,54 @@ def test_a_frame_showing_two_edges_is_refused():
     ang, off = lines_of_polygon(v)
     with pytest.raises(SolverError, match="2 of its 4 edges show"):
         measure_polygon_optics(img, grid, tf, fc, initial=(ang, off, A_LEVEL, B_LEVEL, 1.0, 1.0))
+
+
+@pytest.mark.slow
+def test_a_cut_frame_solves_through_the_optics_within_its_bound():
+    # End to end (solver.solve.solve_array, free apex): the solver's model image of the WHOLE
+    # polygon with its first ghost (no defocus) on a frame that holds it, cropped so that the
+    # bottom border cuts 30 % of the polygon off, with read (5 e-) and shot noise. The start
+    # comes from the remaining edges' pose; the record names the cut. Its error must be
+    # within 4 of the Cramér-Rao bound of the cut frame through the same optics (the bound
+    # of one draw: a 3-dof error exceeds 4 sigma with probability 2e-3), and the apex within
+    # 4 of its own sigma.
+    from solver.conventions import rotation_matrix
+    from solver.crb import fisher_bound
+    from solver.crb_optics import optics_image_jacobian
+    from solver.cube_corner import CubeCorner
+    from solver.forward import returned_polygon
+    from solver.imagefit.ghost import first_ghost
+    from solver.imagefit.model import model_image
+    from solver.metrics import geodesic_error
+    from solver.optics import optics_transfer
+    from solver.solve import SolveOptions, solve_array
+
+    cube = CubeCorner(l=2.0)
+    R = rotation_matrix(*np.deg2rad((126.6, 23.9, 6.8)))
+    t = np.array([0.02, -0.05])
+    v = returned_polygon(R, cube, t).vertices
+    system = OpticalSystem(defocus=False)
+    c = 0.5 * (v.min(0) + v.max(0))
+    big = PixelGrid(192, 192, P_MM, float(c[0]), float(c[1]))
+    gh = first_ghost(R, cube)
+    unit = model_image(v, big, optics_transfer(system), system.cutoff, ghost_shift=gh.shift,
+                       ghost=gh.level)
+    rows = int(round(0.3 * (v[:, 1].max() - v[:, 1].min()) / P_MM))
+    y0 = (v[:, 1].min() - c[1]) / P_MM  # the polygon's lowest row, from the frame's centre
+    keep = 96 + int(round(-y0)) - rows  # rows of the big frame kept (top down)
+    crop = PixelGrid(192, keep, P_MM, float(c[0]), float(c[1] + (192 - keep) / 2 * P_MM))
+    rng = np.random.default_rng(np.random.SeedSequence(7))
+    clean = B_LEVEL + A_LEVEL * unit[:keep]
+    img = clean + rng.standard_normal(clean.shape) * np.sqrt(25.0 + A_LEVEL * unit[:keep])
+    opts = SolveOptions(P_MM, crop.center_x, crop.center_y, cube, optics=system)
+    rec = solve_array(img, opts)
+    assert rec["status"] == "ok", rec
+    assert "cut by the image border" in rec["note"], rec["note"]
+    jac = optics_image_jacobian(R, crop, cube, system, t_xy=t, translation=True)
+    crb = fisher_bound(jac, A_LEVEL, read_e=5.0, free_translation=True)
+    err = geodesic_error(R, np.array(rec["rotation"]))
+    print(f"cut frame through the optics: {err / crb.geodesic_rms:.2f} x the bound, "
+          f"{rec['edges_used']} edges")
+    assert err < 4.0 * crb.geodesic_rms
+    z = (np.array(rec["apex_mm"]) - t) / np.array(rec["apex_sigma_mm"])
+    assert np.all(np.abs(z) < 4.0), z

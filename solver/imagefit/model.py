@@ -145,9 +145,10 @@ class OpticalModel:
         :attr:`clip_box` (fixed lines, no parameters): a polygon cut by the image border
         reaches far past the window, whose periodic copies would overlap it. The light past
         the window is missing from the model; at the region's border it is the edge spread's
-        tail at ``pad`` pixels (``~0.19 / (cutoff pad p)`` of the level for a circular
-        pupil: 0.2 % at the default 128 pixels of 0.03 mm, NA 0.0087, 632.8 nm), and the
-        fit's bands meet it only where an edge leaves the frame.
+        tail at ``pad`` pixels (``1 - ESF = 2 / (pi^3 cutoff pad p)`` of the level for a
+        circular pupil, :mod:`solver.optics.edge`: 6e-4 at the default 128 pixels of
+        0.03 mm, NA 0.0087, 632.8 nm), and the fit's bands meet it only where an edge leaves
+        the frame.
     """
 
     def __init__(self, grid: PixelGrid, region: tuple[int, int, int, int], transfer: Transfer,
