@@ -321,19 +321,20 @@ def test_free_apex_fit_converges_where_its_last_steps_only_round_the_cost():
 
 
 @pytest.mark.slow
-def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path):
-    # The renderer's image of an apex 0.095 mm off the axis with the frame's bottom border
-    # cutting the polygon (cornersim render, default sensor), solved by the CLI: 4 edges
-    # remain; the error within 5 of the free-apex Cramér-Rao bound of this cut frame (on 16
-    # such renders, benchmarks/bench_lsq_rendered_offaxis.py: RMS / bound 0.99 whole, 1.31 cut
-    # with 4-5 edges left, max 1.9; docs/solver.md), the apex within 5 of its sigma.
+@pytest.mark.parametrize("optics", ["ideal", "diffraction"])
+def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path, optics):
+    # The renderer's image of an apex 0.095 mm off the axis with the frame's top border
+    # cutting the polygon (cornersim render, default sensor; ideal optics and the default
+    # diffraction optics), solved by the CLI: 5 edges remain; the error within 5 of the
+    # free-apex Cramér-Rao bound of this cut frame (cornersim.bounds.label_bound: box pixels,
+    # or through the label's optics; on 16 such renders,
+    # benchmarks/bench_lsq_rendered_offaxis.py: docs/solver.md), the apex within 5 of its
+    # sigma.
     import json
     import subprocess
     import sys
 
-    from cornersim.bounds import lit_level, noise_terms
-    from cornersim.sensor import SensorParams
-    from solver.crb import fisher_bound, image_jacobian
+    from cornersim.bounds import FREE_APEX, label_bound, lit_level
     from solver.image_io import read_exr
 
     angles, t = (126.6, 23.9, 6.8), (0.023, -0.092)
@@ -342,25 +343,18 @@ def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path):
                     "--theta", str(angles[1]), "--gamma", str(angles[2]), "--l", "3",
                     "--pixel-size", "0.03", "--width", "256", "--height", "256", "--tx",
                     str(t[0]), "--ty", str(t[1]), "--center-x", "-0.24", "--center-y", "-2.91",
-                    "--optics", "ideal", "--sensor", "default", "--out", str(exr)],
+                    "--optics", optics, "--sensor", "default", "--out", str(exr)],
                    check=True, capture_output=True, timeout=300)
-    # --optics ideal: the bound below is the box-pixel one (the geometric image). Through the
-    # default diffraction optics the optical fit of this cut frame does not converge (nor at
-    # b7af515, when the default became diffraction): docs/imagefit.md.
     out = subprocess.run([sys.executable, "-m", "solver", "solve", str(exr.with_suffix(".png"))],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     rec = json.loads(out.stdout.strip().splitlines()[-1])
     assert "cut by the image border" in rec["note"] and rec["edges_used"] >= 4, rec
     label = json.loads(exr.with_suffix(".json").read_text())
+    bound = label_bound(label, lit_level(read_exr(exr)), apex=FREE_APEX)["sigma"]["geodesic"]
     R = rotation_matrix(*np.deg2rad(angles))
-    jac = image_jacobian(R, PixelGrid(256, 256, 0.03, -0.24, -2.91), SMALL, t_xy=t,
-                         translation=True)
-    bright = lit_level(read_exr(exr)) * label["sensor"]["electrons_at_unit_irradiance"]
-    crb = fisher_bound(jac, bright, **noise_terms(SensorParams(**label["sensor"]["parameters"])),
-                       free_translation=True)
     err = geodesic_error(R, np.array(rec["rotation"]))
-    print(f"cut off-axis render: {err / crb.geodesic_rms:.2f} x the free-apex bound")
-    assert err < 5 * crb.geodesic_rms, (err, crb.geodesic_rms)
+    print(f"cut off-axis render ({optics}): {err / bound:.2f} x the free-apex bound")
+    assert err < 5 * bound, (err, bound)
     z = (np.array(rec["apex_mm"]) - t) / np.array(rec["apex_sigma_mm"])
     assert np.all(np.abs(z) < 5), z
