@@ -140,3 +140,32 @@ def test_a_hull_line_far_from_the_start_pose_is_not_kept():
     bad = ang.copy()
     bad[np.argmin(np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1))] += np.deg2rad(40.0)
     assert not _lines_agree(bad, v)
+
+
+def test_a_small_polygon_in_a_large_frame_is_started():
+    # A polygon of ~0.1 % of the frame (l = 0.6 mm at 0.03 mm pixels: ~20 px across, in
+    # 512 x 512): the 99th percentile of the pixels is background, so a threshold halfway to
+    # it cut the dark level's noise (a render of it through the default optics was refused:
+    # "the bright region is not a 4- or 6-sided polygon"). The start now takes the geometric
+    # measurement's threshold (solver.measure.polygon.levels); from it the optical fit
+    # recovers every line within 5 sigma of its covariance.
+    from solver.imagefit.start import initial_lines
+
+    cube = CubeCorner(l=0.6)
+    R = rotation_matrix(*np.deg2rad((40.0, 15.0, 10.0)))
+    v = returned_polygon(R, cube).vertices
+    grid = PixelGrid(512, 512, 0.03)
+    system = OpticalSystem(defocus=False)
+    tf = optics_transfer(system)
+    unit = model_image(v, grid, tf, system.cutoff, pad_px=32)
+    rng = np.random.default_rng(np.random.SeedSequence(5))
+    img = 64.0 + 3500.0 * unit + 1.5 * rng.standard_normal(unit.shape)
+    start = initial_lines(img, grid, system.cutoff)
+    ang_t, off_t = lines_of_polygon(v)
+    assert len(start[0]) == len(ang_t)
+    m = measure_polygon_optics(img, grid, tf, system.cutoff, initial=start, pad_px=32,
+                               noise=(1.5, 0.0))
+    for e in m.edges:
+        j = int(np.argmin(np.abs(np.angle(np.exp(1j * (ang_t - e.angle))))))
+        d = np.array([np.angle(np.exp(1j * (e.angle - ang_t[j]))), e.offset - off_t[j]])
+        assert float(d @ np.linalg.solve(e.cov, d)) < 25.0, (j, d)

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from solver.errors import SolverError
 from solver.imagefit.lines import intersect, lines_of_polygon
 from solver.measure import PolygonMeasurement, measure_polygon
+from solver.measure.polygon import levels
 from solver.pixel_grid import PixelGrid
 
 #: Gaussian sigma of the Airy core per (1 / incoherent cutoff): 0.21 lambda / NA.
@@ -42,10 +43,9 @@ def _bright_region(img: NDArray[np.float64]):
     """The thresholded bright region: mask (uint8), its largest contour (OpenCV, every
     pixel), levels ``(b, a)`` (dark median, bright median less it), dark noise (MAD) and
     whether the image border cuts it."""
-    lo, hi = np.percentile(img, [1.0, 99.0])
-    if not hi > lo:
-        raise SolverError("no returned-light polygon: the image is flat")
-    mask = (img > 0.5 * (lo + hi)).astype(np.uint8)
+    # The threshold of the geometric measurement (halfway from the dark to the bright level,
+    # the bright one found for a polygon under 0.5 % of the frame too).
+    _, _, mask = levels(np.asarray(img, np.float32))
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         raise SolverError("no returned-light polygon: no bright region")
