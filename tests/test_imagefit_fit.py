@@ -174,7 +174,7 @@ def test_bad_input_is_a_solver_error():
     tf, fc = transfer(NA, False)
     with pytest.raises(SolverError, match="pixel grid"):
         measure_polygon_optics(np.zeros((32, 64)), grid, tf, fc)
-    with pytest.raises(SolverError, match="flat"):
+    with pytest.raises(SolverError, match="uniform"):
         measure_polygon_optics(np.zeros((64, 64)), grid, tf, fc)
     img = np.zeros((64, 64))
     img[10, 10] = np.nan
