@@ -68,8 +68,8 @@ def _lines_agree(angle: ArrayLike, vertices: NDArray) -> bool:
 
 def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
                         quantization_step: float, dark: ArrayLike | None = None,
-                        cube: CubeCorner | None = None, ghost: bool = True
-                        ) -> PolygonMeasurement:
+                        cube: CubeCorner | None = None, ghost: bool = True,
+                        apex_max_mm: float = 0.1) -> PolygonMeasurement:
     """The whole-polygon measurement through ``system``, with the first ghost.
 
     With ``system.defocus`` the model has the tilted face's depth of the initial pose
@@ -84,7 +84,10 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     when the fitted lines' pose moves the shift by more than :data:`GHOST_SHIFT_TOL_PX`.
 
     A polygon cut by the image border: the initial measurement's remaining edges give the pose
-    (the apex free), and the start holds every line of that pose's whole polygon; the fit
+    (the apex free; of the pose and its mirror, which the lines alone do not tell apart, the
+    one whose apex is within ``apex_max_mm``, mm, as the solve reports it: the first ghost
+    lies on the other side at the mirror), and the start holds every line of that pose's
+    whole polygon; the fit
     measures the lines the frame shows (:mod:`solver.imagefit.frame_cut`) and reports them
     with ``frame_edges``, as the geometric measurement does.
     """
@@ -112,7 +115,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
                               else system.cutoff)
     except CutByFrame as exc:  # the whole polygon of the cut one's pose
-        R0, t0 = _cut_start_pose(exc.candidates, cube, grid.pixel_mm)
+        R0, t0 = _cut_start_pose(exc.candidates, cube, grid.pixel_mm, apex_max_mm)
         start = (*lines_of_polygon(returned_polygon(R0, cube, t0).vertices), *exc.levels)
         cut = True
     else:
@@ -137,7 +140,8 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     from solver.solve import features_of
 
     pose = invert_lines(features_of([m]), cube, None if cut else (0.0, 0.0),
-                        scale_mm=grid.pixel_mm, partial=cut)
+                        scale_mm=grid.pixel_mm, partial=cut,
+                        apex_max_mm=apex_max_mm if cut else None)
     if bool(pose.ok[0]):
         gh2 = first_ghost(pose.R[0], cube)
         moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
@@ -151,15 +155,16 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     return m
 
 
-def _cut_start_pose(candidates: list, cube: CubeCorner, pixel_mm: float
-                    ) -> tuple[NDArray, NDArray]:
+def _cut_start_pose(candidates: list, cube: CubeCorner, pixel_mm: float,
+                    apex_max_mm: float) -> tuple[NDArray, NDArray]:
     """The start pose ``(R, t_xy)`` of a frame-cut polygon: of its remaining edges' candidate
     lines (:class:`solver.imagefit.start.CutByFrame`), the set whose free-apex inversion fits
     them best (least offset residual)."""
     best = None
     for ang, off in candidates:
         r = invert_lines(LineFeatures.from_arrays(ang[None], off[None], None, None), cube, None,
-                         scale_mm=pixel_mm, partial=True, misfit_check=False)
+                         scale_mm=pixel_mm, partial=True, misfit_check=False,
+                         apex_max_mm=apex_max_mm)
         if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
             best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
     if best is None:

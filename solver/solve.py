@@ -330,7 +330,7 @@ def measure_array(image: ArrayLike, options: SolveOptions,
                 pixels, grid, options.optics, quantization_step, options.cube,
                 None if options.free_translation else (0.0, 0.0), options.apex_max_mm)
         return measure_with_optics(img, grid, options.optics, quantization_step, dark,
-                                   options.cube)
+                                   options.cube, apex_max_mm=options.apex_max_mm)
     if options.sector_levels:
         from solver.measure.sectors import measure_polygon_sectors
 
