@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,63 +41,21 @@ from solver.imagefit.cuts import UNRESOLVED_FACTOR, LineParameters, unresolved_p
 from solver.imagefit.frame_cut import frame_cut, near_edges
 from solver.imagefit.lines import ghost_part, intersect, polygon_tags
 from solver.imagefit.model import OpticalModel, Transfer
+from solver.imagefit.pixels import band_half, edge_band, outlier_pixels
+from solver.imagefit.result import OpticsPolygonMeasurement, fit_result
 from solver.imagefit.start import (  # noqa: F401  (importable from here as before)
     START_ANTIPARALLEL_TOL,
     _initial_hull,
     initial_lines,
 )
-from solver.measure import EdgeFit, PolygonMeasurement
-from solver.measure.measurement import _vertices, image_on_grid
+from solver.measure import PolygonMeasurement
+from solver.measure.measurement import image_on_grid
 from solver.pixel_grid import PixelGrid
 
 _DEBUG = bool(os.environ.get("IMAGEFIT_DEBUG"))
 #: Default half-width of the fitted band around the polygon's boundary, pixels (plus five
 #: PSF sigmas): the geometric edge model's band (solver.measure) is 4 px plus three sigmas.
 DEFAULT_BAND_PX = 6.0
-
-
-@dataclass(frozen=True)
-class OpticsPolygonMeasurement(PolygonMeasurement):
-    """A :class:`PolygonMeasurement` from the whole-polygon optical fit.
-
-    Attributes (besides the parent's)
-    ---------------------------------
-    line_cov_full : ndarray, shape (2 k, 2 k)
-        Covariance of ``(angle_0, offset_0, angle_1, ...)`` in the order of ``edges``.
-    chi2 : float
-        Weighted sum of squared residuals over the region; ``dof`` degrees of freedom.
-    dof : int
-    iterations : int
-    region : tuple of int
-        ``(u0, v0, width, height)`` of the fitted pixels.
-    ghost : float, (float, float) or None
-        The ghost's weight in the model: ``g`` (incoherent) or the fitted ``(u, v)``
-        (coherent in focus, :meth:`OpticalModel.unit_image`; defocused, ``(u, w)`` of the
-        complex amplitude ``c = u + i w``, :mod:`solver.imagefit.defocus_coherent`); None
-        without a ghost.
-    resolved : tuple of bool
-        Per edge (in the order of ``edges``): False for the lines of an unresolved short pair,
-        fitted as cuts of the corners (:mod:`solver.imagefit.cuts`): nuisance parameters whose
-        linearised covariance does not describe their error, left out of the inversion
-        (:func:`solver.solve.features_of`).
-    """
-
-    line_cov_full: NDArray[np.float64]
-    chi2: float
-    dof: int
-    iterations: int
-    region: tuple[int, int, int, int]
-    ghost: float | tuple[float, float] | None = None
-    resolved: tuple[bool, ...] | None = None
-
-
-def _centroid(ang: NDArray, off: NDArray) -> NDArray[np.float64]:
-    """Least-squares centre of symmetry from the opposite line pairs (mm)."""
-    half = len(ang) // 2
-    u = np.stack([np.cos(ang[:half]) - np.cos(ang[half:]),
-                  np.sin(ang[:half]) - np.sin(ang[half:])], -1)
-    rhs = off[:half] - off[half:]
-    return np.linalg.lstsq(u, rhs, rcond=None)[0]
 
 
 def measure_polygon_optics(
@@ -264,10 +221,10 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
                           f"{k} edges show in the frame (3 needed): enlarge or re-centre it")
     model = OpticalModel(grid, region, transfer, cutoff, coherent, fill, pad_px, strips,
                          ghost_shift, defocus, clip=cut is not None)
-    band = _edge_band(grid, region, ang, off, band_px, cutoff_inc) > 0
+    band = edge_band(grid, region, ang, off, band_px, cutoff_inc) > 0
     if cut is not None:  # the held lines' blur carries the start's error: left out
         band &= ~near_edges(grid, region, verts, ~cut.visible,
-                            _band_half(grid, band_px or 0.0, cutoff_inc))
+                            band_half(grid, band_px or 0.0, cutoff_inc))
     inband = np.flatnonzero(band)
     band_uv = np.stack(np.divmod(inband, u1 - u0), -1)  # (row, column) in the region
     y = img[v0:v1, u0:u1].ravel()[inband]  # only the band's pixels enter the fit
@@ -416,7 +373,7 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
             re_noise = False
         elif not outliers_done:
             outliers_done = True
-            bad = _outliers(r, weights(S, th), th[ia], keep, band_uv, (v1 - v0, u1 - u0))
+            bad = outlier_pixels(r, weights(S, th), th[ia], keep, band_uv, (v1 - v0, u1 - u0))
             if not bad.any():
                 break
             keep[bad] = 0.0
@@ -430,109 +387,5 @@ def _fit(image, grid, transfer, cutoff, initial, coherent, fill, quantization_st
     if ghost_shift is not None:
         ghost = (float(th[ib + 1]), float(th[ib + 2])) if n_c else float(ghost_level)
     resolved = np.array([i not in par.cuts for i in range(k)])
-    return _result(th, cov, chi2, inband[keep > 0], it, region, S[keep > 0], r[keep > 0], grid,
+    return fit_result(th, cov, chi2, inband[keep > 0], it, region, S[keep > 0], r[keep > 0], grid,
                    s_b2, gain, var_q, k, ghost, n_c, resolved, cut)
-
-
-#: A pixel is an outlier when its residual exceeds this many sigmas and OUTLIER_LEVEL of the
-#: level: light the model does not hold (e.g. a bright spot of a higher-order path at an
-#: acute corner of the polygon, ~1.8 times the level over a few pixels at (100, 35, -20) deg).
-OUTLIER_SIGMA = 8.0
-OUTLIER_LEVEL = 0.02
-#: Pixels within this distance of an outlier are left out with it (its blur).
-OUTLIER_RADIUS_PX = 4
-
-
-def _outliers(r, w, a, keep, band_uv, shape):
-    """Band pixels to leave out: the outliers and their neighbourhood (bool, band size)."""
-    from scipy import ndimage
-
-    big = (r * r * w > OUTLIER_SIGMA**2) & (np.abs(r) > OUTLIER_LEVEL * abs(a)) & (keep > 0)
-    if not big.any():
-        return big
-    mask = np.zeros(shape, bool)
-    mask[band_uv[big, 0], band_uv[big, 1]] = True
-    rr = OUTLIER_RADIUS_PX
-    yy, xx = np.mgrid[-rr:rr + 1, -rr:rr + 1]
-    mask = ndimage.binary_dilation(mask, structure=xx * xx + yy * yy <= rr * rr)
-    return mask[band_uv[:, 0], band_uv[:, 1]]
-
-
-def _edge_band(grid: PixelGrid, region: tuple[int, int, int, int], ang: NDArray,
-               off: NDArray, band_px: float | None, cutoff_inc: float) -> NDArray[np.float64]:
-    """1 for the region's pixels within the band around the convex polygon of the lines, else 0.
-
-    The signed distance of a point from a convex polygon ``max_j (u_j . x - o_j)`` is exact
-    inside (minus the distance to the nearest edge) and a lower bound outside; the band is
-    ``|d| <= (band_px + 5 sigma) p`` with ``sigma`` the PSF's Gaussian equivalent
-    (``0.235 lambda / NA = 0.47 / cutoff``).
-    """
-    u0, v0, w, h = region
-    if band_px is None:
-        return np.ones(w * h)
-    half = _band_half(grid, band_px, cutoff_inc)
-    xs, ys = grid.pixel_centers()
-    x, y = xs[u0:u0 + w][None, :], ys[v0:v0 + h][:, None]
-    d = np.full((h, w), -np.inf)
-    for a, o in zip(ang, off, strict=True):
-        d = np.maximum(d, np.cos(a) * x + np.sin(a) * y - o)
-    return (np.abs(d) <= half).astype(np.float64).ravel()
-
-
-def _band_half(grid: PixelGrid, band_px: float, cutoff_inc: float) -> float:
-    """The edge band's half-width (mm): ``band_px`` pixels plus five PSF sigmas."""
-    return band_px * grid.pixel_mm + 5.0 * 0.47 / cutoff_inc
-
-
-def _result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q, k, ghost, n_c,
-            resolved, cut=None):
-    """The measurement of the fitted parameters; of a frame-cut polygon (``cut``) only its
-    fitted lines, ``frame_edges`` the border's sides that cut it, the centroid NaN (as
-    :func:`solver.measure.measure_polygon` reports a cut polygon)."""
-    n = inband.size
-    ang = np.mod(th[0:2 * k:2], 2 * np.pi)
-    off = th[1:2 * k:2]
-    a, b = th[2 * k], th[2 * k + 1]
-    order = np.argsort(ang)
-    roll = int(order[0])  # a cyclic rotation keeps consecutive lines adjacent
-    idx = np.roll(np.arange(k), -roll)
-    ang, off = ang[idx], off[idx]
-    pidx = np.stack([2 * idx, 2 * idx + 1], -1).ravel()
-    cov_lines = cov[np.ix_(pidx, pidx)]
-    verts, _ = intersect(ang, off, polygon_tags(k), k)
-    p = grid.pixel_mm
-    u0, v0, w, h = region
-    uu, vv = np.meshgrid(np.arange(u0, u0 + w) + 0.5, np.arange(v0, v0 + h) + 0.5)
-    xy = grid.pixel_to_world(np.stack([uu.ravel()[inband], vv.ravel()[inband]], -1))
-    dist = np.abs(xy @ np.stack([np.cos(ang), np.sin(ang)]) - off)
-    nearest = np.argmin(dist, axis=1)
-    level = np.maximum(a * S, 0.0)
-    wr2 = r * r / (s_b2 + gain * level + var_q + (1e-6 * abs(a)) ** 2)
-    mids = 0.5 * (verts + np.roll(verts, 1, axis=0))
-    lengths = np.linalg.norm(verts - np.roll(verts, 1, axis=0), axis=1)
-    shown = np.ones(k, bool)
-    if cut is not None:  # the fitted lines' edges in the frame
-        shown = cut.visible[idx]
-        seen = frame_cut(ang, off, grid, 0.0)
-        if seen is not None and seen.frame_sides:
-            mids, lengths = seen.midpoints_mm, seen.lengths_mm
-    edges = []
-    for i in np.flatnonzero(shown):
-        sel = nearest == i
-        edges.append(EdgeFit(float(ang[i]), float(off[i]), cov_lines[2 * i:2 * i + 2,
-                                                                      2 * i:2 * i + 2].copy(),
-                             mids[i], float(lengths[i] / p), int(sel.sum()),
-                             float(wr2[sel].sum())))
-    keep = np.stack([2 * np.flatnonzero(shown), 2 * np.flatnonzero(shown) + 1], -1).ravel()
-    common = dict(bright=float(a + b), dark=float(b),
-                  noise_bright=float(np.sqrt(s_b2 + gain * max(a, 0.0))),
-                  noise_dark=float(np.sqrt(s_b2)), line_cov_full=cov_lines[np.ix_(keep, keep)],
-                  chi2=float(chi2), dof=int(n - 2 * shown.sum() - 2 - n_c),
-                  iterations=int(it), region=tuple(int(x) for x in region), ghost=ghost,
-                  resolved=tuple(bool(x) for x in resolved[idx][shown]))
-    if cut is None:
-        return OpticsPolygonMeasurement(edges=edges, vertices=verts,
-                                        centroid=_centroid(ang, off), **common)
-    return OpticsPolygonMeasurement(edges=edges, vertices=_vertices(ang[shown], off[shown]),
-                                    centroid=np.full(2, np.nan), frame_edges=cut.frame_sides,
-                                    **common)
