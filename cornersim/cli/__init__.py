@@ -3,6 +3,11 @@
 Each sub-command lives in its own module of this package, exposing ``register(subparsers)``
 which adds its parser and sets ``func`` (a callable taking the parsed arguments and returning
 the exit status).
+
+Exit statuses are those of ``python -m solver`` (:mod:`solver.cli`, whose ``run_command`` runs
+both): 0 success, 1 failed samples where a sub-command says so, 2 usage error or bad input,
+130 Ctrl-C, and 141 (128 + SIGPIPE) when stdout's reader closed the pipe early, as in
+``cornersim validate DIR | head -1``: the command then stops quietly, nothing on stderr.
 """
 
 from __future__ import annotations
