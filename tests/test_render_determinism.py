@@ -25,18 +25,18 @@ def test_same_bits_every_run_and_non_negative(pose):
 
 @pytest.mark.parametrize("pose", [(10.0, 20.0, 0.0), (120.0, 10.0, 20.0)])
 def test_packed_leaves_are_the_per_slot_leaves(monkeypatch, pose):
-    # The trace kernel keeps each cell's first PACKED_LEAVES accepted leaves (chain.Packed);
+    # The trace kernel keeps each cell's first PACKED_LEAVES accepted leaves (leaves.Packed);
     # with no registers every leaf comes from the per-slot entries (the unpacked path). Both
     # must give the same bits, also where a cell accepts more leaves than the registers hold
     # (one register: the primary image and a ghost in one cell), with wide acceptance and
     # five round trips for many accepted slots.
-    from cornersim.render import chain
+    from cornersim.render import leaves  # where pack_leaves reads PACKED_LEAVES
 
     params = RenderParams(phi_deg=pose[0], theta_deg=pose[1], gamma_deg=pose[2], width=96,
                           height=96, pixel_mm=0.2, round_trips=5, acceptance_deg=2.0)
     packed, _ = render(params)
     for registers in (0, 1):
-        monkeypatch.setattr(chain, "PACKED_LEAVES", registers)
+        monkeypatch.setattr(leaves, "PACKED_LEAVES", registers)
         unpacked, _ = render(params)
         assert unpacked.tobytes() == packed.tobytes()
     assert packed.max() > 0.5

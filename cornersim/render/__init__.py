@@ -8,7 +8,8 @@ Modules: :mod:`~cornersim.render.params` (:class:`RenderParams` and its validati
 :mod:`~cornersim.render.label`, :mod:`~cornersim.render.scene`, :mod:`~cornersim.render.glass`,
 :mod:`~cornersim.render.coatings`, and the specular integrator:
 :mod:`~cornersim.render.integrator` (the Mitsuba plugin), :mod:`~cornersim.render.chain` (the
-path chain through the faces), :mod:`~cornersim.render.refine` (edge-cell refinement) and
+path chain through the faces, on :mod:`~cornersim.render.faces` and
+:mod:`~cornersim.render.leaves`), :mod:`~cornersim.render.refine` (edge-cell refinement) and
 :mod:`~cornersim.render.splat` (pure-numpy accumulation of leaves into pixels).
 
 Importing the package does not import Mitsuba or Dr.Jit; :func:`select_variant` does.

@@ -17,6 +17,11 @@ random choice (:func:`trace`):
 Every function takes the Dr.Jit and Mitsuba modules (``dr``, ``mi``) of the current variant;
 the kernels are vectorised over cells (no Python loop over rays). :func:`collect` brings the
 recorded leaves into numpy for :mod:`cornersim.render.splat`.
+
+The parts beside :func:`trace`: :mod:`cornersim.render.faces` (the glass's face planes, the
+next hit, refraction) and :mod:`cornersim.render.leaves` (the accepted leaves packed per cell,
+and :func:`collect`); their names stay importable from here. The number of leaves the kernel
+packs, ``PACKED_LEAVES``, is read in :mod:`cornersim.render.leaves`: set it there.
 """
 
 from __future__ import annotations
@@ -28,9 +33,11 @@ from typing import Any
 import numpy as np
 
 from cornersim.render import coatings
+from cornersim.render.faces import INF, Faces, mesh_hit, refract
+from cornersim.render.leaves import PACKED_LEAVES, Packed, collect, pack_leaves
 
-#: Distance to a face plane that is not ahead of the ray.
-INF = float("inf")
+__all__ = ["INF", "PACKED_LEAVES", "Faces", "Optics", "Packed", "collect", "mesh_hit",
+           "pack_leaves", "refract", "trace"]
 
 
 @dataclass(frozen=True)
@@ -313,188 +320,7 @@ def trace(dr: Any, mi: Any, optics: Optics, scene: Any, grid: dict[str, Any], x:
         # the ghost beyond a primary-only one's), :func:`cornersim.render.refine.last_level`
         # probes the cells that such a line crosses.
         bound.extend(best[i] for i in (1, 2, 3, 4))
-    packed = Packed(sig_bits, _pack(dr, mi, sink, track))
+    packed = Packed(sig_bits, pack_leaves(dr, mi, sink, track))
     dr.eval(sig_w, sig_bits, *[c for reg in packed.regs for c in reg], *(bound or []))
     sink.append(packed)
     return sig_w, sig_bits
-
-
-#: Accepted leaves kept per traced cell by the trace kernel itself (:class:`Packed`).
-PACKED_LEAVES = 2
-
-
-@dataclass(frozen=True)
-class Packed:
-    """The accepted leaves of one trace, packed per cell (the last entry of its ``sink``).
-
-    ``regs[r]`` holds ``(x, y, power[, sign])`` of each cell's ``r``-th accepted leaf (slots
-    ascending), ``bits`` the cells' signature bits: the leaf of slot ``k`` is in register
-    ``popcount(bits & (2^k - 1))``. The trace kernel writes these few registers instead of
-    every slot's leaf (most slots accept nothing), which is most of its memory traffic.
-    :func:`collect` falls back to the per-slot entries (evaluated then, by the same kernel
-    again) where a cell accepts more than :data:`PACKED_LEAVES` leaves.
-    """
-
-    bits: Any
-    regs: list
-
-
-def _pack(dr: Any, mi: Any, sink: list, signs: bool) -> list:
-    """The first :data:`PACKED_LEAVES` accepted leaves of every cell, lazily (see Packed)."""
-    ncol = 4 if signs else 3
-    regs = [[mi.Float(0.0)] * ncol for _ in range(PACKED_LEAVES)]
-    count = mi.UInt32(0)
-    for acc, *cols in sink:
-        for r in range(PACKED_LEAVES):
-            here = acc & (count == r)
-            regs[r] = [dr.select(here, v, old) for v, old in zip(cols[:ncol], regs[r],
-                                                                 strict=True)]
-        count += dr.select(acc, mi.UInt32(1), mi.UInt32(0))
-    return regs
-
-
-def mesh_hit(dr: Any, mi: Any, scene: Any, faces: Faces, ray: Any, pos: Any, d: Any, face: Any,
-             active: Any) -> tuple[Any, Any, Any, Any]:
-    """The next hit by ``scene.ray_intersect`` (``intersect = "mesh"``)."""
-    si = scene.ray_intersect(ray, mi.RayFlags.Minimal, True, active)
-    # The origin was stepped along the ray to clear the face just left. Where the
-    # next face is closer than the step (near an edge of the tetrahedron) the stepped
-    # origin is already outside the glass and the ray misses; it could also, in
-    # principle, find the face it left. Those lanes take the exact next face from the
-    # four planes instead, from the un-stepped point.
-    t_a, f_a = faces.next_face(pos, d, face)
-    f_hit = faces.index_of(si.n)
-    exact = ~si.is_valid() | (f_hit == face)
-    active &= si.is_valid() | (t_a < INF)
-    pos = dr.select(exact, pos + t_a * d, si.p)
-    nrm = dr.select(exact, faces.normal(f_a), si.n)  # outward
-    face = dr.select(exact, f_a, f_hit)
-    return pos, nrm, face, active
-
-
-class Faces:
-    """The glass's four face planes ``n_k . x = c_k`` (outward unit normals), in Dr.Jit.
-
-    Face 0 is the entrance face, 1-3 the back faces, as
-    :func:`cornersim.render.integrator.grid_of` lists them.
-    """
-
-    def __init__(self, dr: Any, mi: Any, planes: list) -> None:
-        self.dr = dr
-        self.n = [mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in nk)) for nk, _ in planes]
-        self.c = [dr.opaque(mi.Float, float(ck)) for _, ck in planes]
-        self.U = mi.UInt32
-
-    def index_of(self, nrm):
-        """The face whose normal is nearest to ``nrm`` (a face normal of a hit)."""
-        dr = self.dr
-        best, face = dr.dot(nrm, self.n[0]), self.U(0)
-        for k in range(1, len(self.n)):
-            dk = dr.dot(nrm, self.n[k])
-            face = dr.select(dk > best, self.U(k), face)
-            best = dr.maximum(dk, best)
-        return face
-
-    def normal(self, face):
-        dr = self.dr
-        out = self.n[0]
-        for k in range(1, len(self.n)):
-            out = dr.select(face == k, self.n[k], out)
-        return out
-
-    def entry_face(self, o, d):
-        """Face through which the line ``o + t d`` enters the body's planes (the largest
-        entry distance over the planes that face the ray), and that distance."""
-        dr = self.dr
-        t_best, f_best = dr.full(type(o.x), -INF, dr.width(o)), self.U(0)
-        for k in range(len(self.n)):
-            dn = dr.dot(self.n[k], d)
-            tk = (self.c[k] - dr.dot(self.n[k], o)) / dn
-            better = (dn < 0.0) & (tk > t_best)
-            t_best = dr.select(better, tk, t_best)
-            f_best = dr.select(better, self.U(k), f_best)
-        return f_best, t_best
-
-    def next_face(self, pos, d, face):
-        """Distance along ``d`` from ``pos`` (inside or on the glass) to the nearest face plane
-        ahead other than ``face``, and that face; ``inf`` where none is ahead."""
-        dr = self.dr
-        t_best, f_best = dr.full(type(pos.x), INF, dr.width(pos)), self.U(0)
-        for k in range(len(self.n)):
-            dn = dr.dot(self.n[k], d)
-            tk = dr.maximum((self.c[k] - dr.dot(self.n[k], pos)) / dn, 0.0)
-            better = (dn > 0.0) & (face != k) & (tk < t_best)
-            t_best = dr.select(better, tk, t_best)
-            f_best = dr.select(better, self.U(k), f_best)
-        return t_best, f_best
-
-
-def refract(dr: Any, mi: Any, d: Any, n_side: Any, eta: Any) -> Any:
-    """Refract unit direction ``d`` at a surface whose normal ``n_side`` faces the incident
-    side (``d . n_side < 0``); ``eta = n_transmitted / n_incident``. Past the critical angle
-    the result is unused (its branch has zero weight)."""
-    cos_i = dr.clip(-dr.dot(d, n_side), 0.0, 1.0)
-    inv = 1.0 / eta
-    sin2_t = (1.0 - cos_i * cos_i) * inv * inv
-    cos_t = dr.sqrt(dr.maximum(1.0 - sin2_t, 0.0))
-    return dr.normalize(d * inv + (cos_i * inv - cos_t) * n_side)
-
-
-def collect(dr: Any, mi: Any, sink: list, bits: np.ndarray,
-            signs: bool = False) -> tuple[np.ndarray, ...]:
-    """Gather the accepted leaves of one trace into numpy, in a fixed order.
-
-    ``bits`` are the traced cells' signature bits (bit ``k`` set where slot ``k`` accepted a
-    leaf); slots no cell accepted are skipped without touching the device.
-
-    Returns ``(lane, x, y, power)``: the traced cell (lane) of each leaf, its exit point (mm)
-    and its power (in units of one pixel's full power), slot by slot, lanes ascending; with
-    ``signs``, also the exit sign of each leaf (see :func:`trace`).
-    """
-    used = int(np.bitwise_or.reduce(bits.ravel())) if bits.size else 0
-    packed = sink[-1] if sink and isinstance(sink[-1], Packed) else None
-    if packed is not None:
-        sink = sink[:-1]
-        lane_bits = np.asarray(packed.bits)
-        if not lane_bits.size or int(np.bitwise_count(lane_bits).max()) <= len(packed.regs):
-            return _collect_packed(packed, lane_bits, used, signs, len(sink))
-        # A cell accepted more leaves than the registers hold: the per-slot leaves, by the
-        # same kernel again (the same values).
-        dr.eval(*[a for slot, entry in enumerate(sink) if used >> slot & 1 for a in entry])
-    parts = []
-    for slot, (acc, px, py, value, sgn) in enumerate(sink):
-        if not used >> slot & 1:
-            continue
-        lane = dr.compress(acc)
-        cols = [px, py, value] + ([sgn] if signs else [])
-        parts.append((np.asarray(lane, dtype=np.int64),
-                      *(np.asarray(dr.gather(mi.Float, c, lane), dtype=np.float64)
-                        for c in cols)))
-    if not parts:
-        empty = np.zeros(0)
-        return (np.zeros(0, np.int64), empty, empty, empty) + ((empty,) if signs else ())
-    return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
-
-
-def _collect_packed(packed: Packed, lane_bits: np.ndarray, used: int, signs: bool,
-                    slots: int) -> tuple[np.ndarray, ...]:
-    """:func:`collect` from the packed registers (every cell's leaves fit in them)."""
-    ncol = 4 if signs else 3
-    regs = [[np.asarray(c) for c in reg] for reg in packed.regs]
-    lanes = [(slot, np.flatnonzero(lane_bits & np.uint32(1 << slot)))
-             for slot in range(slots) if used >> slot & 1]
-    total = sum(lane.size for _, lane in lanes)
-    out = [np.empty(total, np.int64)] + [np.empty(total) for _ in range(ncol)]
-    pos = 0
-    for slot, lane in lanes:
-        end = pos + lane.size
-        out[0][pos:end] = lane
-        which = np.bitwise_count(lane_bits[lane] & np.uint32((1 << slot) - 1))
-        later = [(r, np.flatnonzero(which == r)) for r in range(1, len(regs))]
-        for c in range(ncol):
-            col = out[1 + c][pos:end]
-            col[:] = regs[0][c][lane]
-            for r, at in later:
-                col[at] = regs[r][c][lane[at]]
-        pos = end
-    return tuple(out)
