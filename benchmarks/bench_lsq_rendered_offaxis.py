@@ -1,20 +1,28 @@
 """The least-squares solver (free apex, the default) on RENDERED images with the apex off the
 axis and polygons cut by the frame, beside the free-apex Cramér–Rao bound.
 
-Run: ``.venv/bin/python benchmarks/bench_lsq_rendered_offaxis.py [--poses N] [--out DIR]``.
+Run: ``.venv/bin/python benchmarks/bench_lsq_rendered_offaxis.py [--poses N] [--out DIR]
+[--optics ideal|diffraction] [--frames whole|cut|both]``.
 Prints one JSON object (docs/solver.md, "Free apex and cut polygons on renders"); about 10 s
 per pose on the shared 2 cores.
 
-Images: ``cornersim render --tx --ty --sensor default`` (Mitsuba, ideal optics, the default
-12-bit sensor, seed = pose index), l = 3 mm, n = 1.51, 0.03 mm pixels, 256 x 256 (the
+Images: ``cornersim render --tx --ty --sensor default`` (Mitsuba, ``--optics ideal`` by
+default, else ``--optics diffraction``: the render's default optics, incoherent, NA = sin 0.5
+deg, 632.8 nm, defocus across the face; the default 12-bit sensor, seed = pose index), l = 3 mm,
+n = 1.51, 0.03 mm pixels, 256 x 256 (the
 polygon 140-200 px); apex offsets uniform in a disc of radius ``--apex-max`` (0.1 mm);
 theta in [3, 40] deg. Every other pose is framed whole, the others with the frame shifted so
 that the border cuts off a fifth to a third of the polygon's width (``solve`` then measures
-the edges that remain).
+the edges that remain). ``--frames whole`` (or ``cut``) renders and solves only those poses of
+the same sequence (``--poses`` counts the poses drawn, so ``--poses 16 --frames whole`` is the 8
+whole frames of the full run).
 Solved by the real CLI (``python -m solver solve``, label values from the sidecar). Bound:
 :func:`solver.crb.image_jacobian` at the label's apex with ``translation=True`` and
 :func:`solver.crb.fisher_bound` with ``free_translation=True`` on the same (cut) frame, the
-sample's sensor noise (:func:`cornersim.bounds.noise_terms`).
+sample's sensor noise (:func:`cornersim.bounds.noise_terms`). With ``--optics diffraction``
+the bound is :func:`cornersim.bounds.label_bound` with ``apex=FREE_APEX``: the same free-apex
+bound of the label's (cut) frame at the label's apex, through the label's optics (with the
+face's defocus, :func:`solver.crb_optics.optics_image_jacobian`).
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cornersim.bounds import lit_level, noise_terms
+from cornersim.bounds import FREE_APEX, label_bound, lit_level, noise_terms
 from cornersim.sensor import SensorParams
 from solver.conventions import ARCSEC_PER_RAD, rotation_matrix
 from solver.crb import fisher_bound, image_jacobian
@@ -47,7 +55,13 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=16)
     ap.add_argument("--apex-max", type=float, default=0.1, help="mm")
     ap.add_argument("--out", type=Path, help="keep the renders here (default: a temp dir)")
+    ap.add_argument("--optics", choices=("ideal", "diffraction"), default="ideal",
+                    help="the render's optics (default ideal, the documented figures)")
+    ap.add_argument("--frames", choices=("whole", "cut", "both"), default="both",
+                    help="solve only the whole frames, only the cut ones, or both (default)")
     args = ap.parse_args()
+    if args.poses < 1:
+        ap.error("--poses must be at least 1")
     rng = np.random.default_rng(np.random.SeedSequence([12, 3, 9]))
     tmp = None if args.out else tempfile.TemporaryDirectory()
     out = args.out or Path(tmp.name)
@@ -69,24 +83,30 @@ def main() -> None:
             frac = rng.uniform(0.2, 1.0 / 3.0)
             c[axis] += sign * (SIZE * PIXEL_MM / 2 - (0.5 - frac) * (hi[axis] - lo[axis]))
         c = np.round(c / PIXEL_MM) * PIXEL_MM
+        if args.frames != "both" and cut != (args.frames == "cut"):
+            continue  # drawn all the same: the poses of a partial run are the full run's
         exr = out / f"{k:03d}.exr"
         num = [repr(float(v)) for v in (*ang, *t, *c)]
         subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", num[0],
                         "--theta", num[1], "--gamma", num[2], "--l", repr(L_MM), "--tx", num[3],
                         "--ty", num[4], "--pixel-size", repr(PIXEL_MM), "--width", str(SIZE),
                         "--height", str(SIZE), "--center-x", num[5], "--center-y", num[6],
-                        "--optics", "ideal", "--sensor", "default", "--seed", str(k), "--out",
+                        "--optics", args.optics, "--sensor", "default", "--seed", str(k), "--out",
                         str(exr)],
                        check=True, capture_output=True)
         label = json.loads(exr.with_suffix(".json").read_text())
-        grid = PixelGrid(SIZE, SIZE, PIXEL_MM, float(c[0]), float(c[1]))
-        jac = image_jacobian(R, grid, cube, t_xy=t, translation=True)
-        bright = lit_level(read_exr(exr)) * float(label["sensor"]["electrons_at_unit_irradiance"])
-        noise = noise_terms(SensorParams(**label["sensor"]["parameters"]))
-        crb = fisher_bound(jac, bright, **noise, free_translation=True)
-        rows.append({"angles_deg": ang.tolist(), "apex_mm": t.tolist(), "cut": cut,
-                     "png": str(exr.with_suffix(".png")), "R": R,
-                     "crb_arcsec": crb.geodesic_rms * ARCSEC_PER_RAD})
+        level = lit_level(read_exr(exr))
+        if args.optics == "diffraction":  # the label's frame, apex and optics
+            crb_rad = label_bound(label, level, apex=FREE_APEX)["sigma"]["geodesic"]
+        else:
+            grid = PixelGrid(SIZE, SIZE, PIXEL_MM, float(c[0]), float(c[1]))
+            jac = image_jacobian(R, grid, cube, t_xy=t, translation=True)
+            bright = level * float(label["sensor"]["electrons_at_unit_irradiance"])
+            noise = noise_terms(SensorParams(**label["sensor"]["parameters"]))
+            crb_rad = fisher_bound(jac, bright, **noise, free_translation=True).geodesic_rms
+        rows.append({"pose": k, "angles_deg": ang.tolist(), "apex_mm": t.tolist(), "cut": cut,
+                     "center_mm": c.tolist(), "png": str(exr.with_suffix(".png")), "R": R,
+                     "crb_arcsec": crb_rad * ARCSEC_PER_RAD})
     p = subprocess.run([sys.executable, "-m", "solver", "solve", *[r["png"] for r in rows]],
                        capture_output=True, text=True)
     recs = [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
@@ -98,27 +118,32 @@ def main() -> None:
             row["apex_z"] = ((np.array(rec["apex_mm"]) - row["apex_mm"])
                              / np.array(rec["apex_sigma_mm"])).tolist()
             row["edges_used"] = rec["edges_used"]
+            row["err_over_bound"] = row["err_arcsec"] / row["crb_arcsec"]
         else:
             row["err_arcsec"] = np.nan
 
-    def group(cut: bool) -> dict:
+    def group(cut: bool) -> dict | None:
         g = [r for r in rows if r["cut"] == cut]
+        if not g:
+            return None  # not run (--frames)
         e = np.array([r["err_arcsec"] for r in g])
         b = np.array([r["crb_arcsec"] for r in g])
         ok = np.isfinite(e)
         z = np.array([r["apex_z"] for r in g if "apex_z" in r]).ravel()
+        solved = bool(ok.any())
         return {"samples": len(g), "failed": int((~ok).sum()),
-                "rms_error_arcsec": float(np.sqrt(np.mean(e[ok] ** 2))),
-                "rms_bound_arcsec": float(np.sqrt(np.mean(b[ok] ** 2))),
-                "rms_over_bound": float(np.sqrt(np.mean(e[ok] ** 2) / np.mean(b[ok] ** 2))),
-                "max_error_over_bound": float(np.max(e[ok] / b[ok])),
+                "rms_error_arcsec": float(np.sqrt(np.mean(e[ok] ** 2))) if solved else None,
+                "rms_bound_arcsec": float(np.sqrt(np.mean(b[ok] ** 2))) if solved else None,
+                "rms_over_bound": (float(np.sqrt(np.mean(e[ok] ** 2) / np.mean(b[ok] ** 2)))
+                                   if solved else None),
+                "max_error_over_bound": float(np.max(e[ok] / b[ok])) if solved else None,
                 "apex_z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else None,
                 "max_apex_error_mm": max(r.get("apex_err_mm", 0.0) for r in g),
                 "notes": sorted({r["note"] for r in g if r["note"]})}
 
-    result = {"images": "cornersim render --tx --ty (Mitsuba, ideal optics) + default 12-bit "
-                        "sensor", "l_mm": L_MM, "pixel_mm": PIXEL_MM, "frame_px": SIZE,
-              "apex_max_mm": args.apex_max,
+    result = {"images": f"cornersim render --tx --ty (Mitsuba, {args.optics} optics) + default "
+                        "12-bit sensor", "l_mm": L_MM, "pixel_mm": PIXEL_MM, "frame_px": SIZE,
+              "apex_max_mm": args.apex_max, "optics": args.optics, "frames": args.frames,
               "whole": group(False), "cut": group(True),
               "per_pose": [{k: v for k, v in r.items() if k not in ("R", "png")} for r in rows]}
     print(json.dumps(result, indent=1))
