@@ -144,33 +144,74 @@ def test_hex_cut_solves(renders, tmp_path, capsys):
     assert np.all(np.abs(err) < NOISE_FREE_FRACTION * bound.sigma), (err, bound.sigma)
 
 
+def _default_optics_round(tmp_path, capsys, apex=(0.0, 0.0)):
+    """The round cut rendered by default (optics, ghost) with its apex at ``apex`` (mm),
+    solved noise-free and with the sensor's noise; returns the noise-free record, its errors
+    (rad), the bound and the noisy errors over their bounds (3 images x phi, theta)."""
+    from cornersim.cli import main as cornersim_main
+    from solver.optics import OpticalSystem
+
+    path = tmp_path / "round-optics.exr"
+    small = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02",
+             "--tx", repr(apex[0]), "--ty", repr(apex[1]))
+    assert cornersim_main(["render", *POSE, *small, *CUBES["round"], "--out", str(path)]) == 0
+    label = read_label(path.with_suffix(".json"))
+    values = label_values(label)
+    assert label["optics"]["model"] == "diffraction" and values["optics"]["defocus"]
+    assert np.allclose(label["t_mm"][:2], apex)
+    system = OpticalSystem(**values["optics"])
+    cube = cube_of({"l": 2.0, "n": 1.51, **values})
+    img = read_image(path).pixels.astype(float)
+    level = float(np.median(img[img > 0.5 * img.max()]))
+    assert level > 0.5
+    bound = crb_cut(np.array(label["R"]), PixelGrid(128, 128, 0.02), BRIGHT_E, cube,
+                    read_noise_e=READ_E, quant_step_e=GAIN, t_xy=apex, free_translation=True,
+                    system=system)
+    rec = _solve(path, capsys)
+    assert rec["gamma_deg"] is None and ROLL_UNOBSERVABLE in rec["note"]
+    z = []
+    for seed in range(3):
+        err = _errors(_solve(_noisy(path, tmp_path, seed), capsys))
+        assert len(err) == 2
+        z.extend(err / bound.sigma[:2])
+    return rec, _errors(rec), bound, np.array(z)
+
+
 @pytest.mark.slow  # a render (~5 s) and four solves (~5 s each)
 def test_round_cut_through_the_default_optics_solves_within_the_bound(tmp_path, capsys):
     # The default optics (incoherent, NA sin 0.5 deg, 632.8 nm, defocus across the face) and
     # the default render (the ghost's round trips in it): the outline fit models both
     # (solver.outline.optics). Bound: crb_cut through the label's optics. The noise-free
-    # render's error must be a small part of it (measured -0.0009 and -0.017 bounds of phi
-    # and theta, -0.017 and -0.047 arcsec: the renderer's boundary sampling and the smooth
-    # wrap-around of the two periodic windows), each noisy error within 4 bounds.
-    from cornersim.cli import main as cornersim_main
-    from solver.optics import OpticalSystem
-
-    path = tmp_path / "round-optics.exr"
-    small = ("--l", "2", "--width", "128", "--height", "128", "--pixel-size", "0.02")
-    assert cornersim_main(["render", *POSE, *small, *CUBES["round"], "--out", str(path)]) == 0
-    label = read_label(path.with_suffix(".json"))
-    values = label_values(label)
-    assert label["optics"]["model"] == "diffraction" and values["optics"]["defocus"]
-    system = OpticalSystem(**values["optics"])
-    cube = cube_of({"l": 2.0, "n": 1.51, **values})
-    img = read_image(path).pixels.astype(float)
-    level = float(np.median(img[img > 0.5 * img.max()]))
-    bound = crb_cut(np.array(label["R"]), PixelGrid(128, 128, 0.02), BRIGHT_E, cube,
-                    read_noise_e=READ_E, quant_step_e=GAIN, free_translation=True,
-                    system=system)
-    rec = _solve(path, capsys)
-    assert rec["gamma_deg"] is None and ROLL_UNOBSERVABLE in rec["note"]
-    err = _errors(rec)
+    # render's error must be a small part of it (measured -0.0016 and -0.024 bounds of phi
+    # and theta, -0.030 and -0.066 arcsec: the renderer's boundary sampling and the smooth
+    # wrap-around of the two periodic windows; -0.017 and -0.047 arcsec when the optics' fit
+    # ran at the mirror pose, whose apex was then 2.1 bounds off), each noisy error within 4
+    # bounds.
+    _, err, bound, z = _default_optics_round(tmp_path, capsys)
     assert np.all(np.abs(err) < NOISE_FREE_FRACTION * bound.sigma[:2]), (err, bound.sigma)
-    assert level > 0.5
-    _check_noisy(path, tmp_path, capsys, bound, 2)
+    assert np.all(np.abs(z) < NOISY_BOUNDS), z
+
+
+#: Apex of the off-axis round cut, mm (|t| = 0.094 mm, issue 12's "up to 0.1 mm"; 4.7 px).
+OFF_AXIS_APEX = (0.08, -0.05)
+#: Lower limit of the RMS of the 6 noisy errors over their bounds: an efficient fit's
+#: ``chi2_6 / 6`` falls below 0.2**2 with a chance of 3e-4; below it the bound would be too
+#: large (or the noise not the sensor's) and the upper checks would pass for nothing.
+NOISY_RMS_MIN = 0.2
+
+
+@pytest.mark.slow  # a render (~5 s) and four solves (~5 s each)
+def test_off_axis_round_cut_through_the_default_optics_solves_with_its_apex(tmp_path, capsys):
+    # Issue 12: the apex 0.094 mm off the axis. The outline model moves its region, bands and
+    # depth map with the apex (solver.outline.optics); the bound is crb_cut at that apex.
+    # Noise-free: the angles' errors a small part of the bound as on the axis, the fitted apex
+    # within a quarter of its bound (measured -0.001 and -0.019 bounds of phi and theta, apex
+    # 0.006 and 0.004 bounds; before the optics' fit started at the reported pose, not its
+    # mirror: apex 2.1 bounds off, tests/test_outline_mirror.py); noisy: each error within 4
+    # bounds, their RMS above NOISY_RMS_MIN.
+    rec, err, bound, z = _default_optics_round(tmp_path, capsys, OFF_AXIS_APEX)
+    assert np.all(np.abs(err) < NOISE_FREE_FRACTION * bound.sigma[:2]), (err, bound.sigma)
+    d = np.array(rec["apex_mm"][:2]) - OFF_AXIS_APEX
+    assert np.all(np.abs(d) < NOISE_FREE_FRACTION * bound.sigma_t), (d, bound.sigma_t)
+    assert np.all(np.abs(z) < NOISY_BOUNDS), z
+    assert np.sqrt(np.mean(z**2)) > NOISY_RMS_MIN, z

@@ -66,6 +66,26 @@ def mirror_apex(R: NDArray, cube, t: NDArray) -> tuple[NDArray, NDArray]:
     return Rm, t + c0 - cm
 
 
+def reported_start(p: NDArray, cube) -> NDArray:
+    """The parameters ``(x, y, gamma, t_x, t_y)`` of the pose :func:`solve_outline_record`
+    reports, from a geometric fit ``p``: ``p`` itself, or its mirror (:func:`mirror_apex`)
+    where that has the smaller apex offset.
+
+    Through the optics the two poses' images differ: the first ghost lies on the other side
+    (its shift ``s`` reverses with the tilt), so a fit at the mirror pose is no exact image of
+    the true one, and mapping its apex by :func:`mirror_apex` carried the compromise over
+    (4.7e-5 mm, 2 bounds at 1e4 e-, on a noise-free default render of a round cut; the angles
+    0.03 arcsec). The optics' fit therefore starts at the pose that will be reported.
+    """
+    p = np.asarray(p, float)
+    R, t = pose_rotation(*p[:3]), p[3:5]
+    Rm, tm = mirror_apex(R, cube, t)
+    if not np.linalg.norm(tm) < np.linalg.norm(t):
+        return p.copy()
+    phi, theta, gamma = angles_from_rotation(Rm)
+    return np.array([theta * np.cos(phi), theta * np.sin(phi), gamma, *tm])
+
+
 def _angle_cov(p: NDArray, cov: NDArray) -> NDArray:
     """Covariance of ``(phi, theta, gamma)`` from that of ``(x, y, gamma)``."""
     x, y = p[0], p[1]
@@ -142,6 +162,8 @@ def fit_image(pixels: NDArray, grid: PixelGrid, options: SolveOptions,
         from solver.outline.optics import OpticsFrame
 
         p = best.params
+        if free_t:  # the pose to report (the smaller apex offset) is the one fitted
+            p = reported_start(p, cube)
         frame = OpticsFrame(grid, cube, system, pose_rotation(*p[:3]), p[3:5])
         oi_frame = outline_image(pixels, grid, band_px, quantization_step, fit_bands=True,
                                  frame=True)
