@@ -4,7 +4,7 @@ axis and polygons cut by the frame, beside the free-apex Cramér–Rao bound.
 Run: ``.venv/bin/python benchmarks/bench_lsq_rendered_offaxis.py [--poses N] [--out DIR]
 [--optics ideal|diffraction] [--frames whole|cut|both]``.
 Prints one JSON object (docs/solver.md, "Free apex and cut polygons on renders"); about 10 s
-per pose on the shared 2 cores.
+per pose on the shared 2 cores (ideal optics; about 20 s through the optics).
 
 Images: ``cornersim render --tx --ty --sensor default`` (Mitsuba, ``--optics ideal`` by
 default, else ``--optics diffraction``: the render's default optics, incoherent, NA = sin 0.5
