@@ -23,7 +23,7 @@ from solver.pixel_grid import PixelGrid
 GHOST_SHIFT_TOL_PX = 0.05
 
 
-def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float = 0.1):
     """A pose ``(R, t_xy)`` from rough lines, or None.
 
     A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
@@ -32,8 +32,12 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     pair is usually the shortest, but not always: light beyond an acute corner (a higher
     round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
     which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
+
+    The apex is free: the face's depth map and the ghost are built from this pose, and an
+    apex-on-axis pose of an off-axis corner is biased (it put a floor of 0.21 to 0.26 times
+    the bound on noise-free renders with the apex 0.08 mm off; 0.01 or less free).
     """
-    r = _invert(ang[None], off[None], cube)
+    r = _invert(ang[None], off[None], cube, apex_max_mm)
     if bool(r.ok[0]):
         return r.R[0], r.t_xy[0]
     if len(ang) != 6:
@@ -43,7 +47,7 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     best = None
     for pair in range(3):
         keep = np.array([i for i in range(6) if i % 3 != pair])
-        r = _invert(a[keep][None], o[keep][None], cube)
+        r = _invert(a[keep][None], o[keep][None], cube, apex_max_mm)
         if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
             best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
     return None if best is None else best[1:]
@@ -120,7 +124,8 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         cut = True
     else:
         cut = False
-        pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube)
+        pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube,
+                           apex_max_mm)
         if pose is None:
             return fit(start)
         R0, t0 = pose
@@ -139,9 +144,9 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         return m
     from solver.solve import features_of
 
-    pose = invert_lines(features_of([m]), cube, None if cut else (0.0, 0.0),
+    pose = invert_lines(features_of([m]), cube, None,
                         scale_mm=grid.pixel_mm, partial=cut,
-                        apex_max_mm=apex_max_mm if cut else None)
+                        apex_max_mm=apex_max_mm)
     if bool(pose.ok[0]):
         gh2 = first_ghost(pose.R[0], cube)
         moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
@@ -173,6 +178,8 @@ def _cut_start_pose(candidates: list, cube: CubeCorner, pixel_mm: float,
     return best[1], best[2]
 
 
-def _invert(ang: NDArray, off: NDArray, cube: CubeCorner):
-    """The apex-on-axis inversion of rough lines (N, m), default covariances."""
-    return invert_lines(LineFeatures.from_arrays(ang, off, None, None), cube, (0.0, 0.0))
+def _invert(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float):
+    """The free-apex inversion of rough lines (N, m), default covariances (the pose within
+    ``apex_max_mm`` of the axis, not its mirror)."""
+    return invert_lines(LineFeatures.from_arrays(ang, off, None, None), cube, None,
+                        apex_max_mm=apex_max_mm)
