@@ -16,8 +16,9 @@ solve`` (the pixel size, centre and corner from the sidecar label), with ``--met
 (free apex, the default), ``paper``, ``edge-lines --lines bands`` and ``edge-lines --lines
 polygon``; the EXR (noise-free irradiance) too, for each method's model floor. Bounds: the
 Cramér-Rao bound of the whole chamfered image (with diffraction optics: validate's bound,
-the polygon through the label's optics without the bands, :func:`cornersim.bounds.label_bound`;
-else the polygon less its bands as strips,
+:func:`cornersim.bounds.label_bound`, the corner's region with its bands through the label's
+optics, :func:`solver.crb_cut.crb_cut`; until 2026-12-24 the polygon through the optics
+without the bands, which docs/solver.md's table has; else the polygon less its bands as strips,
 :func:`solver.edge_lines.band_image.chamfered_coverage`, box pixels, the sample's sensor
 noise, :func:`cornersim.bounds.noise_terms`), with the apex free (how ``lsq`` solves) and
 known (how ``paper`` and ``edge-lines`` solve); for the band lines also the bound from the
@@ -131,7 +132,7 @@ def bounds(label: dict, exr: Path) -> tuple[float, float, float, float]:
         noise = noise_terms(SensorParams(**block["parameters"]))
         free = fisher_bound(jac, bright, **noise, free_translation=True).geodesic_rms
         known = fisher_bound(jac, bright, **noise).geodesic_rms
-    else:  # validate's: the polygon through the optics, without the bands (a lower bound)
+    else:  # validate's: the region with its bands through the optics (solver.crb_cut)
         free, known = (label_bound(label, level, apex=a)["sigma"]["geodesic"]
                        for a in (FREE_APEX, KNOWN_APEX))
     opts = SolveOptions(pixel_mm=values["pixel_mm"], center_x=values["center_x"],

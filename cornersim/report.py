@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from cornersim.atomic import atomic_path
+from cornersim.bounds import models_text, omissions_text
 from cornersim.errors import CornersimError
 from cornersim.scoring import METRICS, error_stats, pose_errors
 from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
@@ -43,7 +44,10 @@ SHEET_SAMPLES = 48
 REPORTS = "reports"
 
 
-def _arcsec(value: float) -> float | None:
+def _arcsec(value: float | None) -> float | None:
+    """Radians to arcsec; None for None or NaN (not scored, not observable)."""
+    if value is None:
+        return None
     v = float(value) * ARCSEC_PER_RAD
     return None if np.isnan(v) else v
 
@@ -60,7 +64,9 @@ def score_rows(labels: list[dict[str, Any]], records: list[dict[str, Any]],
         One estimate per label: ``status`` (``"ok"`` or ``"error"``), ``error``, and when
         ``ok`` the ``rotation``; optional ``sigma_arcsec`` (per angle) and ``residual_px``.
     bounds : list of dict
-        :func:`cornersim.bounds.label_bound` of each label (``bright_e``, ``sigma``).
+        :func:`cornersim.bounds.label_bound` of each label (``bright_e``, ``sigma``, and
+        ``bound_model``, ``bound_omits`` where given: the rows' ``bound_model`` and
+        ``bound_omits``, the omissions joined by ``"; "``).
     """
     rows = []
     for label, rec, bound in zip(labels, records, bounds, strict=True):
@@ -86,6 +92,8 @@ def score_rows(labels: list[dict[str, Any]], records: list[dict[str, Any]],
         row["bright_e"] = bound["bright_e"]
         for m in METRICS:
             row[f"crb_{m}_arcsec"] = _arcsec(bound["sigma"][m]) if bound["sigma"] else None
+        row["bound_model"] = bound.get("bound_model")
+        row["bound_omits"] = "; ".join(bound.get("bound_omits") or ())
         rows.append(row)
     return rows
 
@@ -162,6 +170,8 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
                " and the ghost as its fit has them)"
                if any((lb.get("optics") or {}).get("model") == "diffraction" for lb in labels)
                else "")
+    models = models_text([r.get("bound_model") for r in rows], through)
+    omits = omissions_text([r.get("bound_omits") or "" for r in rows])
     return [
         ("samples", str(len(labels))),
         ("pixel size", _span([lb["pixel_mm"] for lb in labels], "g", " mm")),
@@ -176,10 +186,11 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
         ("electrons of a lit pixel",
          f"{min(bright):.4g} .. {max(bright):.4g} e- (median {np.median(bright):.4g})"),
         ("tilt theta", f"{_span([round(r['theta_true_deg'], 3) for r in rows])} deg" + cap),
-        ("bound", f"Cramér–Rao, per sample (solver.crb: exact pixel coverage{through}, the "
+        ("bound", f"Cramér–Rao, per sample ({models}, the "
                   "sensor's noise, levels as nuisance, "
                   + ("apex position fitted (a nuisance too)" if apex == "free" else "apex known")
                   + ")"),
+        *([("bound leaves out", omits)] if omits else []),
         ("integrity", "counts, files, tables, angles vs R checked; "
                       + (f"{hashed} SHA-256 verified" if hashed is not None
                          else "no sha256sums.txt (made before hashes were recorded)")),

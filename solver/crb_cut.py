@@ -1,12 +1,13 @@
 """Cramér–Rao bound of the observable angles of a cut corner (round, hex; docs/cube_corners.md).
 
 The image model is :mod:`solver.crb`'s, ``mu_i = A c_i + B`` electrons with Gaussian noise of
-variance ``mu_i + sigma_read^2 + q^2 / 12``, where ``c_i`` is now the exact coverage of the
-exact forward model's region less its dark bands (:func:`solver.outline.model.unit_image`,
-the model the solver fits). The parameters are the angles themselves, ``(phi, theta)`` and,
-where the image depends on it, ``gamma`` (:func:`solver.crb.crb_image` works on the rotation
-vector, whose Fisher matrix is singular for a round cut without dark lines: its outline is the
-same at every roll), the levels ``A``, ``B`` and optionally the apex position ``t``.
+variance ``mu_i + sigma_read^2 + (prnu A c_i)^2 + q^2 / 12`` (PRNU 0 unless given), where
+``c_i`` is now the exact coverage of the exact forward model's region less its dark bands
+(:func:`solver.outline.model.unit_image`, the model the solver fits). The parameters are the
+angles themselves, ``(phi, theta)`` and, where the image depends on it, ``gamma``
+(:func:`solver.crb.crb_image` works on the rotation vector, whose Fisher matrix is singular
+for a round cut without dark lines: its outline is the same at every roll), the levels ``A``,
+``B`` and optionally the apex position ``t``.
 
 Through diffraction-limited incoherent optics (``system``) the unit image is instead the
 frame's image of :class:`solver.outline.optics.OpticsFrame` (the coverage on the renderer's
@@ -92,7 +93,7 @@ def moving_pixels(R: ArrayLike, cube: CubeCorner, grid: PixelGrid,
 def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
             dark_e: float = 0.0, read_noise_e: float = 0.0, quant_step_e: float = 0.0,
             t_xy: ArrayLike | None = None, free_translation: bool = False,
-            step: float = CRB_STEP, system=None) -> CutCRB:
+            step: float = CRB_STEP, system=None, prnu: float = 0.0) -> CutCRB:
     """Cramér–Rao bound of the observable angles of ``cube`` at ``R`` imaged on ``grid``.
 
     Parameters
@@ -114,6 +115,9 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
         Central-difference step, radians (and ``step * l`` mm for ``t``).
     system : solver.optics.OpticalSystem, optional
         Incoherent diffraction-limited optics (None: the geometric image).
+    prnu : float
+        Photo-response non-uniformity, a fraction of the signal (variance ``(prnu mu)^2``, as
+        :func:`solver.crb.fisher_bound`'s; default 0).
 
     Returns
     -------
@@ -125,7 +129,7 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
     names = ("phi", "theta", "gamma") if image_depends_on_roll(cube) else ("phi", "theta")
     if system is not None:
         return _crb_optics(R, grid, bright_e, cube, dark_e, read_noise_e, quant_step_e, t0,
-                           free_translation, step, system, angles, names)
+                           free_translation, step, system, angles, names, prnu)
     moving, cov = moving_pixels(R, cube, grid, t0)
     pix = SparsePixels.of_mask(grid, moving)
 
@@ -147,14 +151,14 @@ def crb_cut(R: ArrayLike, grid: PixelGrid, bright_e: float, cube: CubeCorner,
             cols.append(bright_e * (unit(angles, t0 + e) - unit(angles, t0 - e)) / (2 * dt))
     D = np.stack(cols)
     noise = dark_e + read_noise_e ** 2 + quant_step_e ** 2 / 12.0
-    w = 1.0 / np.maximum(bright_e * c + noise, MIN_VARIANCE)
+    w = 1.0 / np.maximum(bright_e * c + noise + (prnu * bright_e * c) ** 2, MIN_VARIANCE)
     F = (D * w[None, :]) @ D.T
     # The pixels that do not move: fully lit (c = 1) or dark (c = 0), levels only.
     rest = ~moving
     n_lit = float(np.sum(rest & (cov > 0.5)))
     n_dark = float(np.sum(rest & (cov <= 0.5)))
     ia, ib = len(names), len(names) + 1
-    w_lit = 1.0 / max(bright_e + noise, MIN_VARIANCE)
+    w_lit = 1.0 / max(bright_e + noise + (prnu * bright_e) ** 2, MIN_VARIANCE)
     w_dark = 1.0 / max(noise, MIN_VARIANCE)
     F[ia, ia] += n_lit * w_lit
     F[ia, ib] += n_lit * w_lit
@@ -178,7 +182,7 @@ def _bound(F: NDArray, names: tuple[str, ...], angles: NDArray,
 
 
 def _crb_optics(R, grid, bright_e, cube, dark_e, read_noise_e, quant_step_e, t0,
-                free_translation, step, system, angles, names) -> CutCRB:
+                free_translation, step, system, angles, names, prnu=0.0) -> CutCRB:
     """:func:`crb_cut` through ``system``: every pixel of the frame, the optics' unit image."""
     from solver.outline.optics import OpticsFrame
 
@@ -199,5 +203,6 @@ def _crb_optics(R, grid, bright_e, cube, dark_e, read_noise_e, quant_step_e, t0,
         cols += [bright_e * frame.image(spec, derivative=k).ravel() for k in range(2)]
     D = np.stack(cols)
     noise = dark_e + read_noise_e ** 2 + quant_step_e ** 2 / 12.0
-    w = 1.0 / np.maximum(bright_e * np.maximum(c, 0.0) + noise, MIN_VARIANCE)
+    signal = bright_e * np.maximum(c, 0.0)
+    w = 1.0 / np.maximum(signal + noise + (prnu * signal) ** 2, MIN_VARIANCE)
     return _bound((D * w[None, :]) @ D.T, names, angles, free_translation)

@@ -71,7 +71,8 @@ def optics_image_jacobian(
         Padding of the model's periodic window, pixels (default
         :data:`solver.imagefit.model.PAD_PX`).
     ghost : bool
-        Include the first ghost return (the renderer's images have it).
+        Include the first ghost return (the renderer's images have it); never for a hollow
+        corner, which has no entrance face (its Fresnel level at n = 1 is 0 / 0).
     ghost_phase : float, optional
         Coherent light: the ghost field's phase relative to the primary's, rad (module
         docstring; default ``pi / 2``).
@@ -82,6 +83,7 @@ def optics_image_jacobian(
         ``coverage`` holds the unit image (the mean of a pixel at unit light, 0..~1).
     """
     cube = cube or CubeCorner()
+    ghost = ghost and not cube.hollow
     phase = 0.5 * np.pi if ghost_phase is None else float(ghost_phase)
     depth = None
     if system.defocus:
