@@ -30,7 +30,7 @@ import numpy as np
 from cornersim.atomic import atomic_path
 from cornersim.bounds import models_text, omissions_text
 from cornersim.errors import CornersimError
-from cornersim.scoring import METRICS, error_stats, pose_errors
+from cornersim.scoring import METRICS, error_stats, pose_errors, record_errors
 from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
 
 REPORT = "report.md"
@@ -62,7 +62,9 @@ def score_rows(labels: list[dict[str, Any]], records: list[dict[str, Any]],
         The dataset's labels, in index order.
     records : list of dict
         One estimate per label: ``status`` (``"ok"`` or ``"error"``), ``error``, and when
-        ``ok`` the ``rotation``; optional ``sigma_arcsec`` (per angle) and ``residual_px``.
+        ``ok`` the ``rotation`` (or, where the roll is not observable, null with ``phi_deg``
+        and ``theta_deg``: :func:`cornersim.scoring.record_errors`); optional ``sigma_arcsec``
+        (per angle) and ``residual_px``.
     bounds : list of dict
         :func:`cornersim.bounds.label_bound` of each label (``bright_e``, ``sigma``, and
         ``bound_model``, ``bound_omits`` where given: the rows' ``bound_model`` and
@@ -85,7 +87,10 @@ def score_rows(labels: list[dict[str, Any]], records: list[dict[str, Any]],
         for k in ("phi", "theta", "gamma"):
             row[f"sigma_{k}_arcsec"] = sigma[k] if sigma else None
         row["residual_px"] = rec.get("residual_px")
-        if ok:
+        if ok and rec.get("rotation") is None:  # a round cut's roll: phi, theta, normal
+            for m, err in record_errors(R_true, rec).items():
+                row[f"{m}_arcsec"] = _arcsec(err)
+        elif ok:
             R_est = np.asarray(rec["rotation"], float)
             for m, err in pose_errors(R_true, R_est, angles_from_rotation(R_est)).items():
                 row[f"{m}_arcsec"] = _arcsec(err)
@@ -170,6 +175,8 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
                " and the ghost as its fit has them)"
                if any((lb.get("optics") or {}).get("model") == "diffraction" for lb in labels)
                else "")
+    cut = [(lb.get("cube") or {}).get("cut", "triangle") for lb in labels]
+    cuts = f", cut {_span(cut, 's')}" if set(cut) != {"triangle"} else ""
     models = models_text([r.get("bound_model") for r in rows], through)
     omits = omissions_text([r.get("bound_omits") or "" for r in rows])
     return [
@@ -177,7 +184,7 @@ def context(info: dict[str, Any], labels: list[dict[str, Any]], rows: list[dict[
         ("pixel size", _span([lb["pixel_mm"] for lb in labels], "g", " mm")),
         ("image", _span([f"{lb['width']} x {lb['height']}" for lb in labels], "s", " px")),
         ("cube", f"l = {_span([lb['l_mm'] for lb in labels])} mm, "
-                 f"n = {_span([lb['n'] for lb in labels])}"),
+                 f"n = {_span([lb['n'] for lb in labels])}" + cuts),
         ("optics", f"acceptance half-angle {_span([lb['acceptance_deg'] for lb in labels])} "
                    f"deg, PSF {psf}"),
         ("sensor", "; ".join(sorted({f"{p['name']}, {p['bits']}-bit"

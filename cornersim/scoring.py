@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation
+from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation, rotation_matrix
 from solver.metrics import angle_errors, geodesic_error, normal_error
 
 #: The scored errors, in report order.
@@ -47,7 +47,18 @@ def pose_errors(R_true: ArrayLike, R_est: ArrayLike,
 
 
 def record_errors(R_true: ArrayLike, record: Mapping[str, Any]) -> dict[str, float]:
-    """:func:`pose_errors` of one ``ok`` solve record (``rotation``, ``*_deg``), radians."""
+    """:func:`pose_errors` of one ``ok`` solve record (``rotation``, ``*_deg``), radians.
+
+    A record without a rotation (a round cut without dark lines: its roll is not observable,
+    ``rotation`` and ``gamma_deg`` null) is scored on what it measures: ``phi``, ``theta``
+    and the normal, which depends on them alone (``R z``, docs/conventions.md); ``geodesic``
+    and ``gamma`` are NaN (not scored).
+    """
+    if record.get("rotation") is None:
+        phi, theta = (float(v) for v in np.deg2rad([record["phi_deg"], record["theta_deg"]]))
+        gamma = float(angles_from_rotation(R_true)[2])  # any roll: the normal has none
+        errs = pose_errors(R_true, rotation_matrix(phi, theta, gamma), (phi, theta, gamma))
+        return {**errs, "geodesic": float("nan"), "gamma": float("nan")}
     est = tuple(np.deg2rad([record["phi_deg"], record["theta_deg"], record["gamma_deg"]]))
     return pose_errors(R_true, record["rotation"], est)
 

@@ -251,13 +251,22 @@ def test_the_report_takes_unobservable_and_missing_bounds(renders):
     labels = [{**lb, "sample": {"index": i, "image": f"{i}.png"}}
               for i, lb in enumerate((label, coherent))]
     bounds = [label_bound(lb, level) for lb in labels]
-    # Estimates 1 arcsec off in theta (a real record's keys; the report only reads them).
+    # Estimates 1 arcsec off in theta: the first as the solver reports a round cut (roll not
+    # observable: rotation and gamma_deg null), the second with a rotation.
     from solver.conventions import angles_from_rotation, rotation_matrix
 
     phi, theta, gamma = angles_from_rotation(np.asarray(label["R"], float))
     R_est = rotation_matrix(phi, theta + math.radians(1 / 3600), gamma)
-    records = [{"status": "ok", "rotation": R_est.tolist()}] * 2
+    records = [{"status": "ok", "rotation": None, "phi_deg": math.degrees(phi),
+                "theta_deg": math.degrees(theta) + 1 / 3600, "gamma_deg": None},
+               {"status": "ok", "rotation": R_est.tolist()}]
     rows = score_rows(labels, records, bounds)
+    # The normal moves by the theta error (1 arcsec); the roll and the geodesic: not scored.
+    assert rows[0]["normal_arcsec"] == pytest.approx(1.0, rel=1e-6)
+    assert rows[0]["theta_arcsec"] == pytest.approx(1.0, rel=1e-6)
+    assert abs(rows[0]["phi_arcsec"]) < 1e-6
+    assert rows[0]["gamma_arcsec"] is None and rows[0]["geodesic_arcsec"] is None
+    assert rows[1]["geodesic_arcsec"] == pytest.approx(1.0, rel=1e-6)
     assert rows[0]["crb_gamma_arcsec"] is None and rows[0]["crb_geodesic_arcsec"] is None
     assert rows[0]["crb_theta_arcsec"] > 0 and rows[0]["bound_model"] == REGION_MODEL
     assert all(rows[1][f"crb_{m}_arcsec"] is None for m in ("phi", "theta", "gamma"))
@@ -272,3 +281,4 @@ def test_the_report_takes_unobservable_and_missing_bounds(renders):
     facts = dict(context({}, labels, rows, None))
     assert "solver.crb_cut" in facts["bound"] and "observable angles" in facts["bound"]
     assert "coherent light through a round cut (1 of 2 samples)" in facts["bound leaves out"]
+    assert facts["cube"].endswith(", cut round")

@@ -546,3 +546,28 @@ def test_validate_bound_goes_through_the_labels_optics(tmp_path):
         # yet below the 2.35 times of the same stop at 0.02 mm, a 3 times wider blur in pixels.
         ratio = row["crb_geodesic_arcsec"] / box_arcsec  # measured 1.47, 1.56
         assert 1.2 < ratio < 2.35, (row["crb_geodesic_arcsec"], box_arcsec)
+
+
+@pytest.mark.slow  # ~12 s: two renders of a round cut, the outline fit, the region's bound
+def test_validate_scores_a_round_cut_on_what_it_measures(tmp_path):
+    """A round cut's roll is not observable: the solver reports no rotation and the bound
+    (solver.crb_cut) none for gamma; the report scores phi, theta and the normal."""
+    config = (CONFIG.replace("samples = 3", "samples = 2")
+              .replace("l_mm = 3.0", 'l_mm = 3.0\ncut = "round"\ndiameter_mm = 4.0'))
+    ds = make_dataset(tmp_path / "round", config)
+    out = tmp_path / "rep"
+    res = cli("validate", ds, "--out", out)
+    assert res.returncode == 0, res.stderr
+    text = (out / "report.md").read_text()
+    assert "solver.crb_cut" in text and "cut round" in text
+    errors = pd.read_parquet(out / "errors.parquet")
+    assert list(errors["bound_model"]) == ["region"] * 2
+    for m in ("normal", "theta", "phi"):
+        assert errors[f"{m}_arcsec"].notna().all() and (errors[f"crb_{m}_arcsec"] > 0).all()
+    for m in ("geodesic", "gamma"):
+        assert errors[f"{m}_arcsec"].isna().all() and errors[f"crb_{m}_arcsec"].isna().all()
+    # The solver's own phi and theta sigmas and the bound describe the same image's noise:
+    # they agree within a factor 1.5 (measured 1.08 to 1.11 on this dataset).
+    for k in ("phi", "theta"):
+        ratio = errors[f"sigma_{k}_arcsec"] / errors[f"crb_{k}_arcsec"]
+        assert ((ratio > 1 / 1.5) & (ratio < 1.5)).all(), ratio
