@@ -119,7 +119,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         start = initial_lines(pixels, grid, 2.0 * system.cutoff if system.coherent
                               else system.cutoff)
     except CutByFrame as exc:  # the whole polygon of the cut one's pose
-        R0, t0 = _cut_start_pose(exc.candidates, cube, grid.pixel_mm, apex_max_mm)
+        R0, t0 = _cut_start_pose(exc.candidates, cube, grid, apex_max_mm)
         start = (*lines_of_polygon(returned_polygon(R0, cube, t0).vertices), *exc.levels)
         cut = True
     else:
@@ -160,22 +160,24 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     return m
 
 
-def _cut_start_pose(candidates: list, cube: CubeCorner, pixel_mm: float,
+def _cut_start_pose(candidates: list, cube: CubeCorner, grid: PixelGrid,
                     apex_max_mm: float) -> tuple[NDArray, NDArray]:
     """The start pose ``(R, t_xy)`` of a frame-cut polygon: of its remaining edges' candidate
-    lines (:class:`solver.imagefit.start.CutByFrame`), the set whose free-apex inversion fits
-    them best (least offset residual)."""
+    lines (:class:`solver.imagefit.start.CutByFrame`), inverted with the apex free and on the
+    axis, the pose whose forward polygon reproduces them in the frame with the least
+    chi-square (:func:`solver.cut_pose.cut_pose`)."""
+    from solver.cut_pose import cut_pose
+
     best = None
     for ang, off in candidates:
-        r = invert_lines(LineFeatures.from_arrays(ang[None], off[None], None, None), cube, None,
-                         scale_mm=pixel_mm, partial=True, misfit_check=False,
-                         apex_max_mm=apex_max_mm)
-        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
-            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
+        r = cut_pose(LineFeatures.from_arrays(ang[None], off[None], None, None), cube, grid,
+                     (None, (0.0, 0.0)), apex_max_mm, misfit_check=False)
+        if r is not None and (best is None or r.chi2[0] < best.chi2[0]):
+            best = r
     if best is None:
-        raise SolverError("the polygon is cut by the image border and its remaining edges "
-                          "give no start pose")
-    return best[1], best[2]
+        raise SolverError("the polygon is cut by the image border and no pose reproduces the "
+                          "edges that remain")
+    return best.R[0], best.t_xy[0]
 
 
 def _invert(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float):

@@ -172,8 +172,35 @@ def invert_measurements(measurements: list[PolygonMeasurement],
     """The lsq inversion of measured polygons under ``options`` (one vectorised call)."""
     t = None if options.free_translation else (0.0, 0.0)
     partial = any(m.frame_edges for m in measurements)
-    return invert_lines(features_of(measurements), options.cube, t, scale_mm=options.pixel_mm,
-                        partial=partial, apex_max_mm=options.apex_max_mm)
+    feats = features_of(measurements)
+    r = invert_lines(feats, options.cube, t, scale_mm=options.pixel_mm, partial=partial,
+                     apex_max_mm=options.apex_max_mm)
+    if partial:
+        _check_cut_rows(r, feats, measurements, options, t)
+    return r
+
+
+def _check_cut_rows(r: InversionResult, feats: LineFeatures,
+                    measurements: list[PolygonMeasurement], options: SolveOptions, t) -> None:
+    """Each cut polygon's pose must reproduce its edges in the frame
+    (:func:`solver.cut_pose.reproduces`): otherwise it is solved again from a grid of starts
+    (:func:`solver.cut_pose.cut_pose`), or fails as :data:`NO_APERTURE` (no pose returns
+    light with these edges) where none does. In place."""
+    from solver.cut_pose import cut_pose, reproduces
+    from solver.invert.result import NO_APERTURE, RESULT_FIELDS
+
+    for k, m in enumerate(measurements):
+        if not (m.frame_edges and m.frame is not None and bool(r.ok[k])):
+            continue
+        if reproduces(r.R[k], r.t_xy[k], m.line_angles, m.line_offsets, options.cube,
+                      m.frame):
+            continue
+        again = cut_pose(feats.rows([k]), options.cube, m.frame, (t,), options.apex_max_mm)
+        if again is None:
+            r.status[k] = NO_APERTURE
+            continue
+        for f in RESULT_FIELDS:
+            getattr(r, f)[k] = getattr(again, f)[0]
 
 
 def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:

@@ -108,4 +108,5 @@ def fit_result(th, cov, chi2, inband, it, region, S, r, grid, s_b2, gain, var_q,
                                         centroid=_centroid(ang, off), **common)
     return OpticsPolygonMeasurement(edges=edges, vertices=_vertices(ang[shown], off[shown]),
                                     centroid=np.full(2, np.nan), frame_edges=cut.frame_sides,
+                                    frame=grid,
                                     **common)

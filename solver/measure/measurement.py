@@ -93,6 +93,9 @@ class PolygonMeasurement:
         its own (3 or more, not necessarily in opposite pairs) and its ``centroid`` is NaN.
     bands : solver.edge_lines.bands.BandMeasurement or None
         A chamfered corner's dark bands, left out of the edge fits (``measure_array``).
+    frame : PixelGrid or None
+        The image's grid, for a polygon cut by the frame: the inversion keeps only a pose
+        whose forward polygon shows these edges in it (:mod:`solver.cut_pose`).
     """
 
     edges: list[EdgeFit]
@@ -104,6 +107,7 @@ class PolygonMeasurement:
     noise_dark: float
     frame_edges: int = field(default=0, kw_only=True)
     bands: BandMeasurement | None = field(default=None, kw_only=True)
+    frame: PixelGrid | None = field(default=None, kw_only=True)
 
     @property
     def n_edges(self) -> int:
@@ -317,7 +321,7 @@ def measure_polygon(
     off = np.array([e.offset for e in edges])
     if n_frame:
         return PolygonMeasurement(edges, _vertices(ang, off), np.full(2, np.nan), a, b, s_a,
-                                  s_b, frame_edges=n_frame)
+                                  s_b, frame_edges=n_frame, frame=grid)
     half = k // 2
     # Opposite pairs must be (nearly) antiparallel.
     if np.any(np.abs(np.angle(np.exp(1j * (ang[half:] - ang[:half] - np.pi)))) > np.deg2rad(20)):
