@@ -82,6 +82,42 @@ def padding_mm(system: OpticalSystem, wrap_tol: float = 1e-3, depth_mm: float = 
     return lam / (math.pi**2 * system.na * wrap_tol) + 2.0 * abs(depth_mm) * system.na
 
 
+def guard_mm(system: OpticalSystem, tol: float = 1e-3, depth_mm: float = 0.0) -> float:
+    """Margin (mm) beyond the frame whose returned light the frame's image must include.
+
+    Light beyond the margin ``M`` is left out of the image. A pixel at the frame's border is
+    at least ``M`` from it, so at most a half-plane of level ``E_max`` (the largest returned
+    irradiance) at distance ``M`` is missing: the fraction ``1 - ESF(M)`` of ``E_max`` per side
+    (:mod:`solver.optics.edge`; near a corner of the rendered window two sides add). The
+    incoherent edge spread approaches its plateau as ``1 - ESF(x) ~ lambda / (pi^3 NA x)``
+    (defocus-independent asymptote, relative correction ``(4 pi NA x / lambda)^(-3/2)``);
+    the coherent intensity as ``1 - |E|^2 ~ lambda cos(.) / (pi^2 NA x)``, i.e. the margin of
+    :func:`padding_mm`. So
+
+        incoherent   M = lambda / (pi^3 NA tol) + 2 |z| NA
+        coherent     M = lambda / (pi^2 NA tol) + 2 |z| NA
+
+    with the geometric defocus blur ``2 |z| NA`` added. At NA 0.0087, 632.8 nm and
+    ``tol = 1e-3``: 2.34 mm incoherent (the largest ``|1 - ESF(x)|`` at ``x >= M`` is
+    1.0001e-3 in focus, 0.96e-3 at 6 mm defocus: tests/test_optics_guard.py), 7.35 mm
+    coherent. A spectrum takes its longest wavelength (the widest spread).
+
+    Parameters
+    ----------
+    system : OpticalSystem
+    tol : float
+        Largest fraction of ``E_max`` left out per side, in (0, 1).
+    depth_mm : float
+        Largest ``|z|`` of the returned light beyond the frame, mm.
+    """
+    if not (0.0 < tol < 1.0):
+        raise CornersimError(f"guard tolerance must be in (0, 1), got {tol!r}")
+    if system.coherent:
+        return padding_mm(system, tol, depth_mm)
+    lam = max(mono.wavelength_mm for _, mono in system.monochromatic())
+    return lam / (math.pi**3 * system.na * tol) + 2.0 * abs(depth_mm) * system.na
+
+
 def _fast_pixels(n_pix: int, extra: int, k: int) -> int:
     """Smallest padded pixel count ``>= n_pix + extra`` whose sub-pixel count is FFT-fast."""
     m = n_pix + extra
@@ -175,8 +211,9 @@ def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) ->
     return sfft.ifft2(g, workers=_WORKERS).real / (q * q)
 
 
-def _lit_box(arr: NDArray) -> tuple[slice, slice] | None:
-    """Rows and columns of the bounding box of the non-zero sub-pixels (None: all dark)."""
+def lit_box(arr: NDArray) -> tuple[slice, slice] | None:
+    """Rows and columns of the bounding box of the non-zero elements of a 2-D array (None:
+    all dark)."""
     mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
     nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
     if nz_rows.size == 0:
@@ -198,12 +235,12 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
     row block (in the cache) the terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence
     ``g_{m+1} = 2 s g_m - g_{m-1}`` and are transformed along x into the band's columns; then
     each term along y into the band's rows. ``box``: the lit box of ``arr``
-    (:func:`_lit_box`), with ``s2`` already cut to it; None: found here.
+    (:func:`lit_box`), with ``s2`` already cut to it; None: found here.
     """
     ly, lx = shape
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
     if box is None:
-        box = _lit_box(arr)
+        box = lit_box(arr)
         if box is not None and s2 is not None:
             s2 = s2[box]
     if box is None:
@@ -323,7 +360,7 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
     expansion = depth_expansion(system, zlo, zhi, depth_tol)
-    box = _lit_box(arr)
+    box = lit_box(arr)
     s2 = None if expansion.order == 1 or box is None else _twice_scaled(dep[box], expansion,
                                                                        rtype)
     a = pixel_mm * math.sqrt(fill_factor)

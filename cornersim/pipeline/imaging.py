@@ -63,7 +63,10 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     finer render traces the camera's own beam cells (``cell_px = k``: one level-0 cell per
     camera pixel and ``spp``, the same rays as the ideal render) and splats their footprints,
     exactly, onto the finer grid: its sub-pixel means are as exact as the camera's, at about the
-    camera render's cost instead of ``k^2`` times it (docs/renderer.md).
+    camera render's cost instead of ``k^2`` times it (docs/renderer.md). It covers the frame's
+    :func:`~cornersim.pipeline.window.optics_window`: the frame, extended by whole pixels where
+    returned light lies beyond it within the guard margin (the frame itself when it holds the
+    whole glass).
 
     Raises
     ------
@@ -77,30 +80,38 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
 
     from cornersim.errors import CornersimError
     from cornersim.optics import supersampling_factor
+    from cornersim.pipeline.window import optics_window, window_params
     from cornersim.render.params import MAX_SIDE
 
     k = supersampling_factor(optics, params.pixel_mm)
-    side = max(int(params.width), int(params.height))
+    window = optics_window(params, optics)
+    base = window_params(params, window)
+    side = max(int(base.width), int(base.height))
     if side * k > MAX_SIDE:
+        framed = "" if not window else (
+            f" (the {int(params.width)} x {int(params.height)} px frame with the light beyond "
+            f"it, {int(base.width)} x {int(base.height)} px)")
         raise CornersimError(
             f"diffraction optics render {k} x {k} sub-pixels per pixel at {params.pixel_mm:g} mm: "
-            f"{side} x {k} = {side * k} px per side exceeds {MAX_SIDE}; use a smaller frame "
-            "(or the ideal optics)")
+            f"{side} x {k} = {side * k} px per side{framed} exceeds {MAX_SIDE}; use a smaller "
+            "frame (or the ideal optics)")
     fine = dataclasses.replace(
-        params, pixel_mm=params.pixel_mm / k, width=int(params.width) * k,
-        height=int(params.height) * k, acceptance_deg=optics.acceptance_deg,
+        base, pixel_mm=params.pixel_mm / k, width=int(base.width) * k,
+        height=int(base.height) * k, acceptance_deg=optics.acceptance_deg,
         cell_px=int(params.cell_px) * k)
     return fine, k
 
 
 def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float32]],
-                 optics: Any = None, params: Any = None, k: int = 1) -> NDArray[np.float32]:
+                 optics: Any = None, params: Any = None, k: int = 1,
+                 window: Any = None) -> NDArray[np.float32]:
     """The imaging optics: the irradiance at the camera's pixels.
 
     Parameters
     ----------
-    irradiance : ndarray, shape (H k, W k), or dict of them
-        The rendered returned light (mean irradiance per sub-pixel), or its path classes
+    irradiance : ndarray, shape (H' k, W' k), or dict of them
+        The rendered returned light (mean irradiance per sub-pixel) over the frame's window
+        (:func:`optics_grid`; ``H' = H``, ``W' = W`` for the ideal optics), or its path classes
         (:func:`cornersim.render.render_paths`: ``"primary"``, ``"ghost"``, ``"rest"``).
     optics : solver.optics.OpticalSystem or None
         ``None``: the ideal geometric image, returned unchanged (classes: their sum).
@@ -109,16 +120,25 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
         optical path, so the ghost interferes with the primary; a single image is one plane
         wave), defocus across the tilted entrance face (:func:`solver.optics.defocus_map`)
         when ``optics.defocus``, and integration over each pixel's active area
-        (``optics.fill_factor``); docs/optics.md.
+        (``optics.fill_factor``), of the window's lit part, cropped to the frame;
+        docs/optics.md.
     params : cornersim.render.RenderParams
         The camera's render parameters (pose, cube, pixel grid); needed with optics.
     k : int
         Sub-pixels per pixel of ``irradiance`` (from :func:`optics_grid`).
+    window : cornersim.pipeline.window.Window, optional
+        The rendered window; default :func:`~cornersim.pipeline.window.optics_window` of
+        ``params`` and ``optics`` (a spectrum's node images pass the spectrum's window).
 
     Returns
     -------
     ndarray of float32, shape (H, W)
         Irradiance, 1.0 = the whole beam returned losslessly; round-off below 0 is set to 0.
+
+    Raises
+    ------
+    CornersimError
+        When ``irradiance`` is not the window's size.
     """
     classes = irradiance if isinstance(irradiance, Mapping) else None
     if classes is not None and (optics is None or not optics.coherent):
@@ -126,18 +146,38 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
     if optics is None:
         return irradiance
     from cornersim.optics import form_image
-    from solver.cube_corner import CubeCorner
+    from cornersim.pipeline.window import (
+        corner_of,
+        crop,
+        lit_window,
+        optics_window,
+        window_params,
+    )
     from solver.optics import defocus_map
     from solver.pixel_grid import PixelGrid
 
-    grid = PixelGrid(int(params.width), int(params.height), params.pixel_mm,
-                     float(params.center[0]), float(params.center[1]))
+    window = optics_window(params, optics) if window is None else window
+    want = window.shape(params, k)
+    got = next(iter(classes.values())).shape if classes is not None else irradiance.shape
+    if tuple(got) != want:
+        from cornersim.errors import CornersimError
+
+        raise CornersimError(f"the render is {got[1]} x {got[0]} sub-pixels, the optics "
+                             f"window {want[1]} x {want[0]}: render optics_grid's parameters")
+    if window:  # image only the lit part of the window (and the frame)
+        window, cut = lit_window(classes if classes is not None else irradiance, window,
+                                 params, k)
+        if classes is not None:
+            classes = {name: img[cut] for name, img in classes.items()}
+        else:
+            irradiance = irradiance[cut]
+    base = window_params(params, window)
+    grid = PixelGrid(int(base.width), int(base.height), params.pixel_mm,
+                     float(base.center[0]), float(base.center[1]))
     depth = None
     if optics.defocus:
-        # The render's own corner (a hollow one has n = 1, which CubeCorner(l, n) refuses).
-        cube = params.cube if params.cube is not None else CubeCorner(params.l, params.index())
-        depth = defocus_map(grid, k, params.rotation(), cube, params.t, optics.focus_mm,
-                            dtype=np.float32)
+        depth = defocus_map(grid, k, params.rotation(), corner_of(params), params.t,
+                            optics.focus_mm, dtype=np.float32)
     if not optics.coherent:
         field = irradiance
     elif classes is None:
@@ -150,7 +190,7 @@ def optics_stage(irradiance: NDArray[np.float32] | Mapping[str, NDArray[np.float
         # The rest's phase is not modelled: imaged coherently by itself, added in intensity.
         image = image + form_image(coherent_field(rest), optics, params.pixel_mm, k, depth,
                                    optics.fill_factor)
-    return np.maximum(image, 0.0).astype(np.float32)
+    return np.maximum(crop(image, window, params), 0.0).astype(np.float32)
 
 
 def spectral_optics(params: Any, optics: Any = None) -> Any:
@@ -197,13 +237,16 @@ def spectral_image(fine: Any, optics: Any, params: Any, k: int
     """
     import dataclasses
 
+    from cornersim.pipeline.window import optics_window
     from cornersim.render.spectral import node_params, render_spectrum
+
+    window = optics_window(params, optics)  # the spectrum's (its longest wavelength's)
 
     def one(node: Any) -> tuple[NDArray[np.float32], str]:
         image, label = render_stage(node)
         lam = float(node.wavelength_nm)
         mono = dataclasses.replace(optics, wavelength_nm=lam, spectrum=None)
-        return optics_stage(image, mono, node_params(params, lam), k), label["variant"]
+        return optics_stage(image, mono, node_params(params, lam), k, window), label["variant"]
 
     image, variant, entry = render_spectrum(fine, one)
     return image, {"variant": variant, "spectrum": entry}
