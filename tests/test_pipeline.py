@@ -20,6 +20,7 @@ from cornersim.pipeline import (
     resolve_optics,
     run_sample,
 )
+from cornersim.pipeline.window import optics_window
 from cornersim.render import RenderParams
 from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
@@ -80,7 +81,12 @@ def test_diffraction_renders_finer_with_the_stop_as_acceptance():
     fine, k = optics_grid(params, system)
     # k = ceil(2 * 4 NA p / lambda) = ceil(5.50) at 0.05 mm (cornersim.optics docs).
     assert k == 6
-    assert (fine.width, fine.height) == (96 * k, 96 * k)
+    # The frame's window (cornersim.pipeline.window): the frame holds the returned polygon but
+    # not the whole glass, so it is extended by whole pixels where the glass reaches beyond it
+    # (tests/test_optics_guard.py).
+    window = optics_window(params, system)
+    assert window and (fine.width, fine.height) == ((96 + window.left + window.right) * k,
+                                                    (96 + window.top + window.bottom) * k)
     assert fine.pixel_mm == pytest.approx(0.05 / k, rel=1e-15)
     assert fine.acceptance_deg == pytest.approx(math.degrees(math.asin(0.0087)), rel=1e-12)
     # The finer render traces the camera's own beam cells (tests/test_render_cells.py).

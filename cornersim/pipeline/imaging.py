@@ -90,10 +90,10 @@ def optics_grid(params: Any, optics: Any = None) -> tuple[Any, int]:
     if side * k > MAX_SIDE:
         framed = "" if not window else (
             f" (the {int(params.width)} x {int(params.height)} px frame with the light beyond "
-            f"it, {int(base.width)} x {int(base.height)} px)")
+            f"it: {int(base.width)} x {int(base.height)} px)")
         raise CornersimError(
             f"diffraction optics render {k} x {k} sub-pixels per pixel at {params.pixel_mm:g} mm: "
-            f"{side} x {k} = {side * k} px per side{framed} exceeds {MAX_SIDE}; use a smaller "
+            f"{side} x {k} = {side * k} px per side exceeds {MAX_SIDE}{framed}; use a smaller "
             "frame (or the ideal optics)")
     fine = dataclasses.replace(
         base, pixel_mm=params.pixel_mm / k, width=int(base.width) * k,
