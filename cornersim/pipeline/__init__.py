@@ -35,7 +35,9 @@ Modules
 -------
 :mod:`~cornersim.pipeline.samples` (:class:`SampleSpec`, :class:`Exposure`, :class:`Frame`,
 :class:`SampleResult`), :mod:`~cornersim.pipeline.stages` (the stages but the optics),
-:mod:`~cornersim.pipeline.imaging` (the optics stage), :mod:`~cornersim.pipeline.run`
+:mod:`~cornersim.pipeline.imaging` (the optics stage), :mod:`~cornersim.pipeline.window` (the
+window the diffraction optics render: the frame and the light beyond it),
+:mod:`~cornersim.pipeline.run`
 (:func:`run_sample`). Every name is importable from ``cornersim.pipeline``.
 """
 
