@@ -194,3 +194,40 @@ def test_every_accepted_leaf_lies_in_the_glass_box_not_only_in_the_polygons(pose
     poly = (hv[:, 0].min(), hv[:, 0].max(), hv[:, 1].min(), hv[:, 1].max())
     if pose[0] == 200.0:
         assert np.max(image[outside(poly)], initial=0.0) > 1e-2 * image.max()
+
+
+def test_coherent_classes_of_a_cut_frame_are_the_crop_of_the_whole_glass_frame():
+    # Coherent light renders the path classes (primary, ghost, rest), each cropped alike; the
+    # coherent guard (7.35 mm) reaches past this 1 mm corner's glass: nothing is left out.
+    # Tolerance: the wrap-around of either image, the field's half-plane tail at pad
+    # (padding_mm, 7.35 mm): |1 - E| <= lambda / (2 pi^2 NA pad) per side, four sides, in
+    # intensity 2 |dE| |E| + |dE|^2 of E_max; float32 as above.
+    from cornersim.pipeline import optics_stage, render_paths_stage
+
+    system = OpticalSystem(illumination="coherent", defocus=False)
+    params = RenderParams(phi_deg=POSE[0], theta_deg=POSE[1], gamma_deg=POSE[2], l=1.0,
+                          pixel_mm=PIXEL, width=SIDE, height=SIDE)
+    c = returned_polygon(params.rotation(), CubeCorner(1.0, params.index())).centroid
+    cut = dataclasses.replace(params, center=(_on_grid(c[0]), _on_grid(c[1])))
+    x0, x1, y0, y1 = glass_box_xy(params)
+    w = 2 * math.ceil((x1 - x0) / (2 * PIXEL)) + 8
+    h = 2 * math.ceil((y1 - y0) / (2 * PIXEL)) + 8
+    big = dataclasses.replace(params, width=w, height=h,
+                              center=(_on_grid(0.5 * (x0 + x1)), _on_grid(0.5 * (y0 + y1))))
+    c0 = round((cut.center[0] - big.center[0]) / PIXEL) + (w - SIDE) // 2
+    r0 = round((big.center[1] - cut.center[1]) / PIXEL) + (h - SIDE) // 2
+    images = []
+    for p in (cut, big):
+        fine, k = optics_grid(p, system)
+        classes, _ = render_paths_stage(fine)
+        images.append(optics_stage(classes, system, p, k).astype(np.float64))
+    small, whole = images
+    want = whole[r0:r0 + SIDE, c0:c0 + SIDE]
+    e_max = float(whole.max())
+    window = optics_window(cut, system)
+    assert window and want[0].max() > 0.3 * e_max   # the frame cuts the polygon
+    fc = system.na / system.wavelength_mm
+    de = 4.0 * 1.0 / (2.0 * math.pi**2 * fc * padding_mm(system))
+    tol = e_max * 2.0 * (2.0 * de + de * de) + 2e-5 * e_max
+    np.testing.assert_allclose(small, want, rtol=0, atol=tol)
+    assert tol < 0.03 * e_max

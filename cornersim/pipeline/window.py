@@ -102,6 +102,8 @@ def optics_window(params: Any, optics: Any) -> Window:
                             params.rotation(), corner_of(params), params.t, optics.focus_mm)
         zmax = float(np.max(np.abs(z)))
     g = guard_mm(optics, GUARD_TOL, zmax)
+    if not all(math.isfinite(v) for v in (x0, x1, y0, y1, gx0, gx1, gy0, gy1, g, p)):
+        return Window()      # bad parameters: the render's validation names them
     lo_x, hi_x = max(x0 - g, gx0 - p), min(x1 + g, gx1 + p)
     lo_y, hi_y = max(y0 - g, gy0 - p), min(y1 + g, gy1 + p)
     if lo_x >= hi_x or lo_y >= hi_y:
