@@ -82,42 +82,6 @@ def padding_mm(system: OpticalSystem, wrap_tol: float = 1e-3, depth_mm: float = 
     return lam / (math.pi**2 * system.na * wrap_tol) + 2.0 * abs(depth_mm) * system.na
 
 
-def guard_mm(system: OpticalSystem, tol: float = 1e-3, depth_mm: float = 0.0) -> float:
-    """Margin (mm) beyond the frame whose returned light the frame's image must include.
-
-    Light beyond the margin ``M`` is left out of the image. A pixel at the frame's border is
-    at least ``M`` from it, so at most a half-plane of level ``E_max`` (the largest returned
-    irradiance) at distance ``M`` is missing: the fraction ``1 - ESF(M)`` of ``E_max`` per side
-    (:mod:`solver.optics.edge`; near a corner of the rendered window two sides add). The
-    incoherent edge spread approaches its plateau as ``1 - ESF(x) ~ lambda / (pi^3 NA x)``
-    (defocus-independent asymptote, relative correction ``(4 pi NA x / lambda)^(-3/2)``);
-    the coherent intensity as ``1 - |E|^2 ~ lambda cos(.) / (pi^2 NA x)``, i.e. the margin of
-    :func:`padding_mm`. So
-
-        incoherent   M = lambda / (pi^3 NA tol) + 2 |z| NA
-        coherent     M = lambda / (pi^2 NA tol) + 2 |z| NA
-
-    with the geometric defocus blur ``2 |z| NA`` added. At NA 0.0087, 632.8 nm and
-    ``tol = 1e-3``: 2.34 mm incoherent (the largest ``|1 - ESF(x)|`` at ``x >= M`` is
-    1.0001e-3 in focus, 0.96e-3 at 6 mm defocus: tests/test_optics_guard.py), 7.35 mm
-    coherent. A spectrum takes its longest wavelength (the widest spread).
-
-    Parameters
-    ----------
-    system : OpticalSystem
-    tol : float
-        Largest fraction of ``E_max`` left out per side, in (0, 1).
-    depth_mm : float
-        Largest ``|z|`` of the returned light beyond the frame, mm.
-    """
-    if not (0.0 < tol < 1.0):
-        raise CornersimError(f"guard tolerance must be in (0, 1), got {tol!r}")
-    if system.coherent:
-        return padding_mm(system, tol, depth_mm)
-    lam = max(mono.wavelength_mm for _, mono in system.monochromatic())
-    return lam / (math.pi**3 * system.na * tol) + 2.0 * abs(depth_mm) * system.na
-
-
 def _fast_pixels(n_pix: int, extra: int, k: int) -> int:
     """Smallest padded pixel count ``>= n_pix + extra`` whose sub-pixel count is FFT-fast."""
     m = n_pix + extra

@@ -2,7 +2,7 @@
 
 A camera's lens images the whole field: the pixels near a border that cuts the returned polygon
 also receive the blurred light of its part beyond the border. The render covers the frame
-extended by the guard margin (:func:`cornersim.optics.guard_mm`) where light lies, and the
+extended by the guard margin (:func:`cornersim.pipeline.window.guard_mm`) where light lies, and the
 image is cropped to the frame. Real Mitsuba renders, small images.
 """
 
@@ -14,9 +14,15 @@ import math
 import numpy as np
 import pytest
 
-from cornersim.optics import form_image, guard_mm, padding_mm, supersampling_factor
+from cornersim.optics import form_image, padding_mm, supersampling_factor
 from cornersim.pipeline import SampleSpec, optics_grid, render_stage, run_sample
-from cornersim.pipeline.window import GUARD_TOL, Window, glass_box_xy, optics_window
+from cornersim.pipeline.window import (
+    GUARD_TOL,
+    Window,
+    glass_box_xy,
+    guard_mm,
+    optics_window,
+)
 from cornersim.render import RenderParams
 from solver.cube_corner import CubeCorner
 from solver.forward import returned_polygon

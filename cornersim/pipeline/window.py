@@ -2,7 +2,7 @@
 
 A real camera's lens images the whole field: a pixel near the frame's border also receives the
 blurred light of the returned polygon's part beyond the border (the edge spread's ``1 / x``
-tail, :func:`cornersim.optics.guard_mm`). So the diffraction optics render the returned light
+tail, :func:`guard_mm`). So the diffraction optics render the returned light
 over the frame extended, on each side, by whole camera pixels up to the guard margin, but only
 as far as light can lie: the cube corner's glass seen along the optical axis, plus one camera
 pixel (a splatted footprint reaches half a pixel beyond its exit point). The renderer records
@@ -32,9 +32,48 @@ import numpy as np
 from numpy.typing import NDArray
 
 #: Largest fraction of the brightest returned irradiance beyond the frame that a frame pixel
-#: may miss per side (:func:`cornersim.optics.guard_mm`): the wrap-around tolerance of
+#: may miss per side (:func:`guard_mm`): the wrap-around tolerance of
 #: :func:`cornersim.optics.padding_mm`.
 GUARD_TOL = 1e-3
+
+
+def guard_mm(system: Any, tol: float = 1e-3, depth_mm: float = 0.0) -> float:
+    """Margin (mm) beyond the frame whose returned light the frame's image must include.
+
+    Light beyond the margin ``M`` is left out of the image. A pixel at the frame's border is
+    at least ``M`` from it, so at most a half-plane of level ``E_max`` (the largest returned
+    irradiance) at distance ``M`` is missing: the fraction ``1 - ESF(M)`` of ``E_max`` per side
+    (:mod:`solver.optics.edge`; near a corner of the rendered window two sides add). The
+    incoherent edge spread approaches its plateau as ``1 - ESF(x) ~ lambda / (pi^3 NA x)``
+    (defocus-independent asymptote, relative correction ``(4 pi NA x / lambda)^(-3/2)``);
+    the coherent intensity as ``1 - |E|^2 ~ lambda cos(.) / (pi^2 NA x)``, i.e. the margin of
+    :func:`padding_mm`. So
+
+        incoherent   M = lambda / (pi^3 NA tol) + 2 |z| NA
+        coherent     M = lambda / (pi^2 NA tol) + 2 |z| NA
+
+    with the geometric defocus blur ``2 |z| NA`` added. At NA 0.0087, 632.8 nm and
+    ``tol = 1e-3``: 2.34 mm incoherent (the largest ``|1 - ESF(x)|`` at ``x >= M`` is
+    1.0001e-3 in focus, 0.96e-3 at 6 mm defocus: tests/test_optics_guard.py), 7.35 mm
+    coherent. A spectrum takes its longest wavelength (the widest spread).
+
+    Parameters
+    ----------
+    system : solver.optics.OpticalSystem
+    tol : float
+        Largest fraction of ``E_max`` left out per side, in (0, 1).
+    depth_mm : float
+        Largest ``|z|`` of the returned light beyond the frame, mm.
+    """
+    from cornersim.errors import CornersimError
+    from cornersim.optics import padding_mm
+
+    if not (0.0 < tol < 1.0):
+        raise CornersimError(f"guard tolerance must be in (0, 1), got {tol!r}")
+    if system.coherent:
+        return padding_mm(system, tol, depth_mm)
+    lam = max(mono.wavelength_mm for _, mono in system.monochromatic())
+    return lam / (math.pi**3 * system.na * tol) + 2.0 * abs(depth_mm) * system.na
 
 
 @dataclass(frozen=True)
@@ -80,14 +119,12 @@ def optics_window(params: Any, optics: Any) -> Window:
 
     Each side is extended to ``(frame + guard) & (glass box + one pixel)``
     (:func:`glass_box_xy`), rounded out to whole pixels: the guard
-    :func:`cornersim.optics.guard_mm` at :data:`GUARD_TOL`, with the defocus its largest over
+    :func:`guard_mm` at :data:`GUARD_TOL`, with the defocus its largest over
     the glass box (the entrance plane's, at the box's corners) when ``optics.defocus``; none
     where the glass box and the guarded frame do not meet.
     """
     if optics is None:
         return Window()
-    from cornersim.optics import guard_mm
-
     p = float(params.pixel_mm)
     w, h = int(params.width), int(params.height)
     x0 = float(params.center[0]) - 0.5 * w * p
