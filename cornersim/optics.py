@@ -175,8 +175,9 @@ def _pixel_samples(spec: NDArray, by: int, bx: int, ny: int, nx: int, q: int) ->
     return sfft.ifft2(g, workers=_WORKERS).real / (q * q)
 
 
-def _lit_box(arr: NDArray) -> tuple[slice, slice] | None:
-    """Rows and columns of the bounding box of the non-zero sub-pixels (None: all dark)."""
+def lit_box(arr: NDArray) -> tuple[slice, slice] | None:
+    """Rows and columns of the bounding box of the non-zero elements of a 2-D array (None:
+    all dark)."""
     mag = np.abs(arr) if np.iscomplexobj(arr) else arr      # irradiance is >= 0
     nz_rows = np.flatnonzero(mag.max(axis=1) > 0)
     if nz_rows.size == 0:
@@ -198,12 +199,12 @@ def _band_spectrum(arr: NDArray, s2: NDArray | None, coef: NDArray, order: int,
     row block (in the cache) the terms ``g_m = T_m(s) arr`` follow the Chebyshev recurrence
     ``g_{m+1} = 2 s g_m - g_{m-1}`` and are transformed along x into the band's columns; then
     each term along y into the band's rows. ``box``: the lit box of ``arr``
-    (:func:`_lit_box`), with ``s2`` already cut to it; None: found here.
+    (:func:`lit_box`), with ``s2`` already cut to it; None: found here.
     """
     ly, lx = shape
     dtype = np.complex64 if arr.dtype in (np.float32, np.complex64) else np.complex128
     if box is None:
-        box = _lit_box(arr)
+        box = lit_box(arr)
         if box is not None and s2 is not None:
             s2 = s2[box]
     if box is None:
@@ -323,7 +324,7 @@ def form_image(field: ArrayLike, system: OpticalSystem, pixel_mm: float, k: int,
     ny, nx = _fast_pixels(h_pix, extra, k), _fast_pixels(w_pix, extra, k)
     oy, ox = (ny - h_pix) // 2, (nx - w_pix) // 2
     expansion = depth_expansion(system, zlo, zhi, depth_tol)
-    box = _lit_box(arr)
+    box = lit_box(arr)
     s2 = None if expansion.order == 1 or box is None else _twice_scaled(dep[box], expansion,
                                                                        rtype)
     a = pixel_mm * math.sqrt(fill_factor)
