@@ -23,9 +23,11 @@ from solver.pixel_grid import PixelGrid
 #: A measured line is shown by the pose when it lies within this angle (deg) and offset
 #: (pixels) of an edge line the pose's forward polygon shows in the frame (the rough start
 #: lines of a hull are a degree or two and a pixel or two off); every shown edge longer than
-#: :data:`CUT_SHOWN_PX` must be matched.
+#: :data:`CUT_SHOWN_PX` must be matched (shorter ones the measurements may miss: the
+#: geometric one drops a 21.8 px edge beside the border, its ends' clearance leaving too few
+#: pixels).
 CUT_TOL_DEG, CUT_TOL_PX = 3.0, 3.0
-CUT_SHOWN_PX = 10.0
+CUT_SHOWN_PX = 32.0
 #: Starts ``(theta, phi, gamma)`` (deg) of the inversion from a grid: 216 poses, 8 deg in
 #: tilt, 30 deg in azimuth, 40 deg in roll (on the 3-line cut above, 111 of them reach the
 #: one pose that reproduces the lines, 1.9 deg from the truth for a hull's rough lines).
@@ -43,10 +45,12 @@ def reproduces(R: NDArray, t: ArrayLike, angle: NDArray, offset: NDArray, cube: 
 
     f_ang, f_off = lines_of_polygon(returned_polygon(R, cube, t).vertices)
     cut = frame_cut(f_ang, f_off, grid, CUT_SHOWN_PX * grid.pixel_mm)
-    shown = np.ones(len(f_ang), bool) if cut is None else cut.visible
-    matched = np.zeros(len(f_ang), bool)
+    k = len(f_ang)
+    shown = np.ones(k, bool) if cut is None else cut.visible
+    in_frame = np.ones(k, bool) if cut is None else cut.lengths_mm > 0
+    matched = np.zeros(k, bool)
     for a, o in zip(angle, offset, strict=True):
-        d = np.abs(np.angle(np.exp(1j * (f_ang - a))))
+        d = np.where(in_frame, np.abs(np.angle(np.exp(1j * (f_ang - a)))), np.inf)
         j = int(np.argmin(d))
         if d[j] > np.deg2rad(CUT_TOL_DEG) or abs(f_off[j] - o) > CUT_TOL_PX * grid.pixel_mm:
             return False
