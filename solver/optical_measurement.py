@@ -33,24 +33,37 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float
     round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
     which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
 
-    The apex is free: the face's depth map and the ghost are built from this pose, and an
+    The lines are chosen with the apex on the axis first (a free apex lets a wrong set of four
+    fit best: a whole frame's fit then did not converge), free where none inverts on the axis
+    (a parallelogram 0.095 mm off the axis), then inverted with the apex free where that
+    inverts: the face's depth map and the ghost are built from this pose, and an
     apex-on-axis pose of an off-axis corner is biased (it put a floor of 0.21 to 0.26 times
     the bound on noise-free renders with the apex 0.08 mm off; 0.01 or less free).
     """
-    r = _invert(ang[None], off[None], cube, apex_max_mm)
-    if bool(r.ok[0]):
-        return r.R[0], r.t_xy[0]
-    if len(ang) != 6:
+    chosen = None
+    for t in ((0.0, 0.0), None):  # all lines
+        r = _invert(ang[None], off[None], cube, t, apex_max_mm)
+        if bool(r.ok[0]):
+            chosen = (ang, off, r)
+            break
+    if chosen is None and len(ang) == 6:
+        order = np.argsort(np.mod(ang, 2 * np.pi))
+        a, o = ang[order], off[order]
+        for t in ((0.0, 0.0), None):  # four of them, the apex on the axis first
+            for pair in range(3):
+                keep = np.array([i for i in range(6) if i % 3 != pair])
+                r = _invert(a[keep][None], o[keep][None], cube, t, apex_max_mm)
+                if bool(r.ok[0]) and (chosen is None
+                                      or r.residual_mm[0] < chosen[2].residual_mm[0]):
+                    chosen = (a[keep], o[keep], r)
+            if chosen is not None:
+                break
+    if chosen is None:
         return None
-    order = np.argsort(np.mod(ang, 2 * np.pi))
-    a, o = ang[order], off[order]
-    best = None
-    for pair in range(3):
-        keep = np.array([i for i in range(6) if i % 3 != pair])
-        r = _invert(a[keep][None], o[keep][None], cube, apex_max_mm)
-        if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
-            best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
-    return None if best is None else best[1:]
+    a, o, r = chosen
+    free = _invert(a[None], o[None], cube, None, apex_max_mm)
+    r = free if bool(free.ok[0]) else r
+    return r.R[0], r.t_xy[0]
 
 
 #: Largest angle (deg) between an initial line and the nearest edge line of the start pose's
@@ -180,8 +193,8 @@ def _cut_start_pose(candidates: list, cube: CubeCorner, grid: PixelGrid,
     return best.R[0], best.t_xy[0]
 
 
-def _invert(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float):
-    """The free-apex inversion of rough lines (N, m), default covariances (the pose within
-    ``apex_max_mm`` of the axis, not its mirror)."""
-    return invert_lines(LineFeatures.from_arrays(ang, off, None, None), cube, None,
+def _invert(ang: NDArray, off: NDArray, cube: CubeCorner, t_xy, apex_max_mm: float | None = None):
+    """The inversion of rough lines (N, m), default covariances: the apex at ``t_xy`` (mm) or
+    free (None; the pose within ``apex_max_mm`` of the axis, not its mirror)."""
+    return invert_lines(LineFeatures.from_arrays(ang, off, None, None), cube, t_xy,
                         apex_max_mm=apex_max_mm)

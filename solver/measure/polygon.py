@@ -39,6 +39,21 @@ def levels(img: NDArray[np.float32], fraction: float = 0.5
     return float(thr), float(hi - lo), mask
 
 
+#: Consecutive long hull edges less than MERGE_MAX_DEG apart are one edge where the vertex
+#: between them lies within MERGE_OFF_CHORD_PX of the chord of both: a noisy hull near the
+#: border split an 88 px edge 6.2 deg at a vertex 1.7 px off its chord, and the two pieces'
+#: corner clearances left 2 and 0 pixels to fit (a real corner between a hexagon's edges
+#: turns by tens of degrees).
+MERGE_MAX_DEG = 10.0
+MERGE_OFF_CHORD_PX = 2.0
+
+
+def _off_chord(a: NDArray, v: NDArray, b: NDArray) -> float:
+    """Distance (pixels) of ``v`` from the chord ``a -> b``."""
+    d = b - a
+    return float(abs(d[0] * (v[1] - a[1]) - d[1] * (v[0] - a[0])) / max(np.hypot(*d), 1e-12))
+
+
 def _simplify(hull: NDArray[np.float64], min_len: float) -> NDArray[np.float64]:
     """Vertices of the hull's long edges: drop short edges, merge nearly collinear ones."""
     pts = hull
@@ -60,7 +75,9 @@ def _simplify(hull: NDArray[np.float64], min_len: float) -> NDArray[np.float64]:
             if merged:
                 j = merged[-1][-1]
                 d = np.abs(np.angle(np.exp(1j * (ang[i] - ang[j]))))
-                if d < np.deg2rad(4.0):
+                if d < np.deg2rad(4.0) or (d < np.deg2rad(MERGE_MAX_DEG)
+                                           and _off_chord(pts[merged[-1][0]], pts[i], nxt[i])
+                                           < MERGE_OFF_CHORD_PX):
                     merged[-1].append(i)
                     continue
             merged.append([i])
