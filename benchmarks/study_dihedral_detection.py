@@ -127,7 +127,8 @@ def main() -> None:
                    "--center-y", num[4], "--sensor", "default", "--seed", str(k),
                    "--out", str(exr)]
             if mag:
-                cmd += ["--dihedral-errors", ",".join(repr(e) for e in errs)]
+                # "=": a leading minus would read as an option
+                cmd.append("--dihedral-errors=" + ",".join(repr(e) for e in errs))
             subprocess.run(cmd, check=True, capture_output=True)
             label = json.loads(exr.with_suffix(".json").read_text())
             bound = bound or ideal_bound(label, exr)

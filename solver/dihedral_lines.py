@@ -12,8 +12,9 @@ weighted alike (a displaced edge changes every pixel it crosses by its displacem
 :func:`corrected_lines` subtracts it from measured lines, so that the ideal inversion fits
 them without the errors' bias. The shift varies slowly with the pose (its derivative is
 ~``delta`` per radian), so evaluated at the biased solution it is exact to second order: one
-correction and one re-inversion suffice (benchmarks/study_dihedral_detection.py: a second
-pass changes the rendered corners' answers by < 0.001 arcsec).
+correction and one re-inversion suffice (on renders of l = 3 mm corners, a second pass moved
+the answer by 0.0008 arcsec at errors (20, -15, 10) arcsec and by 0.018-0.030 arcsec at 40
+arcsec; docs/solver.md, "Dihedral-angle errors on rendered images").
 """
 
 from __future__ import annotations
