@@ -19,7 +19,8 @@ of every row, flagged or not (the CLI prints chi2 only in the note); its angles 
 against the CLI's. ``bias``: the same in-process solve of the noise-free EXR (the render
 before the sensor), so the error without noise. ``known``: the PNG's lines corrected for the
 label's known errors (:func:`solver.dihedral_lines.corrected_lines` at the first solution),
-re-inverted with the ideal corner.
+re-inverted with the ideal corner. ``linear_*``: the linear model of the errors' effect on
+the line inversion with that row's measured line covariances (:func:`visibility`).
 
 Bound: the IDEAL corner's (no dihedral errors) free-apex Cramér–Rao bound through the label's
 optics (:func:`solver.crb_optics.optics_image_jacobian`, :func:`solver.crb.fisher_bound`,
@@ -43,12 +44,13 @@ from cornersim.sensor import SensorParams
 from solver.cli import build_parser
 from solver.cli.solve import options_for
 from solver.conventions import ARCSEC_PER_RAD, angles_from_rotation, rotation_matrix
-from solver.crb import fisher_bound
+from solver.crb import fisher_bound, jacobian_of
 from solver.crb_optics import optics_image_jacobian
 from solver.cube_corner import CubeCorner
-from solver.dihedral_lines import corrected_lines
+from solver.dihedral_lines import corrected_lines, line_shifts
 from solver.forward import returned_polygon
 from solver.image_io import read_exr, read_image
+from solver.imagefit.lines import lines_of_polygon
 from solver.invert import invert_lines
 from solver.invert.features import LineFeatures
 from solver.metrics import angle_errors, geodesic_error
@@ -82,6 +84,52 @@ def in_process(path: Path, R_true: np.ndarray, known: bool) -> dict:
         out["known_err_arcsec"] = float(geodesic_error(R_true, rk.R[0]) * ARCSEC_PER_RAD)
         out["known_chi2"] = float(rk.chi2[0])
         out["known_p_value"] = float(rk.p_value[0])
+        out.update(visibility(f.angle[0, ok], f.cov[0, ok], R_true, options.cube))
+    return out
+
+
+def visibility(angle: np.ndarray, cov: np.ndarray, R: np.ndarray, cube: CubeCorner) -> dict:
+    """The linear model of the errors' effect on the line inversion, from the measured lines'
+    covariances: the lines' shift ``s`` (:func:`line_shifts`, per arcsec of the pattern) split
+    into what the pose and apex absorb (the bias, geodesic, per arcsec) and the rest, whose
+    squared norm in the covariances' metric is the residual check's non-centrality (per
+    arcsec^2); and the factor on the pose's sigma if the three errors were fitted too."""
+    ideal = CubeCorner(cube.l, cube.n)
+    a0 = lines_of_polygon(returned_polygon(R, ideal).vertices)[0]
+    idx = np.argmin(np.abs(np.angle(np.exp(1j * (a0[None, :] - angle[:, None])))), axis=1)
+
+    def lines(Rk: np.ndarray, t: np.ndarray) -> np.ndarray:
+        a, o = lines_of_polygon(returned_polygon(Rk, ideal, t).vertices)
+        return np.column_stack([np.angle(np.exp(1j * (a - a0))), o])[idx].ravel()
+
+    jac = jacobian_of(lines, R, cube.l, translation=True)
+    J = np.vstack([jac.d_rotvec, jac.d_translation]).T  # (2 m, 5)
+    W = np.linalg.inv(_block(cov))
+    mag = float(np.max(np.abs(cube.dihedral_errors_arcsec)))
+
+    def shift(errs) -> np.ndarray:
+        _, da, do = line_shifts(R, CubeCorner(cube.l, cube.n, dihedral_errors_arcsec=errs))
+        return np.column_stack([da, do])[idx].ravel()
+
+    y = shift(cube.dihedral_errors_arcsec) / mag
+    C = np.linalg.inv(J.T @ W @ J)
+    beta = C @ J.T @ W @ y
+    r = y - J @ beta
+    D = np.column_stack([shift(tuple(10.0 * e)) / 10.0 for e in np.eye(3)])
+    Jf = np.hstack([J, D])
+    Cf = np.linalg.inv(Jf.T @ W @ Jf)
+    return {"bias_per_arcsec": float(np.linalg.norm(beta[:3]) * ARCSEC_PER_RAD),
+            "noncentrality_per_arcsec2": float(r @ W @ r),
+            "sigma_factor_errors_fitted": float(np.sqrt(np.trace(Cf[:3, :3])
+                                                        / np.trace(C[:3, :3])))}
+
+
+def _block(cov: np.ndarray) -> np.ndarray:
+    """Block-diagonal matrix of (m, 2, 2) covariances, (2 m, 2 m)."""
+    m = len(cov)
+    out = np.zeros((2 * m, 2 * m))
+    for i in range(m):
+        out[2 * i:2 * i + 2, 2 * i:2 * i + 2] = cov[i]
     return out
 
 
@@ -160,6 +208,9 @@ def main() -> None:
             row["known_err_over_bound"] = ip["known_err_arcsec"] / row["bound_arcsec"]
             row["known_chi2_over_dof"] = ip["known_chi2"] / ip["dof"]
             row["known_p_value"] = ip["known_p_value"]
+            for key in ("bias_per_arcsec", "noncentrality_per_arcsec2",
+                        "sigma_factor_errors_fitted"):
+                row[f"linear_{key}"] = ip[key]
         nf = in_process(row["exr"], row["R"], known=row["magnitude_arcsec"] > 0)
         row["bias_over_bound"] = nf["err_arcsec"] / row["bound_arcsec"]
         if "known_err_arcsec" in nf:
@@ -169,7 +220,9 @@ def main() -> None:
     def summary(mag: float) -> dict:
         g = [r for r in rows if r["magnitude_arcsec"] == mag and "err_arcsec" in r]
         keys = ("err_over_bound", "bias_over_bound", "chi2_over_dof", "max_abs_z",
-                "known_err_over_bound", "known_bias_over_bound", "known_chi2_over_dof")
+                "known_err_over_bound", "known_bias_over_bound", "known_chi2_over_dof",
+                "linear_bias_per_arcsec", "linear_noncentrality_per_arcsec2",
+                "linear_sigma_factor_errors_fitted")
         s = {"rows": len(g), "flagged": sum(r["flagged"] for r in g),
              "silently_biased": sum(r["silently_biased"] for r in g)}
         for key in keys:
