@@ -170,14 +170,35 @@ class SolveOptions:
 def invert_measurements(measurements: list[PolygonMeasurement],
                         options: SolveOptions) -> InversionResult:
     """The lsq inversion of measured polygons under ``options`` (one vectorised call)."""
+    from solver.forward_dihedral_region import supported
+
     t = None if options.free_translation else (0.0, 0.0)
     partial = any(m.frame_edges for m in measurements)
     feats = features_of(measurements)
+    known = supported(options.cube)  # known dihedral errors: corrected, then the check
     r = invert_lines(feats, options.cube, t, scale_mm=options.pixel_mm, partial=partial,
-                     apex_max_mm=options.apex_max_mm)
+                     apex_max_mm=options.apex_max_mm, misfit_check=not known)
+    if known:
+        r, feats = _dihedral_corrected(r, feats, options, t, partial)
     if partial:
         _check_cut_rows(r, feats, measurements, options, t)
     return r
+
+
+def _dihedral_corrected(r: InversionResult, feats: LineFeatures, options: SolveOptions, t,
+                        partial: bool) -> tuple[InversionResult, LineFeatures]:
+    """The inversion of the lines with the known dihedral errors' shift at the first solution
+    removed (:func:`solver.dihedral_lines.corrected_lines`; docs/solver.md, "Dihedral-angle
+    errors on rendered images"), and those lines. Rows the first inversion did not solve keep
+    their lines."""
+    from solver.dihedral_lines import corrected_lines
+
+    ang, off = feats.angle.copy(), feats.offset.copy()
+    for k in np.flatnonzero(r.ok):
+        ang[k], off[k] = corrected_lines(ang[k], off[k], r.R[k], options.cube, r.t_xy[k])
+    fixed = LineFeatures(ang, off, feats.cov, feats.valid)
+    return invert_lines(fixed, options.cube, t, scale_mm=options.pixel_mm, partial=partial,
+                        apex_max_mm=options.apex_max_mm), fixed
 
 
 def _check_cut_rows(r: InversionResult, feats: LineFeatures,

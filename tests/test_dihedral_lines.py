@@ -77,3 +77,53 @@ def test_correction_removes_the_bias_of_an_exact_image(errs):
     corrected = float(geodesic_error(R, rc.R[0]) * ARCSEC_PER_RAD)
     assert biased > 20.0  # the premise: the errors bias the ideal solve (~1-3" per arcsec)
     assert corrected < 0.1 * biased
+
+
+@pytest.mark.slow
+def test_a_rendered_corner_with_known_errors_solves_unbiased(tmp_path):
+    # A render with dihedral errors (20, -15, 10) arcsec through the default optics, solved by
+    # the CLI with the label's corner (its errors known): the lines are corrected for them
+    # before the last inversion, so the answer is within 3 of the ideal corner's free-apex
+    # bound (a 3-dof error exceeds 3 sigma with probability 3 %) and carries no misfit note.
+    # Solved as the ideal corner (errors unknown), the same image is 5.9 bounds off and
+    # flagged (benchmarks/study_dihedral_detection.py: up to 8.5 bounds unflagged).
+    import json
+    import subprocess
+    import sys
+
+    from cornersim.bounds import lit_level, noise_terms
+    from cornersim.sensor import SensorParams
+    from solver.crb import fisher_bound
+    from solver.crb_optics import optics_image_jacobian
+    from solver.image_io import read_exr, read_image
+    from solver.optics import OpticalSystem
+    from solver.sidecar import label_values
+    from solver.solve import SolveOptions, solve_array
+
+    exr = tmp_path / "d.exr"
+    subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "110", "--theta", "18",
+                    "--gamma", "25", "--l", "3", "--pixel-size", str(PIXEL_MM), "--width", "256",
+                    "--height", "256", "--dihedral-errors", "20,-15,10", "--sensor", "default",
+                    "--out", str(exr)], check=True, capture_output=True, timeout=300)
+    png = exr.with_suffix(".png")
+    out = subprocess.run([sys.executable, "-m", "solver", "solve", str(png)],
+                         capture_output=True, text=True, timeout=300)
+    rec = json.loads(out.stdout.strip().splitlines()[-1])
+    assert rec["status"] == "ok" and not rec["note"], rec
+    label = json.loads(exr.with_suffix(".json").read_text())
+    R = np.asarray(label["R"], float)
+    system = OpticalSystem(**label_values(label)["optics"])
+    grid = PixelGrid(256, 256, PIXEL_MM, *label["image_center_mm"])
+    jac = optics_image_jacobian(R, grid, CubeCorner(3.0), system, translation=True)
+    bright = lit_level(read_exr(exr)) * float(label["sensor"]["electrons_at_unit_irradiance"])
+    bound = fisher_bound(jac, bright, **noise_terms(SensorParams(**label["sensor"]["parameters"])),
+                         free_translation=True).geodesic_rms
+    err = geodesic_error(R, np.array(rec["rotation"]))
+    print(f"known dihedral errors: {err / bound:.2f} x the bound")
+    assert err < 3.0 * bound
+    # The same image solved as the ideal corner: biased and flagged.
+    img = read_image(str(png))
+    ideal = SolveOptions(PIXEL_MM, *label["image_center_mm"], CubeCorner(3.0), optics=system)
+    rec0 = solve_array(img.pixels, ideal, quantization_step=img.quantization_step)
+    assert geodesic_error(R, np.array(rec0["rotation"])) > 3.0 * bound
+    assert "do not fit within their noise" in rec0["note"]

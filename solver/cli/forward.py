@@ -23,7 +23,7 @@ CUBE_OPTIONS = ("cut", "diameter", "hollow", "chamfer", "entrance_chamfer", "dih
                 "mount_height")
 
 
-def _three_arcsec(text: str) -> tuple[float, float, float]:
+def three_arcsec(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     try:
         values = tuple(float(p) for p in parts)
@@ -75,7 +75,7 @@ def add_cube_arguments(p: argparse.ArgumentParser, apex_offset: bool = True) -> 
                    "dihedral edges and on the entrance face's edges, mm")
     g.add_argument("--entrance-chamfer", type=float, metavar="MM", help="chamfer border of "
                    "the entrance face when it differs from --chamfer, mm")
-    g.add_argument("--dihedral-errors", type=_three_arcsec, metavar="A1,A2,A3",
+    g.add_argument("--dihedral-errors", type=three_arcsec, metavar="A1,A2,A3",
                    help="deviations of the three 90 deg dihedral angles, arcsec")
     if apex_offset:
         g.add_argument("--tx", type=float, metavar="MM", help="apex offset from the cut's "

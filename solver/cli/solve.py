@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 
+from solver.cli.forward import three_arcsec
 from solver.cube_corner import CUTS, DEFAULT_L_MM, DEFAULT_N
 from solver.errors import SolverError
 
@@ -93,6 +94,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--diameter", type=_positive, default=None, metavar="MM",
                    help="round: diameter; hex: across flats, mm (default: the label's, else "
                    "the largest, 2 l / sqrt 2)")
+    p.add_argument("--dihedral-errors", type=three_arcsec, default=None, metavar="A1,A2,A3",
+                   help="the corner's known dihedral-angle errors, arcsec (default: the "
+                   "label's cube.dihedral_errors_arcsec, else none): lsq corrects the edge "
+                   "lines for them before its last inversion (docs/solver.md)")
     p.add_argument("--dark", metavar="FILE", default=None, help="dark frame to subtract")
     p.add_argument("--blur", type=float, default=0.0, metavar="PX",
                    help="Gaussian blur sigma of the optics in the edge model, pixels")
@@ -172,8 +177,10 @@ def options_for(args: argparse.Namespace, image: str):
         if args.defocus is not None:
             optics["defocus"] = args.defocus == "on"
         optics = OpticalSystem(**optics)
-    if args.cut is not None or args.diameter is not None:
+    if args.cut is not None or args.diameter is not None or args.dihedral_errors is not None:
         spec = dict(values.get("cube") or {})
+        if args.dihedral_errors is not None:
+            spec["dihedral_errors_arcsec"] = args.dihedral_errors
         if args.cut is not None and args.cut != spec.get("cut"):
             spec.pop("diameter_mm", None)  # the label's belongs to its own cut
             spec["cut"] = args.cut
