@@ -103,10 +103,10 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     A polygon cut by the image border: the initial measurement's remaining edges give the pose
     (the apex free; of the pose and its mirror, which the lines alone do not tell apart, the
     one whose apex is within ``apex_max_mm``, mm, as the solve reports it: the first ghost
-    lies on the other side at the mirror), and the start holds every line of that pose's
-    whole polygon; the fit
-    measures the lines the frame shows (:mod:`solver.imagefit.frame_cut`) and reports them
-    with ``frame_edges``, as the geometric measurement does.
+    lies on the other side at the mirror; one whose forward polygon shows those edges,
+    :mod:`solver.cut_pose`), and the start holds every line of that pose's whole polygon; the
+    fit measures the lines the frame shows (:mod:`solver.imagefit.frame_cut`) and reports
+    them with ``frame_edges``, as the geometric measurement does.
     """
     from solver.forward import returned_polygon
     from solver.imagefit.fit import measure_polygon_optics
@@ -157,10 +157,12 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         return m
     from solver.solve import features_of
 
-    pose = invert_lines(features_of([m]), cube, None,
-                        scale_mm=grid.pixel_mm, partial=cut,
+    from solver.cut_pose import reproduces
+
+    pose = invert_lines(features_of([m]), cube, None, scale_mm=grid.pixel_mm, partial=cut,
                         apex_max_mm=apex_max_mm)
-    if bool(pose.ok[0]):
+    if bool(pose.ok[0]) and (not cut or reproduces(pose.R[0], pose.t_xy[0], m.line_angles,
+                                                   m.line_offsets, cube, grid)):
         gh2 = first_ghost(pose.R[0], cube)
         moved = np.max(np.abs(gh2.shift - gh.shift)) > GHOST_SHIFT_TOL_PX * grid.pixel_mm
         if moved and getattr(m, "ghost", None) is not None:
