@@ -155,9 +155,8 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     m = fit(start, gh)
     if not ghost:
         return m
-    from solver.solve import features_of
-
     from solver.cut_pose import reproduces
+    from solver.solve import features_of
 
     pose = invert_lines(features_of([m]), cube, None, scale_mm=grid.pixel_mm, partial=cut,
                         apex_max_mm=apex_max_mm)
