@@ -250,14 +250,23 @@ def _line_residuals(m: PolygonMeasurement, R: NDArray, cube: CubeCorner
     return np.stack([d[np.arange(len(j)), j], m.line_offsets - b.line_offset[0][j]], -1)
 
 
-def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float
-                   ) -> float:
+def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float,
+                   pose_cov: NDArray | None = None) -> float:
     """The RMS line residual (px) of a pose from ``paper`` or the polygon's edge lines, which
     are not least-squares fits of the lines; raises the misfit of the lsq inversion's test
     (:data:`solver.invert.result.MISFIT_CHI2` per degree of freedom of the lines'
     ``(angle, offset)`` residuals against their covariances, ``2 k - 3`` of them, and an RMS
     offset residual above :data:`solver.invert.result.MISFIT_MIN_MM_FRACTION` of a pixel):
-    a pose whose model polygon is not the measured one is not an answer."""
+    a pose whose model polygon is not the measured one is not an answer.
+
+    ``pose_cov`` (radians^2, 3 x 3, the world rotation vector of ``exp([w]x) R``) is the
+    method's own error covariance, when it is far above the lines' (the edge lines' near a
+    fold of the lines-to-pose map: 2171 arcsec RMS at bench_edge_lines_rendered's pose 19,
+    against 0.19 for all the pixels): the residuals' covariance is then the lines' plus
+    ``F pose_cov F^T`` (``F`` the model lines' derivative along the rotation vector), so the
+    method's own noise is not read as a misfit, while a wrong root (tens of degrees off) still
+    is. Without it the residuals' covariance is the lines' alone.
+    """
     from solver.invert.result import MISFIT_CHI2, MISFIT_MIN_MM_FRACTION
 
     r = _line_residuals(m, R, cube)
@@ -267,16 +276,29 @@ def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm
     # pairs left out, poorly oriented lines' covariances with their curvature term.
     feats = features_of([m])
     keep = feats.valid[0, :len(r)]
-    r, covs = r[keep], feats.cov[0, :len(r)][keep]
-    if len(r) == 0:
+    covs = feats.cov[0, :len(r)][keep]
+    if not np.any(keep):
         raise SolverError(STATUS_TEXT[MISFIT])
+    C = np.zeros((2 * len(covs), 2 * len(covs)))
+    for i, cov in enumerate(covs):
+        C[2 * i:2 * i + 2, 2 * i:2 * i + 2] = cov
+    if pose_cov is not None:
+        from scipy.spatial.transform import Rotation
+
+        h = 1e-6  # radians: central differences of the residuals along the rotation vector
+        F = np.stack([(_line_residuals(m, Rotation.from_rotvec(h * e).as_matrix() @ R, cube)
+                       - _line_residuals(m, Rotation.from_rotvec(-h * e).as_matrix() @ R,
+                                         cube))[keep].ravel() / (2 * h)
+                      for e in np.eye(3)], -1)
+        # Symmetric, its rounding's negative eigenvalues (at a fold J^-1 is ~1e8) clipped.
+        e, V = np.linalg.eigh(0.5 * (pose_cov + np.transpose(pose_cov)))
+        C = C + F @ (V * np.maximum(e, 0.0)) @ V.T @ F.T
+    r = r[keep]
     rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
-    chi2 = 0.0
-    for res, cov in zip(r, covs, strict=True):
-        try:
-            chi2 += float(res @ np.linalg.solve(cov, res))
-        except np.linalg.LinAlgError:
-            chi2 = np.inf
+    try:
+        chi2 = float(r.ravel() @ np.linalg.solve(C, r.ravel()))
+    except np.linalg.LinAlgError:
+        chi2 = np.inf
     dof = max(2 * len(r) - 3, 1)
     if chi2 / dof > MISFIT_CHI2 and rms_px > MISFIT_MIN_MM_FRACTION:
         raise SolverError(STATUS_TEXT[MISFIT])
@@ -348,8 +370,10 @@ def measure_array(image: ArrayLike, options: SolveOptions,
     return measure_polygon(img, grid, dark, options.blur_sigma_px, quantization_step)
 
 
-def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
-    """A pose ``(R, t_xy)`` from rough lines, or None.
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner,
+                t_xy: ArrayLike | None = (0.0, 0.0)):
+    """A pose ``(R, t_xy)`` from rough lines (the apex at ``t_xy``, or fitted with None), or
+    None.
 
     A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
     invert; then each set of four lines (one opposite pair left out) is tried, and of those
@@ -358,7 +382,7 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     round trip, docs/optics.md) bends the threshold hull into near-copies of the long edges,
     which then hold most of the boundary, as at (100, 35, -20) deg, l = 12.1 mm.
     """
-    r = solve_features(ang[None], off[None], cube=cube)
+    r = solve_features(ang[None], off[None], cube=cube, t_xy=t_xy)
     if bool(r.ok[0]):
         return r.R[0], r.t_xy[0]
     if len(ang) != 6:
@@ -368,7 +392,7 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner):
     best = None
     for pair in range(3):
         keep = np.array([i for i in range(6) if i % 3 != pair])
-        r = solve_features(a[keep][None], o[keep][None], cube=cube)
+        r = solve_features(a[keep][None], o[keep][None], cube=cube, t_xy=t_xy)
         if bool(r.ok[0]) and (best is None or r.residual_mm[0] < best[0]):
             best = (float(r.residual_mm[0]), r.R[0], r.t_xy[0])
     return None if best is None else best[1:]
@@ -520,12 +544,18 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
     if options.method in ("paper", "edge-lines"):
         # The seed's methods need six edges: those the dark bands hid are completed.
         from solver.edge_lines.hidden_edges import complete_measurement
-        from solver.edge_lines.polygon import solve_measurement_edge_lines
+        from solver.edge_lines.polygon import (
+            polygon_pose_covariance,
+            solve_measurement_edge_lines,
+        )
 
         m6, note = complete_measurement(m, cube, options.pixel_mm)
         solver = _paper if options.method == "paper" else solve_measurement_edge_lines
         phi, theta, gamma, R = solver(m6, cube)
-        res = check_line_fit(m, R, cube, options.pixel_mm)  # the measured edges only
+        # The edge lines' own error (the construction's) beside the lines' noise.
+        pose_cov = (polygon_pose_covariance(m6, R, cube) if options.method == "edge-lines"
+                    else None)
+        res = check_line_fit(m, R, cube, options.pixel_mm, pose_cov)  # the measured edges only
         return ok_record(name, options.method, phi, theta, gamma, R, None, res, m.n_edges,
                           note)
     r = invert_measurements([m], options)

@@ -6,7 +6,8 @@ The edges' lines taken in one rotational sense are ``(e_0, e_1, e_2)`` up to a c
 pose, so both orders go to the refraction-corrected solver
 (:func:`solver.edge_lines.solve.roots_batch`) and, as :mod:`solver.edge_lines.polygon` does,
 the root whose polygon centroid (apex on the optical axis) is nearest the measured centroid
-(the bands' common point) is the estimate.
+(the bands' common point) is the estimate; the least-squares minima the bands' angle noise
+allows stand beside the roots (:func:`solver.edge_lines.solve.noisy_roots`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from solver.cube_corner import CubeCorner
 from solver.edge_lines.bands import BandMeasurement, measure_bands
 from solver.edge_lines.polygon import nearest_centroid_root
-from solver.edge_lines.solve import roots_batch
+from solver.edge_lines.solve import noisy_roots, roots_batch
 from solver.errors import SolverError
 from solver.forward_lines import dark_lines
 
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
 
 
 def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorner,
-                     t_xy: ArrayLike = (0.0, 0.0)
+                     t_xy: ArrayLike = (0.0, 0.0), variances: ArrayLike | None = None
                      ) -> tuple[float, float, float, NDArray[np.float64]]:
     """The pose whose edge lines have these directions, picked by the centroid.
 
@@ -41,6 +42,10 @@ def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorn
     cube : CubeCorner
     t_xy : array_like, shape (2,)
         Apex position, mm.
+    variances : array_like, shape (3,), optional
+        The angles' variances (radians^2, independent bands): with them the least-squares
+        minima their noise allows stand beside the roots
+        (:func:`solver.edge_lines.solve.noisy_roots`), for lines past a fold.
 
     Returns
     -------
@@ -57,7 +62,12 @@ def solve_band_lines(line_angles: ArrayLike, centroid: ArrayLike, cube: CubeCorn
     if a.size != 3 or not np.all(np.isfinite(a)):
         raise SolverError(f"need three finite band angles, got {a.tolist()}")
     rows = np.stack([a, a[::-1]])
-    roots = roots_batch(rows, cube.n)
+    if variances is None:
+        roots = roots_batch(rows, cube.n)
+    else:
+        v = np.asarray(variances, float).ravel()
+        roots = [noisy_roots(a, np.diag(v), cube.n), noisy_roots(a[::-1], np.diag(v[::-1]),
+                                                                 cube.n)]
     Rs = [r.R for r in roots if len(r.R)]
     if not Rs:
         raise SolverError("no orientation in the domain has these dark bands")
@@ -68,7 +78,8 @@ def solve_bands(bm: BandMeasurement, cube: CubeCorner, t_xy: ArrayLike = (0.0, 0
                 ) -> tuple[float, float, float, NDArray[np.float64]]:
     """:func:`solve_band_lines` on measured bands (``solve --method edge-lines --lines
     bands``)."""
-    return solve_band_lines(bm.line_angles, bm.centroid, cube, t_xy)
+    return solve_band_lines(bm.line_angles, bm.centroid, cube, t_xy,
+                            [b.cov[0, 0] for b in bm.bands])
 
 
 def band_residual_mm(bm: BandMeasurement, R: ArrayLike, cube: CubeCorner,

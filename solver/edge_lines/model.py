@@ -123,15 +123,21 @@ def model_line_angles(R: ArrayLike, n: float | ArrayLike | None) -> NDArray[np.f
     return wrap_line_angle(np.arctan2(w[..., 1], w[..., 0]))
 
 
-def line_angle_bound(R: ArrayLike, n: float, cov_alpha: ArrayLike, step: float = 1e-6) -> float:
-    """RMS geodesic error (radians) of the pose from three line angles of covariance
-    ``cov_alpha`` (radians^2), to first order: ``sqrt(tr(J^-1 C J^-T))``, ``J`` the derivative
-    of the lines' angles along the rotation vector (central differences, ``step`` radians).
+def line_angle_pose_covariance(R: ArrayLike, n: float, cov_alpha: ArrayLike,
+                               step: float = 1e-6, max_sigma: float = np.inf
+                               ) -> NDArray[np.float64]:
+    """Covariance (radians^2, 3 x 3) of the pose's world rotation vector (``R`` perturbed as
+    ``exp([w]x) R``) from three line angles of covariance ``cov_alpha`` (radians^2), to first
+    order: ``J^-1 C J^-T = (J^T C^-1 J)^-1``, ``J`` the derivative of the lines' angles along
+    the rotation vector (central differences, ``step`` radians).
+
+    Computed as ``V diag(1 / s^2) V^T`` from the singular values ``s`` and right vectors
+    ``V`` of the whitened ``C^-1/2 J``, each ``1 / s`` capped at ``max_sigma`` (radians): at
+    a fold of the lines-to-pose map ``J`` is singular, and the inverse's one huge direction
+    would otherwise swamp the others' rounding (a condition number past 1e16).
 
     The angles are ordered by increasing ``(alpha + pi/2) mod pi`` (the normal azimuths
-    modulo 180 degrees: how :mod:`solver.edge_lines.bands` sorts its bands). With the bands'
-    fitted covariance it is the bound of the pose from the band angles alone; with
-    :func:`solver.edge_lines.polygon.construction_covariance`, the seed construction's error.
+    modulo 180 degrees: how :mod:`solver.edge_lines.bands` sorts its bands).
     """
     from scipy.spatial.transform import Rotation
 
@@ -144,5 +150,18 @@ def line_angle_bound(R: ArrayLike, n: float, cov_alpha: ArrayLike, step: float =
         ap = model_line_angles(Rotation.from_rotvec(dw).as_matrix() @ R, n)
         am = model_line_angles(Rotation.from_rotvec(-dw).as_matrix() @ R, n)
         J[:, k] = wrap_line_angle(ap - am)[order] / (2 * step)
-    Jinv = np.linalg.inv(J)
-    return float(np.sqrt(np.trace(Jinv @ np.asarray(cov_alpha, float) @ Jinv.T)))
+    C = np.asarray(cov_alpha, float)
+    e, U = np.linalg.eigh(0.5 * (C + C.T))
+    _, s, Vt = np.linalg.svd((U / np.sqrt(e)).T @ J)
+    inv_s = np.minimum(1.0 / np.maximum(s, 1e-300), max_sigma)
+    return (Vt.T * inv_s ** 2) @ Vt
+
+
+def line_angle_bound(R: ArrayLike, n: float, cov_alpha: ArrayLike, step: float = 1e-6) -> float:
+    """RMS geodesic error (radians) of the pose from three line angles of covariance
+    ``cov_alpha`` (radians^2), to first order: ``sqrt(tr(J^-1 C J^-T))``
+    (:func:`line_angle_pose_covariance`, the same ordering). With the bands' fitted
+    covariance it is the bound of the pose from the band angles alone; with
+    :func:`solver.edge_lines.polygon.construction_covariance`, the seed construction's error.
+    """
+    return float(np.sqrt(np.trace(line_angle_pose_covariance(R, n, cov_alpha, step))))

@@ -14,7 +14,10 @@ are the lines of (e_0, e_1, e_2) up to a cyclic shift; if it is a side of the re
 triangle, of (e_2, e_0, e_1). Either is a cyclic shift, i.e. the 120-degree symmetry, so the
 lines go to :func:`solver.edge_lines.solve.roots_batch` in this order. Of the roots, the one
 whose polygon centroid (apex on the optical axis, ``t = 0``) is nearest the measured centroid
-is the estimate: slopes alone leave the half-turn about the axis open.
+is the estimate: slopes alone leave the half-turn about the axis open. With the edges'
+covariances (a measured hexagon) the least-squares minima that the lines' noise allows stand
+beside the roots (:func:`solver.edge_lines.solve.noisy_roots`): near a fold of the
+lines-to-pose map noise can take the two roots by the truth off the reals.
 
 A non-transmitting border of the entrance face (its chamfer, ``CubeCorner.entrance_chamfer_mm``)
 shrinks the entrance triangle about its centre, not about ``B``, so CC' of the bordered
@@ -34,8 +37,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from solver.conventions import angles_from_rotation
 from solver.cube_corner import CubeCorner
-from solver.edge_lines.model import wrap_line_angle
-from solver.edge_lines.solve import roots_batch
+from solver.edge_lines.model import line_angle_pose_covariance, wrap_line_angle
+from solver.edge_lines.solve import noisy_roots, roots_batch
 from solver.errors import SolverError
 from solver.forward import returned_polygon_batch
 from solver.invert.line_model import theta_from_centroid_radius
@@ -94,16 +97,17 @@ def edge_line_angles(line_angles: ArrayLike, line_offsets: ArrayLike) -> NDArray
 
 
 def construction_covariance(line_angles: ArrayLike, line_offsets: ArrayLike,
-                            line_covs: ArrayLike, step: float = 1e-7) -> NDArray[np.float64]:
+                            line_covs: ArrayLike, step: float = 1e-7, ordered: bool = True
+                            ) -> NDArray[np.float64]:
     """Covariance (radians^2) of the lines CC', DD', EE' of a hexagon whose six edges have the
     (angle, offset) covariances ``line_covs`` (6, 2, 2), independent edges, to first order
     (central differences, ``step`` radians or mm); ordered as
     :func:`solver.edge_lines.model.line_angle_bound` takes them, by increasing
-    ``(alpha + pi/2) mod pi``."""
+    ``(alpha + pi/2) mod pi`` (``ordered``), else as :func:`edge_line_angles` returns them."""
     a0 = np.asarray(line_angles, float)
     o0 = np.asarray(line_offsets, float)
     alpha = edge_line_angles(a0, o0)
-    order = np.argsort(np.mod(alpha + 0.5 * np.pi, np.pi))
+    order = np.argsort(np.mod(alpha + 0.5 * np.pi, np.pi)) if ordered else np.arange(3)
     J = np.zeros((3, 12))
     for i in range(6):
         for k in range(2):
@@ -119,7 +123,8 @@ def construction_covariance(line_angles: ArrayLike, line_offsets: ArrayLike,
 
 
 def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroid: ArrayLike,
-                        cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0)
+                        cube: CubeCorner, t_xy: ArrayLike = (0.0, 0.0),
+                        line_covs: ArrayLike | None = None
                         ) -> tuple[float, float, float, NDArray[np.float64]]:
     """The seed's first approach on a measured hexagon: lines CC', DD', EE', then the roots.
 
@@ -132,6 +137,11 @@ def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroi
     cube : CubeCorner
     t_xy : array_like, shape (2,)
         World position of the apex, mm.
+    line_covs : array_like, shape (6, 2, 2), optional
+        The edges' (angle, offset) covariances: with them the least-squares minima that the
+        lines' noise allows stand beside the roots (:func:`solver.edge_lines.solve.noisy_roots`,
+        the covariance of CC', DD', EE' from :func:`construction_covariance`), for lines
+        that noise took past a fold of the lines-to-pose map.
 
     Returns
     -------
@@ -151,10 +161,39 @@ def solve_polygon_lines(line_angles: ArrayLike, line_offsets: ArrayLike, centroi
     alpha = edge_line_angles(angles, offsets)
     if not np.all(np.isfinite(alpha)):
         raise SolverError("the seed's construction failed: parallel edges in a group")
-    roots = roots_batch(alpha[None], cube.n)[0]
+    if line_covs is None:
+        roots = roots_batch(alpha[None], cube.n)[0]
+    else:
+        roots = noisy_roots(alpha, construction_covariance(angles, offsets, line_covs,
+                                                           ordered=False), cube.n)
     if len(roots.R) == 0:
         raise SolverError("no orientation in the domain has these edge lines")
     return nearest_centroid_root(roots.R, centroid, cube, t_xy)
+
+
+#: Cap (radians) of the first-order error of the construction's pose along any direction
+#: (:func:`polygon_pose_covariance`): at a fold of the lines-to-pose map the first order
+#: diverges; a degree keeps the misfit test blind to the pose along the fold only as far as
+#: the method's noise goes (0.6 deg RMS at bench_edge_lines_rendered's pose 19), while the
+#: wrong roots it must refuse lie tens of degrees away (22.6 deg there).
+POSE_SIGMA_CAP = np.deg2rad(1.0)
+
+
+def polygon_pose_covariance(m: PolygonMeasurement, R: NDArray, cube: CubeCorner,
+                            t_xy: ArrayLike = (0.0, 0.0)) -> NDArray[np.float64]:
+    """Covariance (radians^2, world rotation vector, as
+    :func:`solver.edge_lines.model.line_angle_pose_covariance`) of the pose ``R`` that
+    :func:`solve_polygon_lines` finds from the hexagon ``m``: the construction's first-order
+    error from the six edges' covariances (the edges moved out by the entrance border first,
+    as the solve moves them), each direction's standard deviation capped at
+    :data:`POSE_SIGMA_CAP`."""
+    angles = np.asarray(m.line_angles, float)
+    offsets = np.asarray(m.line_offsets, float)
+    if cube.entrance_chamfer_mm > 0:
+        offsets = offsets + border_shift(angles, m.centroid, cube, t_xy)
+    return line_angle_pose_covariance(R, cube.n, construction_covariance(angles, offsets,
+                                                                         m.line_covs),
+                                      max_sigma=POSE_SIGMA_CAP)
 
 
 def border_shift(line_angles: NDArray, centroid: ArrayLike, cube: CubeCorner,
@@ -196,4 +235,5 @@ def solve_measurement_edge_lines(m: PolygonMeasurement, cube: CubeCorner
     if m.n_edges != 6:
         raise SolverError("the edge-line method needs a hexagon; this polygon is a "
                           "parallelogram (use --method lsq)")
-    return solve_polygon_lines(m.line_angles, m.line_offsets, m.centroid, cube)
+    return solve_polygon_lines(m.line_angles, m.line_offsets, m.centroid, cube,
+                               line_covs=m.line_covs)

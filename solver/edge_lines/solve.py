@@ -32,15 +32,19 @@ from solver.conventions import angles_from_rotation
 from solver.cube_corner import DEFAULT_N
 from solver.edge_lines.angles import pyr_from_rotation
 from solver.edge_lines.closed_form import (
+    DUPLICATE_TOL,
     POLISH_ITERATIONS,
     ROOT_TOL,
     Roots,
     gauss_newton,
+    geodesic,
+    in_domain,
     orthographic_roots,
+    perturb,
     rms_residual,
     select_roots,
 )
-from solver.edge_lines.model import line_angle_from_slope
+from solver.edge_lines.model import line_angle_from_slope, model_line_angles, wrap_line_angle
 from solver.edge_lines.search import refracted_candidates
 from solver.errors import SolverError
 
@@ -113,6 +117,79 @@ def roots_batch(alpha: ArrayLike, n: float = DEFAULT_N,
     n = check_index(n)
     Rs, rs = refracted_candidates(alpha, n)
     return [select_roots(R, r, n) for R, r in zip(Rs, rs, strict=True)]
+
+
+#: A least-squares minimum of measured lines' residual (weighted by their covariance) stands
+#: beside the exact roots when its chi-square is below this: the 99.9 % point of chi-square
+#: with one degree of freedom. Near a fold of the lines-to-pose map two roots merge, and
+#: noise on the lines can take them past it: the pair becomes complex and what is left is a
+#: minimum whose residual is the lines' distance past the fold, one dimension (noise-free
+#: lines at a root have chi-square 0).
+NEAR_ROOT_CHI2 = 10.83
+#: Candidates closer than this (radians, geodesic) polish to the same minimum: one is kept.
+NEAR_ROOT_MERGE = 1e-2
+
+
+def _whitener(cov: NDArray) -> NDArray[np.float64]:
+    """``W`` with ``W^T W = cov^-1`` (eigenvalues floored at 1e-300 rad^2)."""
+    e, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    return (V / np.sqrt(np.maximum(e, 1e-300))).T
+
+
+def noisy_roots(alpha: ArrayLike, cov: ArrayLike, n: float = DEFAULT_N) -> Roots:
+    """The roots of measured line angles and the least-squares minima their noise allows.
+
+    The exact roots (:func:`roots_batch`) and every candidate of the search that is not one,
+    polished by Levenberg-Marquardt on the whitened residual ``W (model - alpha)``
+    (``W^T W = cov^-1``), kept where its chi-square is below :data:`NEAR_ROOT_CHI2`: the
+    pose of lines that noise took just past a fold (two roots merged and left the reals). At
+    bench_edge_lines_rendered's pose 19 (204.8, 31.9, -19.1) deg the construction's lines
+    of the noisy render had no root within 22 deg of the truth; the minimum there is 736
+    arcsec off at chi-square 0.07, against the construction's first-order bound of 2171.
+
+    Parameters
+    ----------
+    alpha : array_like, shape (3,)
+        Line angles of edges 0, 1, 2 (radians, modulo pi).
+    cov : array_like, shape (3, 3)
+        Their covariance (radians^2), in the order of ``alpha``.
+    n : float
+        Refractive index.
+
+    Returns
+    -------
+    Roots
+        Roots first (residual 0), then the minima by RMS residual; ``exact`` as the roots'.
+    """
+    from scipy.optimize import least_squares
+
+    a = np.asarray(alpha, float).ravel()
+    n = check_index(n)
+    W = _whitener(np.asarray(cov, float))
+    Rs, rs = refracted_candidates(a[None], n)
+    R, r = Rs[0], rs[0]
+    exact = select_roots(R, r, n)
+    far = in_domain(R, n) & np.isfinite(r) & (r >= ROOT_TOL)
+    starts: list[NDArray] = []
+    for i in np.flatnonzero(far)[np.argsort(r[far], kind="stable")]:
+        if all(geodesic(R[i], S) > NEAR_ROOT_MERGE for S in starts):
+            starts.append(R[i])
+    out_R = list(exact.R) if exact.exact else []
+    out_r = list(exact.residual) if exact.exact else []
+    for R0 in starts:
+        def whitened(w: NDArray, R0: NDArray = R0) -> NDArray:
+            return W @ wrap_line_angle(model_line_angles(perturb(R0, w), n) - a)
+
+        fit = least_squares(whitened, np.zeros(3), method="lm", xtol=1e-15, ftol=1e-15,
+                            gtol=1e-15, max_nfev=400)
+        Rm = perturb(R0, fit.x)
+        if (2.0 * fit.cost <= NEAR_ROOT_CHI2 and bool(in_domain(Rm, n))
+                and all(geodesic(Rm, S) > DUPLICATE_TOL for S in out_R)):
+            out_R.append(Rm)
+            out_r.append(float(rms_residual(Rm, a, n)))
+    if not out_R:
+        return exact
+    return Roots(np.array(out_R), np.array(out_r), exact.exact)
 
 
 def solutions_of(roots: Roots) -> list[EdgeLineSolution]:
