@@ -160,6 +160,41 @@ def _less_bias(bands: BandMeasurement, seen: BandMeasurement) -> BandMeasurement
     return replace(bands, bands=out, centroid=lines_centroid(out))
 
 
+def _flag_unresolved(m: PolygonMeasurement, system: OpticalSystem, pixel_mm: float,
+                     model: NDArray[np.float64] | None = None) -> PolygonMeasurement:
+    """``m`` with a short opposite pair of its fitted hexagon marked unresolved (``resolved``
+    False: left out of the inversion, completed from the bands for the seed's methods) when
+    the optical fit kept it as free lines.
+
+    The fit decides from its start polygon (:func:`solver.imagefit.cuts.unresolved_pair`,
+    :data:`solver.imagefit.cuts.UNRESOLVED_FACTOR` times ``max(lambda / NA, p)``); a start
+    from a threshold hull that cuts the corners makes a short pair look longer than it is,
+    and the pair is then fitted as free lines, whose linearised covariance misdescribes them:
+    at bench_edge_lines_rendered --optics diffraction pose 6 (6.2-px edges, threshold 7.3 px)
+    the pair came out 16 deg off and 8.0 px long at 0.42 px standard error, a misfit of every
+    method. The same criterion is applied here to the converged polygon and to ``model``
+    (the vertices of the current pose's polygon, mm, when known): the pair of ``m`` nearest
+    in normal angle to the model's short pair.
+    """
+    from solver.imagefit.cuts import UNRESOLVED_FACTOR, unresolved_pair
+    from solver.imagefit.lines import lines_of_polygon
+
+    resolved = getattr(m, "resolved", None)
+    if resolved is None or not all(resolved) or m.n_edges != 6:
+        return m
+    limit = UNRESOLVED_FACTOR * max(2.0 / system.cutoff, pixel_mm)
+    pair = unresolved_pair(np.asarray(m.vertices, float), limit)
+    if pair is None and model is not None and len(model) == 6:
+        k = unresolved_pair(_ccw(model), limit)
+        if k is not None:
+            a = lines_of_polygon(_ccw(model))[0][k]
+            d = np.abs(np.angle(np.exp(1j * (m.line_angles - a))))
+            pair = int(np.argmin(d)) % 3
+    if pair is None:
+        return m
+    return replace(m, resolved=tuple(i not in (pair, pair + 3) for i in range(6)))
+
+
 def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: OpticalSystem,
                      quantization_step: float, cube: CubeCorner,
                      t_xy: tuple[float, float] | None = None, apex_max_mm: float = 0.1
@@ -174,41 +209,65 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
        the optics with the pose's defocus) is measured the same way, and the difference
        from its input taken off the bands (first order in the bias). The pose is the first
        fit's, with the apex free (``t_xy`` None, the mirror pose told by ``apex_max_mm`` as
-       in :mod:`solver.invert`) or at ``t_xy``.
+       in :mod:`solver.invert`) or at ``t_xy``; where the first fit's lines give no pose
+       (the hull cut the tip of an acute corner a band crosses), the pose of four of them
+       (``solver.solve._start_pose``), and its own polygon stands for the fitted one.
     3. Their light put back again, on the fitted polygon, with the defocus; the polygon fitted
        again, until its vertices move less than :data:`RESTORE_TOL_PX` (the band ends are
        the polygon's edges: a vertex off by ``d`` puts back light off by ``d`` times a band's
        width there, and the next fit takes about a sixth of the error back).
 
+    Each fit's short pair under the optics' resolution (in the fitted polygon or the pose's)
+    is marked unresolved (:func:`_flag_unresolved`).
+
     Raises
     ------
     SolverError
-        Coherent light; the bands or the polygon cannot be measured; the first fit's lines
-        give no pose.
+        Coherent light; the bands or the polygon cannot be measured; neither the first
+        fit's lines nor four of them give a pose.
     """
+    from solver.forward import returned_polygon
     from solver.imagefit.ghost import first_ghost
     from solver.imagefit.lines import lines_of_polygon
     from solver.imagefit.model import OpticalModel
     from solver.invert import STATUS_TEXT, invert_lines
     from solver.optics import optics_transfer
-    from solver.solve import features_of, measure_with_optics
+    from solver.solve import _start_pose, features_of, measure_with_optics
+
+    def fit(img: NDArray[np.float64], model=None) -> PolygonMeasurement:
+        return _flag_unresolved(measure_with_optics(img, grid, system, quantization_step, None,
+                                                    cube), system, grid.pixel_mm, model)
 
     bands = measure_bands_optics(pixels, grid, system, quantization_step)
     hull = grid.pixel_to_world(bands.hull_uv)
-    m = measure_with_optics(restored(pixels, bands, hull, grid, system), grid, system,
-                            quantization_step, None, cube)
+    m = fit(restored(pixels, bands, hull, grid, system))
     pose = invert_lines(features_of([m]), cube, t_xy, scale_mm=grid.pixel_mm,
                         apex_max_mm=apex_max_mm if t_xy is None else None)
-    if not bool(pose.ok[0]):
-        raise SolverError("the chamfered corner's polygon, with the dark bands' light put "
-                          "back, gives no pose: " + STATUS_TEXT[int(pose.status[0])])
-    R, t = pose.R[0], pose.t_xy[0]
-    poly = _ccw(m.vertices)
+    if bool(pose.ok[0]):
+        R, t = pose.R[0], pose.t_xy[0]
+        poly = _ccw(m.vertices)
+    else:
+        # The hull cuts the tip of an acute corner that a band crosses (its light is not put
+        # back there), and a short pair of edges at that corner is fitted off: 20 deg at
+        # bench_edge_lines_rendered --optics diffraction pose 6, (294.1, 28.5, 34.9) deg,
+        # whose 6.2-px short edges a band crosses, a misfit. The pose of four of the lines
+        # (an opposite pair left out, solver.solve._start_pose) starts the passes below on
+        # its own polygon instead.
+        start = _start_pose(m.line_angles, m.line_offsets, cube, t_xy)
+        if start is None:
+            raise SolverError("the chamfered corner's polygon, with the dark bands' light put "
+                              "back, gives no pose: " + STATUS_TEXT[int(pose.status[0])])
+        R, t = start
+        poly = _ccw(returned_polygon(R, cube, t).vertices)
     defocus = None
     if system.defocus:
         from solver.imagefit.defocus import face_defocus
 
         defocus = face_defocus(*lines_of_polygon(poly), R, cube, system, (*t, 0.0))
+    try:  # the pose's own polygon: tells a short pair that the fit lengthened
+        model_vertices = returned_polygon(R, cube, t).vertices
+    except SolverError:
+        model_vertices = None
     gh = first_ghost(R, cube)
     whole = (0, 0, grid.width, grid.height)
     polygon_image = OpticalModel(grid, whole, optics_transfer(system), system.cutoff,
@@ -220,12 +279,12 @@ def chamfered_optics(pixels: NDArray[np.float64], grid: PixelGrid, system: Optic
              - depth * band_light(bands, poly, grid, system, whole, defocus))
     bands = _less_bias(bands, measure_bands_optics(model, grid, system, quantization_step))
     for _ in range(MAX_RESTORE_PASSES):
-        again = restored(pixels, bands, m.vertices, grid, system, defocus)
-        m_new = measure_with_optics(again, grid, system, quantization_step, None, cube)
-        if len(m_new.vertices) != len(m.vertices):
-            return bands, m_new
-        moved = float(np.max(np.abs(m_new.vertices - m.vertices))) / grid.pixel_mm
-        m = m_new
+        again = restored(pixels, bands, poly, grid, system, defocus)
+        m = fit(again, model_vertices)
+        if len(m.vertices) != len(poly):
+            return bands, m
+        moved = float(np.max(np.abs(_ccw(m.vertices) - poly))) / grid.pixel_mm
+        poly = _ccw(m.vertices)
         if moved < RESTORE_TOL_PX:
             break
     return bands, m
@@ -235,6 +294,9 @@ def measure_chamfered_with_optics(pixels: NDArray[np.float64], grid: PixelGrid,
                                   system: OpticalSystem, quantization_step: float,
                                   cube: CubeCorner, t_xy: tuple[float, float] | None = None,
                                   apex_max_mm: float = 0.1) -> PolygonMeasurement:
-    """The polygon of :func:`chamfered_optics`."""
-    return chamfered_optics(pixels, grid, system, quantization_step, cube, t_xy,
-                            apex_max_mm)[1]
+    """The polygon of :func:`chamfered_optics`, its ``bands`` the fitted bands (which
+    complete a short pair the optics do not resolve for the seed's methods,
+    :func:`solver.edge_lines.hidden_edges.complete_measurement`)."""
+    bands, m = chamfered_optics(pixels, grid, system, quantization_step, cube, t_xy,
+                                apex_max_mm)
+    return replace(m, bands=bands)

@@ -215,19 +215,42 @@ def complete_measurement(m: PolygonMeasurement, cube: CubeCorner, pixel_mm: floa
     and a note naming them. The seed's methods (``--method paper`` and ``edge-lines --lines
     polygon``) need the six edges; ``lsq`` fits the four measured.
 
+    A hexagon through the optics whose short pair the optics do not resolve (``resolved``
+    False for an opposite pair: fitted as cuts of the corners, :mod:`solver.imagefit.cuts`,
+    their lines nuisance parameters, 20 deg off at bench_edge_lines_rendered --optics
+    diffraction pose 6, 6.2-px edges) is completed the same way from its four resolved edges.
+
     Raises
     ------
     SolverError
         As :func:`complete_hexagon` (a true parallelogram among them).
     """
-    if m.n_edges != 4 or m.frame_edges or m.bands is None:
+    if m.frame_edges or m.bands is None:
+        return m, None
+    resolved = getattr(m, "resolved", None)
+    why = "hidden by the dark bands"
+    if m.n_edges == 6 and resolved is not None and not all(resolved):
+        lost = [i for i in range(6) if not resolved[i]]
+        if len(lost) != 2 or lost[1] - lost[0] != 3:
+            return m, None
+        from solver.imagefit.fit import _centroid
+
+        kept = [e for i, e in enumerate(m.edges) if resolved[i]]
+        a4 = np.array([e.angle for e in kept])
+        o4 = np.array([e.offset for e in kept])
+        four = PolygonMeasurement(kept, _vertices(a4, o4), _centroid(a4, o4), m.bright, m.dark,
+                                  m.noise_bright, m.noise_dark, bands=m.bands)
+        why = "not resolved by the optics"
+    elif m.n_edges == 4:
+        four = m
+    else:
         return m, None
     bands = m.bands.bands
-    h = complete_hexagon(m.line_angles, m.line_offsets, m.line_covs, m.centroid,
+    h = complete_hexagon(four.line_angles, four.line_offsets, four.line_covs, four.centroid,
                          [b.angle for b in bands], [b.offset for b in bands],
                          [b.cov for b in bands], cube, pixel_mm)
     vertices = _vertices(h.angles, h.offsets)
-    measured = iter(m.edges)
+    measured = iter(four.edges)
     edges = []
     for k in range(6):
         if k in h.completed:
@@ -237,6 +260,10 @@ def complete_measurement(m: PolygonMeasurement, cube: CubeCorner, pixel_mm: floa
                                  length, 0, float("nan")))
         else:
             edges.append(next(measured))
-    note = (f"edges {h.completed[0]} and {h.completed[1]} ({h.lengths_px.max():.1f} px, hidden "
-            "by the dark bands) completed from the band lines")
-    return replace(m, edges=edges, vertices=vertices), note
+    note = (f"edges {h.completed[0]} and {h.completed[1]} ({h.lengths_px.max():.1f} px, {why})"
+            " completed from the band lines")
+    if four is m:
+        return replace(m, edges=edges, vertices=vertices), note
+    # A plain measurement (the optical fit's joint covariance and cut flags were the old
+    # lines'), centred by the four resolved edges, as a hidden pair's hexagon is.
+    return replace(four, edges=edges, vertices=vertices), note
