@@ -286,13 +286,13 @@ def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm
         from scipy.spatial.transform import Rotation
 
         h = 1e-6  # radians: central differences of the residuals along the rotation vector
-        F = np.stack([(_line_residuals(m, Rotation.from_rotvec(h * e).as_matrix() @ R, cube)
-                       - _line_residuals(m, Rotation.from_rotvec(-h * e).as_matrix() @ R,
-                                         cube))[keep].ravel() / (2 * h)
-                      for e in np.eye(3)], -1)
-        # Symmetric, its rounding's negative eigenvalues (at a fold J^-1 is ~1e8) clipped.
-        e, V = np.linalg.eigh(0.5 * (pose_cov + np.transpose(pose_cov)))
-        C = C + F @ (V * np.maximum(e, 0.0)) @ V.T @ F.T
+        side = [[_line_residuals(m, Rotation.from_rotvec(sg * h * e).as_matrix() @ R, cube)
+                 for sg in (1.0, -1.0)] for e in np.eye(3)]
+        if all(r_ is not None for pair in side for r_ in pair):
+            F = np.stack([(p[0] - p[1])[keep].ravel() / (2 * h) for p in side], -1)
+            # Symmetric, its rounding's negative eigenvalues clipped.
+            e, V = np.linalg.eigh(0.5 * (pose_cov + np.transpose(pose_cov)))
+            C = C + F @ (V * np.maximum(e, 0.0)) @ V.T @ F.T
     r = r[keep]
     rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
     try:
