@@ -23,8 +23,10 @@ from solver.pixel_grid import PixelGrid
 GHOST_SHIFT_TOL_PX = 0.05
 
 
-def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float = 0.1):
-    """A pose ``(R, t_xy)`` from rough lines, or None.
+def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float = 0.1,
+                t_xy: ArrayLike | None = None):
+    """A pose ``(R, t_xy)`` from rough lines, or None (``t_xy`` given: the apex there, the
+    solve's ``--apex-on-axis``; else free, as below).
 
     A hexagon whose two opposite edges are spurious (a parallelogram's cut corners) does not
     invert; then each set of four lines (one opposite pair left out) is tried, and of those
@@ -40,8 +42,9 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float
     apex-on-axis pose of an off-axis corner is biased (it put a floor of 0.21 to 0.26 times
     the bound on noise-free renders with the apex 0.08 mm off; 0.01 or less free).
     """
+    modes = ((0.0, 0.0), None) if t_xy is None else (tuple(t_xy),)
     chosen = None
-    for t in ((0.0, 0.0), None):  # all lines
+    for t in modes:  # all lines
         r = _invert(ang[None], off[None], cube, t, apex_max_mm)
         if bool(r.ok[0]):
             chosen = (ang, off, r)
@@ -49,7 +52,7 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float
     if chosen is None and len(ang) == 6:
         order = np.argsort(np.mod(ang, 2 * np.pi))
         a, o = ang[order], off[order]
-        for t in ((0.0, 0.0), None):  # four of them, the apex on the axis first
+        for t in modes:  # four of them, the apex on the axis first
             for pair in range(3):
                 keep = np.array([i for i in range(6) if i % 3 != pair])
                 r = _invert(a[keep][None], o[keep][None], cube, t, apex_max_mm)
@@ -61,8 +64,9 @@ def _start_pose(ang: NDArray, off: NDArray, cube: CubeCorner, apex_max_mm: float
     if chosen is None:
         return None
     a, o, r = chosen
-    free = _invert(a[None], o[None], cube, None, apex_max_mm)
-    r = free if bool(free.ok[0]) else r
+    if t_xy is None:
+        free = _invert(a[None], o[None], cube, None, apex_max_mm)
+        r = free if bool(free.ok[0]) else r
     return r.R[0], r.t_xy[0]
 
 

@@ -302,14 +302,23 @@ def _line_residuals(m: PolygonMeasurement, R: NDArray, cube: CubeCorner
     return np.stack([d[np.arange(len(j)), j], m.line_offsets - b.line_offset[0][j]], -1)
 
 
-def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float
-                   ) -> float:
+def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float,
+                   pose_cov: NDArray | None = None) -> float:
     """The RMS line residual (px) of a pose from ``paper`` or the polygon's edge lines, which
     are not least-squares fits of the lines; raises the misfit of the lsq inversion's test
     (:data:`solver.invert.result.MISFIT_CHI2` per degree of freedom of the lines'
     ``(angle, offset)`` residuals against their covariances, ``2 k - 3`` of them, and an RMS
     offset residual above :data:`solver.invert.result.MISFIT_MIN_MM_FRACTION` of a pixel):
-    a pose whose model polygon is not the measured one is not an answer."""
+    a pose whose model polygon is not the measured one is not an answer.
+
+    ``pose_cov`` (radians^2, 3 x 3, the world rotation vector of ``exp([w]x) R``) is the
+    method's own error covariance, when it is far above the lines' (the edge lines' near a
+    fold of the lines-to-pose map: 2171 arcsec RMS at bench_edge_lines_rendered's pose 19,
+    against 0.19 for all the pixels): the residuals' covariance is then the lines' plus
+    ``F pose_cov F^T`` (``F`` the model lines' derivative along the rotation vector), so the
+    method's own noise is not read as a misfit, while a wrong root (tens of degrees off) still
+    is. Without it the residuals' covariance is the lines' alone.
+    """
     from solver.invert.result import MISFIT_CHI2, MISFIT_MIN_MM_FRACTION
 
     r = _line_residuals(m, R, cube)
@@ -319,16 +328,29 @@ def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm
     # pairs left out, poorly oriented lines' covariances with their curvature term.
     feats = features_of([m])
     keep = feats.valid[0, :len(r)]
-    r, covs = r[keep], feats.cov[0, :len(r)][keep]
-    if len(r) == 0:
+    covs = feats.cov[0, :len(r)][keep]
+    if not np.any(keep):
         raise SolverError(STATUS_TEXT[MISFIT])
+    C = np.zeros((2 * len(covs), 2 * len(covs)))
+    for i, cov in enumerate(covs):
+        C[2 * i:2 * i + 2, 2 * i:2 * i + 2] = cov
+    if pose_cov is not None:
+        from scipy.spatial.transform import Rotation
+
+        h = 1e-6  # radians: central differences of the residuals along the rotation vector
+        side = [[_line_residuals(m, Rotation.from_rotvec(sg * h * e).as_matrix() @ R, cube)
+                 for sg in (1.0, -1.0)] for e in np.eye(3)]
+        if all(r_ is not None for pair in side for r_ in pair):
+            F = np.stack([(p[0] - p[1])[keep].ravel() / (2 * h) for p in side], -1)
+            # Symmetric, its rounding's negative eigenvalues clipped.
+            e, V = np.linalg.eigh(0.5 * (pose_cov + np.transpose(pose_cov)))
+            C = C + F @ (V * np.maximum(e, 0.0)) @ V.T @ F.T
+    r = r[keep]
     rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
-    chi2 = 0.0
-    for res, cov in zip(r, covs, strict=True):
-        try:
-            chi2 += float(res @ np.linalg.solve(cov, res))
-        except np.linalg.LinAlgError:
-            chi2 = np.inf
+    try:
+        chi2 = float(r.ravel() @ np.linalg.solve(C, r.ravel()))
+    except np.linalg.LinAlgError:
+        chi2 = np.inf
     dof = max(2 * len(r) - 3, 1)
     if chi2 / dof > MISFIT_CHI2 and rms_px > MISFIT_MIN_MM_FRACTION:
         raise SolverError(STATUS_TEXT[MISFIT])
@@ -465,12 +487,18 @@ def solve_measurement(m: PolygonMeasurement, options: SolveOptions, name: str) -
     if options.method in ("paper", "edge-lines"):
         # The seed's methods need six edges: those the dark bands hid are completed.
         from solver.edge_lines.hidden_edges import complete_measurement
-        from solver.edge_lines.polygon import solve_measurement_edge_lines
+        from solver.edge_lines.polygon import (
+            polygon_pose_covariance,
+            solve_measurement_edge_lines,
+        )
 
         m6, note = complete_measurement(m, cube, options.pixel_mm)
         solver = _paper if options.method == "paper" else solve_measurement_edge_lines
         phi, theta, gamma, R = solver(m6, cube)
-        res = check_line_fit(m, R, cube, options.pixel_mm)  # the measured edges only
+        # The edge lines' own error (the construction's) beside the lines' noise.
+        pose_cov = (polygon_pose_covariance(m6, R, cube) if options.method == "edge-lines"
+                    else None)
+        res = check_line_fit(m, R, cube, options.pixel_mm, pose_cov)  # the measured edges only
         return ok_record(name, options.method, phi, theta, gamma, R, None, res, m.n_edges,
                           note)
     r = invert_measurements([m], options)
