@@ -20,7 +20,7 @@ from solver.edge_lines.bands import BandFit, BandMeasurement
 from solver.edge_lines.hidden_edges import complete_measurement
 from solver.forward import returned_polygon, returned_polygon_batch
 from solver.forward_lines import dark_lines
-from solver.imagefit.fit import OpticsPolygonMeasurement, _centroid
+from solver.imagefit.result import OpticsPolygonMeasurement, _centroid
 from solver.measure.measurement import EdgeFit, _vertices
 from solver.optics import OpticalSystem
 from solver.pixel_grid import PixelGrid

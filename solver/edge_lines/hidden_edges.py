@@ -233,7 +233,7 @@ def complete_measurement(m: PolygonMeasurement, cube: CubeCorner, pixel_mm: floa
         lost = [i for i in range(6) if not resolved[i]]
         if len(lost) != 2 or lost[1] - lost[0] != 3:
             return m, None
-        from solver.imagefit.fit import _centroid
+        from solver.imagefit.result import _centroid
 
         kept = [e for i, e in enumerate(m.edges) if resolved[i]]
         a4 = np.array([e.angle for e in kept])
