@@ -25,19 +25,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.conventions import rotation_matrix
 from solver.cube_corner import CubeCorner
 from solver.errors import SolverError
-from solver.forward import returned_polygon_batch
 from solver.image_io import read_dark_frame, read_image
-from solver.invert import (
-    MISFIT,
-    STATUS_TEXT,
-    InversionResult,
-    LineFeatures,
-    invert_lines,
+from solver.line_check import _line_residuals, _paper, check_line_fit  # noqa: F401
+from solver.lines_inversion import (  # noqa: F401  (importable from here as before)
+    _check_cut_rows,
+    _dihedral_corrected,
+    features_of,
+    invert_measurements,
+    solve_features,
 )
-from solver.invert.features import curvature_inflated
 from solver.measure import PolygonMeasurement, measure_polygon
 from solver.optical_measurement import (  # noqa: F401  (importable from here as before)
     GHOST_SHIFT_TOL_PX,
@@ -165,196 +163,6 @@ class SolveOptions:
         if self.sector_levels and self.optics is not None:
             raise SolverError("sector levels work with the geometric edge model only, not with "
                               "the optics' whole-polygon fit")
-
-
-def invert_measurements(measurements: list[PolygonMeasurement],
-                        options: SolveOptions) -> InversionResult:
-    """The lsq inversion of measured polygons under ``options`` (one vectorised call)."""
-    from solver.forward_dihedral_region import supported
-
-    t = None if options.free_translation else (0.0, 0.0)
-    partial = any(m.frame_edges for m in measurements)
-    feats = features_of(measurements)
-    known = supported(options.cube)  # known dihedral errors: corrected, then the check
-    r = invert_lines(feats, options.cube, t, scale_mm=options.pixel_mm, partial=partial,
-                     apex_max_mm=options.apex_max_mm, misfit_check=not known)
-    if known:
-        r, feats = _dihedral_corrected(r, feats, options, t, partial)
-    if partial:
-        _check_cut_rows(r, feats, measurements, options, t)
-    return r
-
-
-def _dihedral_corrected(r: InversionResult, feats: LineFeatures, options: SolveOptions, t,
-                        partial: bool) -> tuple[InversionResult, LineFeatures]:
-    """The inversion of the lines with the known dihedral errors' shift at the first solution
-    removed (:func:`solver.dihedral_lines.corrected_lines`; docs/solver.md, "Dihedral-angle
-    errors on rendered images"), and those lines. Rows the first inversion did not solve keep
-    their lines."""
-    from solver.dihedral_lines import corrected_lines
-
-    ang, off = feats.angle.copy(), feats.offset.copy()
-    for k in np.flatnonzero(r.ok):
-        ang[k], off[k] = corrected_lines(ang[k], off[k], r.R[k], options.cube, r.t_xy[k])
-    fixed = LineFeatures(ang, off, feats.cov, feats.valid)
-    return invert_lines(fixed, options.cube, t, scale_mm=options.pixel_mm, partial=partial,
-                        apex_max_mm=options.apex_max_mm), fixed
-
-
-def _check_cut_rows(r: InversionResult, feats: LineFeatures,
-                    measurements: list[PolygonMeasurement], options: SolveOptions, t) -> None:
-    """Each cut polygon's pose must reproduce its edges in the frame
-    (:func:`solver.cut_pose.reproduces`): otherwise it is solved again from a grid of starts
-    (:func:`solver.cut_pose.cut_pose`), or fails as :data:`NO_APERTURE` (no pose returns
-    light with these edges) where none does. In place."""
-    from solver.cut_pose import cut_pose, reproduces
-    from solver.invert.result import NO_APERTURE, RESULT_FIELDS
-
-    for k, m in enumerate(measurements):
-        if not (m.frame_edges and m.frame is not None and bool(r.ok[k])):
-            continue
-        if reproduces(r.R[k], r.t_xy[k], m.line_angles, m.line_offsets, options.cube,
-                      m.frame):
-            continue
-        again = cut_pose(feats.rows([k]), options.cube, m.frame, (t,), options.apex_max_mm)
-        if again is None:
-            r.status[k] = NO_APERTURE
-            continue
-        for f in RESULT_FIELDS:
-            getattr(r, f)[k] = getattr(again, f)[0]
-
-
-def features_of(measurements: list[PolygonMeasurement]) -> LineFeatures:
-    """Stack measured polygons into :class:`LineFeatures` (rows padded to 6 lines), their
-    covariances with the second-order offset of a poorly oriented line
-    (:func:`solver.invert.features.curvature_inflated`).
-
-    The lines an optical fit marks unresolved (``resolved`` False: a short pair fitted as
-    cuts of the corners, :mod:`solver.imagefit.cuts`) are left out: their linearised
-    covariance does not describe their error, and they hold under 1 % of the pose's
-    information (docs/imagefit.md).
-    """
-    N = len(measurements)
-    ang = np.full((N, 6), np.nan)
-    off = np.full((N, 6), np.nan)
-    cov = np.tile(np.eye(2), (N, 6, 1, 1))
-    valid = np.zeros((N, 6), bool)
-    for i, m in enumerate(measurements):
-        k = m.n_edges
-        ang[i, :k], off[i, :k], cov[i, :k] = m.line_angles, m.line_offsets, m.line_covs
-        resolved = getattr(m, "resolved", None)
-        valid[i, :k] = True if resolved is None else resolved
-    return LineFeatures.from_arrays(ang, off, curvature_inflated(off, cov), valid)
-
-
-def solve_features(
-    angle: ArrayLike,
-    offset: ArrayLike,
-    cov: ArrayLike | None = None,
-    cube: CubeCorner | None = None,
-    t_xy: ArrayLike | None = (0.0, 0.0),
-    valid: ArrayLike | None = None,
-    **kwargs,
-) -> InversionResult:
-    """Arrays of measured lines -> orientations (vectorised; see :func:`invert_lines`).
-
-    Parameters
-    ----------
-    angle, offset : array_like, shape (N, m)
-        Normal azimuths (radians) and offsets (mm) of the measured lines, m <= 6 (NaN pads).
-    cov : array_like, shape (N, m, 2, 2), optional
-        Their covariances (default independent, 1e-5 rad and 1e-4 mm).
-    cube : CubeCorner, optional
-    t_xy : array_like or None
-        Apex position (mm) or None to fit it.
-    """
-    feats = LineFeatures.from_arrays(angle, offset, cov, valid)
-    return invert_lines(feats, cube, t_xy, **kwargs)
-
-
-def _paper(m: PolygonMeasurement, cube: CubeCorner):
-    from solver.seed_method import solve_paper
-
-    if m.frame_edges:
-        raise SolverError("the seed's method needs the whole hexagon; this polygon is cut by "
-                          "the image border (use --method lsq)")
-    if m.n_edges != 6:
-        raise SolverError("the seed's method needs a hexagon; this polygon is a parallelogram "
-                          "(use --method lsq)")
-    sol = solve_paper(m.line_angles[None], m.line_distances[None], cube, m.centroid[None])
-    if not bool(sol.ok[0]):
-        raise SolverError("the seed's double bisection found no solution in its bracket")
-    phi, theta, gamma = float(sol.phi[0]), float(sol.theta[0]), float(sol.gamma[0])
-    R = rotation_matrix(phi, theta, gamma)
-    return phi, theta, gamma, R
-
-
-def _line_residuals(m: PolygonMeasurement, R: NDArray, cube: CubeCorner
-                    ) -> NDArray[np.float64] | None:
-    """``(k, 2)``: angle (rad) and offset (mm) of each measured line less the nearest model
-    line's at ``R`` (None where the pose has no polygon)."""
-    border = cube if cube.entrance_chamfer_mm > 0 else None  # the slabs narrowed by it
-    b = returned_polygon_batch(R, cube.l, cube.n, cube=border)
-    if not b.valid[0]:
-        return None
-    d = np.angle(np.exp(1j * (m.line_angles[:, None] - b.line_angle[0][None])))
-    j = np.argmin(np.abs(d), axis=1)
-    return np.stack([d[np.arange(len(j)), j], m.line_offsets - b.line_offset[0][j]], -1)
-
-
-def check_line_fit(m: PolygonMeasurement, R: NDArray, cube: CubeCorner, pixel_mm: float,
-                   pose_cov: NDArray | None = None) -> float:
-    """The RMS line residual (px) of a pose from ``paper`` or the polygon's edge lines, which
-    are not least-squares fits of the lines; raises the misfit of the lsq inversion's test
-    (:data:`solver.invert.result.MISFIT_CHI2` per degree of freedom of the lines'
-    ``(angle, offset)`` residuals against their covariances, ``2 k - 3`` of them, and an RMS
-    offset residual above :data:`solver.invert.result.MISFIT_MIN_MM_FRACTION` of a pixel):
-    a pose whose model polygon is not the measured one is not an answer.
-
-    ``pose_cov`` (radians^2, 3 x 3, the world rotation vector of ``exp([w]x) R``) is the
-    method's own error covariance, when it is far above the lines' (the edge lines' near a
-    fold of the lines-to-pose map: 2171 arcsec RMS at bench_edge_lines_rendered's pose 19,
-    against 0.19 for all the pixels): the residuals' covariance is then the lines' plus
-    ``F pose_cov F^T`` (``F`` the model lines' derivative along the rotation vector), so the
-    method's own noise is not read as a misfit, while a wrong root (tens of degrees off) still
-    is. Without it the residuals' covariance is the lines' alone.
-    """
-    from solver.invert.result import MISFIT_CHI2, MISFIT_MIN_MM_FRACTION
-
-    r = _line_residuals(m, R, cube)
-    if r is None:
-        raise SolverError(STATUS_TEXT[MISFIT])
-    # The lines and covariances the lsq inversion takes (features_of): unresolved short
-    # pairs left out, poorly oriented lines' covariances with their curvature term.
-    feats = features_of([m])
-    keep = feats.valid[0, :len(r)]
-    covs = feats.cov[0, :len(r)][keep]
-    if not np.any(keep):
-        raise SolverError(STATUS_TEXT[MISFIT])
-    C = np.zeros((2 * len(covs), 2 * len(covs)))
-    for i, cov in enumerate(covs):
-        C[2 * i:2 * i + 2, 2 * i:2 * i + 2] = cov
-    if pose_cov is not None:
-        from scipy.spatial.transform import Rotation
-
-        h = 1e-6  # radians: central differences of the residuals along the rotation vector
-        side = [[_line_residuals(m, Rotation.from_rotvec(sg * h * e).as_matrix() @ R, cube)
-                 for sg in (1.0, -1.0)] for e in np.eye(3)]
-        if all(r_ is not None for pair in side for r_ in pair):
-            F = np.stack([(p[0] - p[1])[keep].ravel() / (2 * h) for p in side], -1)
-            # Symmetric, its rounding's negative eigenvalues clipped.
-            e, V = np.linalg.eigh(0.5 * (pose_cov + np.transpose(pose_cov)))
-            C = C + F @ (V * np.maximum(e, 0.0)) @ V.T @ F.T
-    r = r[keep]
-    rms_px = float(np.sqrt(np.mean(r[:, 1] ** 2))) / pixel_mm
-    try:
-        chi2 = float(r.ravel() @ np.linalg.solve(C, r.ravel()))
-    except np.linalg.LinAlgError:
-        chi2 = np.inf
-    dof = max(2 * len(r) - 3, 1)
-    if chi2 / dof > MISFIT_CHI2 and rms_px > MISFIT_MIN_MM_FRACTION:
-        raise SolverError(STATUS_TEXT[MISFIT])
-    return rms_px
 
 
 def image_grid(image: ArrayLike, options: SolveOptions, quantization_step: float | None
