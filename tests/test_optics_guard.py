@@ -43,14 +43,14 @@ def _on_grid(v: float) -> float:
     return round(v / PIXEL) * PIXEL
 
 
-def _frames() -> tuple[RenderParams, RenderParams, int, int]:
-    """A SIDE x SIDE px frame inside the returned polygon (all four borders cut it; the
-    polygon reaches beyond the guard on the left and the right) and a frame on the same grid
-    holding the whole glass; the row and column of the small frame's top-left pixel in the
-    large one."""
-    base = RenderParams(phi_deg=POSE[0], theta_deg=POSE[1], gamma_deg=POSE[2], l=L_MM,
+def _frames(l_mm: float = L_MM) -> tuple[RenderParams, RenderParams, int, int]:
+    """A SIDE x SIDE px frame inside the returned polygon (all four borders cut it; at the
+    default l the polygon reaches beyond the guard on the left and the right) and a frame on
+    the same grid holding the whole glass; the row and column of the small frame's top-left
+    pixel in the large one."""
+    base = RenderParams(phi_deg=POSE[0], theta_deg=POSE[1], gamma_deg=POSE[2], l=l_mm,
                         pixel_mm=PIXEL, width=SIDE, height=SIDE)
-    c = returned_polygon(base.rotation(), CubeCorner(L_MM, base.index())).centroid
+    c = returned_polygon(base.rotation(), CubeCorner(l_mm, base.index())).centroid
     cut = dataclasses.replace(base, center=(_on_grid(c[0]), _on_grid(c[1])))
     x0, x1, y0, y1 = glass_box_xy(base)
     w = 2 * math.ceil((x1 - x0) / (2 * PIXEL)) + 8
@@ -211,17 +211,7 @@ def test_coherent_classes_of_a_cut_frame_are_the_crop_of_the_whole_glass_frame()
     from cornersim.pipeline import optics_stage, render_paths_stage
 
     system = OpticalSystem(illumination="coherent", defocus=False)
-    params = RenderParams(phi_deg=POSE[0], theta_deg=POSE[1], gamma_deg=POSE[2], l=1.0,
-                          pixel_mm=PIXEL, width=SIDE, height=SIDE)
-    c = returned_polygon(params.rotation(), CubeCorner(1.0, params.index())).centroid
-    cut = dataclasses.replace(params, center=(_on_grid(c[0]), _on_grid(c[1])))
-    x0, x1, y0, y1 = glass_box_xy(params)
-    w = 2 * math.ceil((x1 - x0) / (2 * PIXEL)) + 8
-    h = 2 * math.ceil((y1 - y0) / (2 * PIXEL)) + 8
-    big = dataclasses.replace(params, width=w, height=h,
-                              center=(_on_grid(0.5 * (x0 + x1)), _on_grid(0.5 * (y0 + y1))))
-    c0 = round((cut.center[0] - big.center[0]) / PIXEL) + (w - SIDE) // 2
-    r0 = round((big.center[1] - cut.center[1]) / PIXEL) + (h - SIDE) // 2
+    cut, big, r0, c0 = _frames(1.0)
     images = []
     for p in (cut, big):
         fine, k = optics_grid(p, system)
