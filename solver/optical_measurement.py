@@ -160,7 +160,7 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
     if not ghost:
         return m
     from solver.cut_pose import reproduces
-    from solver.solve import features_of
+    from solver.lines_inversion import features_of
 
     pose = invert_lines(features_of([m]), cube, None, scale_mm=grid.pixel_mm, partial=cut,
                         apex_max_mm=apex_max_mm)

@@ -49,10 +49,16 @@ class FrameCut:
         return int(self.visible.sum())
 
 
+def pixel_rectangle(grid: PixelGrid, u0: float, v0: float, u1: float, v1: float
+                    ) -> NDArray[np.float64]:
+    """The rectangle ``[u0, u1] x [v0, v1]`` of pixel coordinates (pixel edges),
+    counter-clockwise in the world (mm; ``v`` points down), shape (4, 2)."""
+    return grid.pixel_to_world(np.array([[u0, v1], [u1, v1], [u1, v0], [u0, v0]], float))
+
+
 def frame_polygon(grid: PixelGrid) -> NDArray[np.float64]:
     """The image's outline (pixel edges), counter-clockwise in the world (mm), shape (4, 2)."""
-    W, H = grid.width, grid.height
-    return grid.pixel_to_world(np.array([[0.0, H], [W, H], [W, 0.0], [0.0, 0.0]]))
+    return pixel_rectangle(grid, 0.0, 0.0, grid.width, grid.height)
 
 
 def frame_cut(angle: NDArray[np.float64], offset: NDArray[np.float64], grid: PixelGrid,

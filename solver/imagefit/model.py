@@ -44,6 +44,7 @@ from scipy import sparse
 
 from solver.errors import SolverError
 from solver.imagefit.defocus_coherent import CoherentDefocus, band_spectrum, pupil_field
+from solver.imagefit.frame_cut import pixel_rectangle
 from solver.imagefit.lines import (
     clip,
     clipped_tags,
@@ -172,10 +173,9 @@ class OpticalModel:
         # Local frame: origin at the centre of window pixel (0, 0), eta pointing down (rows).
         origin_uv = np.array([u0 - pad + 0.5, v0 - pad + 0.5])
         self.origin = grid.pixel_to_world(origin_uv)
-        # The window's pixel-edge rectangle, ccw in the world (v points down).
-        box_uv = np.array([[u0 - pad, v0 + h + pad], [u0 + w + pad, v0 + h + pad],
-                           [u0 + w + pad, v0 - pad], [u0 - pad, v0 - pad]], float)
-        self.clip_box = grid.pixel_to_world(box_uv) if clip else None
+        # The window's pixel-edge rectangle.
+        self.clip_box = (pixel_rectangle(grid, u0 - pad, v0 - pad, u0 + w + pad, v0 + h + pad)
+                         if clip else None)
         self.strips = [(np.asarray(sv, float), tf) for sv, tf in strips] if strips else None
         self.ghost_shift = None if ghost_shift is None else np.asarray(ghost_shift, float)
         self.defocus = defocus

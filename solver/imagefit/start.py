@@ -81,9 +81,10 @@ def _refit_lines(angle: NDArray, offset: NDArray, ends: NDArray, pts: NDArray,
             offset[i] = float(nrm @ pts[sel].mean(0))
 
 
-def _initial_hull(img: NDArray[np.float64], grid: PixelGrid):
-    """Lines, levels and noise (dark, bright) from a threshold and the bright region's hull."""
-    mask, big, b, a, s, _ = _bright_region(img)
+def _initial_hull(img: NDArray[np.float64], grid: PixelGrid, region: tuple | None = None):
+    """Lines, levels and noise (dark, bright) from a threshold and the bright region's hull
+    (``region``: :func:`_bright_region` of ``img``, when the caller has it)."""
+    mask, big, b, a, s, _ = region if region is not None else _bright_region(img)
     hull = cv2.convexHull(big)
     # The first simplification with 4 or 6 corners whose opposite edges are antiparallel (the
     # returned region is point-symmetric): a blurred parallelogram's cut acute corners can
@@ -189,7 +190,8 @@ def initial_lines(img: NDArray[np.float64], grid: PixelGrid, cutoff_inc: float) 
     SolverError
         When neither start measures a polygon.
     """
-    _, big, b, a, s, cut = _bright_region(img)
+    region = _bright_region(img)
+    _, big, b, a, s, cut = region
     if cut:
         candidates = _cut_candidates(big, grid)
         if not candidates:
@@ -202,7 +204,7 @@ def initial_lines(img: NDArray[np.float64], grid: PixelGrid, cutoff_inc: float) 
     except SolverError:
         m = None
     try:
-        hull = _initial_hull(img, grid)
+        hull = _initial_hull(img, grid, region)
     except SolverError:
         if m is None:
             raise
