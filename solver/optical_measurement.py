@@ -141,6 +141,12 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         cut = True
     else:
         cut = False
+        if cube.hollow:
+            # A hollow corner's polygon is centred on the apex at every tilt: the pose and its
+            # mirror fit the lines alike (62.9 deg apart on the README's hollow render), so no
+            # pose tells the face's depth, and three mirrors in air have no ghost. Fitted
+            # without either (with the mirror's depth map the fit did not converge).
+            return fit(start)
         pose = _start_pose(np.asarray(start[0], float), np.asarray(start[1], float), cube,
                            apex_max_mm)
         if pose is None:
@@ -155,9 +161,9 @@ def measure_with_optics(img: NDArray, grid: PixelGrid, system: OpticalSystem,
         order = np.argsort(np.mod(start[0], 2 * np.pi))
         depth = face_defocus(np.asarray(start[0])[order], np.asarray(start[1])[order], R0,
                              cube, system, (*t0, 0.0))
-    gh = first_ghost(R0, cube) if ghost else None
+    gh = first_ghost(R0, cube) if ghost and not cube.hollow else None  # no glass face
     m = fit(start, gh)
-    if not ghost:
+    if gh is None:
         return m
     from solver.cut_pose import reproduces
     from solver.lines_inversion import features_of

@@ -358,3 +358,29 @@ def test_rendered_cut_offaxis_image_solves_within_the_free_apex_bound(tmp_path, 
     assert err < 5 * bound, (err, bound)
     z = (np.array(rec["apex_mm"]) - t) / np.array(rec["apex_sigma_mm"])
     assert np.all(np.abs(z) < 5), z
+
+
+@pytest.mark.slow
+def test_the_readme_hollow_render_solves_through_the_default_optics(tmp_path):
+    # The README's hollow corner (three aluminium mirrors, l = 4 mm, (20, 10, 0) deg, default
+    # diffraction optics, noise-free EXR): solved by the CLI. A start pose of a hollow corner
+    # may be its mirror (62.9 deg off here: its polygon is centred on the apex at every tilt),
+    # and with the mirror's depth map the optical fit did not converge in 20 iterations.
+    # Noise-free, the answer is within the optical fit's floor of the truth (0.24 arcsec
+    # measured; 5 arcsec is far below the mirror's 62.9 deg and the bias of a wrong model).
+    import json
+    import subprocess
+    import sys
+
+    exr = tmp_path / "hollow.exr"
+    subprocess.run([sys.executable, "-m", "cornersim", "render", "--phi", "20", "--theta", "10",
+                    "--gamma", "0", "--l", "4", "--hollow", "--coating", "aluminium", "--width",
+                    "256", "--height", "256", "--pixel-size", "0.03", "--out", str(exr)],
+                   check=True, capture_output=True, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "solver", "solve", str(exr)],
+                         capture_output=True, text=True, timeout=300)
+    rec = json.loads(out.stdout.strip().splitlines()[-1])
+    assert rec["status"] == "ok", rec
+    err = geodesic_error(rotation_matrix(*np.deg2rad((20.0, 10.0, 0.0))),
+                         np.array(rec["rotation"]))
+    assert err / RAD_PER_ARCSEC < 5.0, err / RAD_PER_ARCSEC
